@@ -1,0 +1,130 @@
+"""The one policy interface every method sits behind: normalizer + observation encoder + action head.
+
+    obs    dict of tensors (B, To, ...)      latest To observations, raw units
+    action (B, T, Da) in training             the window's T actions, raw units
+    predict_action(obs) -> {"action": (B, Ta, Da), "action_pred": (B, T, Da)}
+
+The predicted window starts To - 1 steps in the past (Diffusion Policy's convention), so the
+executed actions are action_pred[:, To - 1 : To - 1 + Ta]. A saved policy is one safetensors file
+holding the weights, the fitted normalizer and, in its metadata, the config as JSON.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+from safetensors import safe_open
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from .config import PolicyConfig
+from .encoders import ObservationEncoder, observation_keys
+from .heads import HEADS
+from .normalizer import Normalizer
+
+_FORMAT = "densepolicy/1"
+
+
+class Policy(nn.Module):
+    def __init__(self, config: PolicyConfig):
+        super().__init__()
+        self.config = config
+        self.normalizer = Normalizer()
+        self.encoder = ObservationEncoder(config)
+        self.head = HEADS[config.method](config)
+
+    @property
+    def obs_keys(self) -> tuple[str, ...]:
+        return observation_keys(self.config)
+
+    @property
+    def normalized_keys(self) -> tuple[str, ...]:
+        """Keys whose min-max statistics must be fitted (images are only rescaled to [0, 1])."""
+        cameras = self.config.encoder.cameras if self.config.modality == "image" else ()
+        return ("action", *(key for key in self.obs_keys if key not in cameras))
+
+    def compute_loss(self, batch: dict) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """batch = {"obs": {key: (B, To, ...)}, "action": (B, T, Da)} -> (scalar loss, logs)."""
+        action = torch.as_tensor(batch["action"], device=self.device)
+        cfg = self.config
+        if action.ndim != 3 or action.shape[1:] != (cfg.horizon, cfg.action_dim):
+            raise ValueError(f"batch['action']: expected shape (B, {cfg.horizon}, {cfg.action_dim}), got {tuple(action.shape)}")
+        cond = self.encoder(self._normalize_obs(batch["obs"]))
+        return self.head.compute_loss(cond, self.normalizer.normalize("action", action.float()))
+
+    @torch.no_grad()
+    def predict_action(self, obs: dict) -> dict[str, torch.Tensor]:
+        cond = self.encoder(self._normalize_obs(obs))
+        action_pred = self.normalizer.unnormalize("action", self.head.sample(cond))
+        start = self.config.n_obs_steps - 1
+        return {"action": action_pred[:, start : start + self.config.n_action_steps], "action_pred": action_pred}
+
+    @property
+    def device(self) -> torch.device:
+        return next(self.parameters()).device
+
+    def _normalize_obs(self, obs: dict) -> dict[str, torch.Tensor]:
+        self._check_obs(obs)
+        out = {}
+        for key in self.obs_keys:
+            x = torch.as_tensor(obs[key], device=self.device)
+            out[key] = self.normalizer.normalize(key, x.float()) if key in self.normalized_keys else x
+        return out
+
+    def _check_obs(self, obs: dict) -> None:
+        steps, batch = self.config.n_obs_steps, None
+        for key in self.obs_keys:
+            if key not in obs:
+                raise ValueError(f"obs: missing key '{key}'; a {self.config.modality} policy reads {', '.join(self.obs_keys)}")
+            shape = tuple(obs[key].shape)
+            text, ok = self._trailing_shape(key)
+            if len(shape) < 2 or shape[1] != steps or not ok(shape[2:]):
+                raise ValueError(f"obs['{key}']: expected shape (B, {steps}, {text}), got {shape}")
+            if batch is not None and shape[0] != batch:
+                raise ValueError(f"obs['{key}']: batch size {shape[0]} differs from the other keys' {batch}")
+            batch = shape[0]
+
+    def _trailing_shape(self, key: str):
+        """(readable shape after (B, To), its check) for obs[key]."""
+        cfg = self.config
+        if key == "agent_pos":
+            return str(cfg.proprio_dim), lambda s: s == (cfg.proprio_dim,)
+        if key == "state":
+            return str(cfg.encoder.state_dim), lambda s: s == (cfg.encoder.state_dim,)
+        if key == "point_cloud":
+            return "N, 3", lambda s: len(s) == 2 and s[1] >= 3
+        return "3, H, W", lambda s: len(s) == 3 and s[0] == 3
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write weights, normalizer and config to one safetensors file, atomically."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tensors = {name: t.detach().cpu().contiguous() for name, t in self.state_dict().items()}
+        metadata = {"format": _FORMAT, "config": json.dumps(self.config.to_dict())}
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        os.close(fd)
+        try:
+            save_file(tensors, tmp, metadata=metadata)
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.remove(tmp)
+        return path
+
+
+def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu") -> Policy:
+    """Rebuild any saved policy from its file, in eval mode."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no saved policy here")
+    with safe_open(str(path), framework="pt") as f:
+        metadata = f.metadata() or {}
+    if metadata.get("format") != _FORMAT:
+        raise ValueError(f"{path}: not a densepolicy file (metadata format {metadata.get('format')!r}, expected {_FORMAT!r})")
+    policy = Policy(PolicyConfig.from_dict(json.loads(metadata["config"])))
+    policy.load_state_dict(load_file(str(path)))
+    return policy.to(device).eval()
