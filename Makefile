@@ -1,0 +1,44 @@
+# Developer and CI entry points. Everything installs from environment.lock so a
+# fresh clone gets exactly the versions the results were produced with.
+
+PYTHON   ?= python3.11
+VENV     := .venv
+STAMP    := $(VENV)/.installed
+# Rendering tests need an offscreen GL; EGL is the fastest headless backend,
+# override with MUJOCO_GL=osmesa on machines without an EGL driver.
+MUJOCO_GL ?= egl
+# Placeholder: profiles (smoke/paper) get wired into the pipeline later; for
+# now the name only reaches dvc's environment.
+PROFILE  ?=
+# Prefer the venv's pinned uv so the lock does not depend on what is on PATH.
+UV       ?= $(firstword $(wildcard $(VENV)/bin/uv) $(shell command -v uv 2>/dev/null) uv)
+
+.PHONY: venv repro test lock clean-venv
+
+venv: $(STAMP)
+
+# The stamp makes the (slow, multi-GB) install happen only when the lock is
+# newer than the last successful install, and never half-way: it is touched last.
+# The project goes in with --no-deps because every dependency already came,
+# hash-checked, from the lock.
+$(STAMP): environment.lock
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install --require-hashes -r environment.lock
+	$(VENV)/bin/pip install --no-deps -e .
+	touch $@
+
+repro: venv
+	PROFILE=$(PROFILE) $(VENV)/bin/dvc repro
+
+test: venv
+	MUJOCO_GL=$(MUJOCO_GL) $(VENV)/bin/python -m pytest -q
+
+# Universal + hashed so one lock serves every platform and pip can verify
+# each file; the test extra is included so CI has pytest and uv too.
+lock:
+	$(UV) pip compile --universal --generate-hashes --python-version 3.11 \
+		--extra test --custom-compile-command 'make lock' --quiet \
+		pyproject.toml -o environment.lock
+
+clean-venv:
+	rm -rf $(VENV)

@@ -1,0 +1,63 @@
+"""Tiny, fast policy configurations and synthetic batches shared by the model tests."""
+
+import pytest
+import torch
+
+from densepolicy import Policy, PolicyConfig
+
+TINY_HEADS = {
+    "dense": dict(n_layers=2, n_heads=4, ffn_dim=64, dropout=0.0),
+    "next_token": dict(n_layers=2, n_heads=4, ffn_dim=64, dropout=0.0),
+    "next_chunk": dict(n_layers=2, n_heads=4, ffn_dim=64, dropout=0.0),
+    "act": dict(n_encoder_layers=2, n_vae_layers=2, n_heads=4, ffn_dim=64, dropout=0.0),
+    "diffusion": dict(down_dims=(32, 64), step_embed_dim=32),
+}
+TINY_ENCODERS = {
+    "image": dict(crop_size=14),
+    "pointcloud": dict(point_dims=(16, 32), out_dim=16),
+    "state": dict(state_dim=6, hidden=(32,)),
+}
+IMAGE_SIZE, N_POINTS = 16, 32
+
+
+def tiny_config(method="dense", modality="state", head=None, encoder=None, **overrides) -> PolicyConfig:
+    fields = dict(action_dim=3, proprio_dim=2, horizon=8, n_obs_steps=2, n_action_steps=4, d_model=32, proprio_hidden=(16,))
+    fields.update(overrides)
+    return PolicyConfig(
+        method=method,
+        modality=modality,
+        head={**TINY_HEADS[method], **(head or {})},
+        encoder={**TINY_ENCODERS[modality], **(encoder or {})},
+        **fields,
+    )
+
+
+def tiny_batch(config: PolicyConfig, batch_size=4, seed=1) -> dict:
+    """Observations for every modality (extra keys are ignored) and a smooth random action window."""
+    g = torch.Generator().manual_seed(seed)
+    steps = config.n_obs_steps
+    obs = {
+        "agent_pos": torch.randn(batch_size, steps, config.proprio_dim, generator=g),
+        "state": torch.randn(batch_size, steps, TINY_ENCODERS["state"]["state_dim"], generator=g),
+        "point_cloud": torch.randn(batch_size, steps, N_POINTS, 3, generator=g),
+        "image": torch.randint(0, 256, (batch_size, steps, 3, IMAGE_SIZE, IMAGE_SIZE), generator=g, dtype=torch.uint8),
+    }
+    action = torch.randn(batch_size, config.horizon, config.action_dim, generator=g).cumsum(1)
+    return {"obs": obs, "action": action}
+
+
+def fitted_policy(config: PolicyConfig, batch: dict) -> Policy:
+    torch.manual_seed(0)
+    policy = Policy(config)
+    data = {"action": batch["action"], **{k: v for k, v in batch["obs"].items() if k in policy.normalized_keys}}
+    policy.normalizer.fit(data)
+    return policy
+
+
+@pytest.fixture(autouse=True)
+def _single_thread():
+    # Two cores are shared with the test runner; one intra-op thread keeps timings stable.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
