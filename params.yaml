@@ -1,0 +1,13 @@
+demos:
+  # The paper's seven MetaWorld tasks (MetaWorld v3; the paper used v2).
+  tasks: [bin-picking-v3, box-close-v3, hammer-v3, peg-insert-side-v3, disassemble-v3, shelf-place-v3, reach-v3]
+  n_demos: 10
+  max_attempts: 50
+  episode_length: 200
+  seed: 0
+  camera: corner2
+  image_size: 84
+  depth_size: 128
+  n_points: 512
+  # World-frame workspace (metres): the table top and everything on it, not the floor behind.
+  crop_box: [[-0.6, 0.2, -0.01], [0.6, 1.0, 0.6]]

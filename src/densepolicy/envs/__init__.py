@@ -1,0 +1,25 @@
+"""Simulated environments. Importing this package picks a headless GL backend before MuJoCo loads."""
+
+import os
+import subprocess
+import sys
+
+
+def _select_gl_backend() -> None:
+    """Use EGL when it can open a context, else OSMesa; an explicit MUJOCO_GL always wins.
+
+    MuJoCo and PyOpenGL bind their backend at import time, so EGL is probed in a child process:
+    a failed probe in this one would leave it unable to switch.
+    """
+    if "MUJOCO_GL" in os.environ:
+        return
+    probe = "from mujoco.egl import GLContext; GLContext(1, 1).free()"
+    egl_works = subprocess.run([sys.executable, "-c", probe], env={**os.environ, "MUJOCO_GL": "egl"}, capture_output=True).returncode == 0
+    os.environ["MUJOCO_GL"] = "egl" if egl_works else "osmesa"
+
+
+_select_gl_backend()
+
+from .metaworld import OBS_KEYS, TASKS, MetaWorldEnv, episode_seed  # noqa: E402
+
+__all__ = ["OBS_KEYS", "TASKS", "MetaWorldEnv", "episode_seed"]
