@@ -1,0 +1,112 @@
+"""MetaWorld wrapper: seeded episode starts, observation shapes, world-frame point clouds, clear errors."""
+
+import numpy as np
+import pytest
+
+from densepolicy.envs import MetaWorldEnv, TASKS
+from densepolicy.envs.metaworld import SPLITS, episode_seed
+from densepolicy.envs.observations import pixel_rays, sample, unproject
+
+
+@pytest.fixture(scope="module")
+def env():
+    with MetaWorldEnv("bin-picking-v3") as env:
+        yield env
+
+
+def test_all_fifty_tasks_are_available_by_name():
+    assert len(TASKS) == 50 and "peg-insert-side-v3" in TASKS
+
+
+def test_unknown_task_is_a_one_line_error_listing_the_valid_names():
+    with pytest.raises(ValueError) as error:
+        MetaWorldEnv("bin-picking-v2")
+    message = str(error.value)
+    assert "\n" not in message and "'bin-picking-v2'" in message
+    assert all(task in message for task in TASKS)
+
+
+def test_demo_and_eval_episodes_never_share_a_start():
+    demo = {episode_seed("demo", k) for k in range(500)}
+    evaluation = {episode_seed("eval", k) for k in range(500)}
+    assert len(demo) == len(evaluation) == 500 and not demo & evaluation
+    with pytest.raises(ValueError, match="split: unknown value 'test'"):
+        episode_seed("test", 0)
+    assert SPLITS == ("demo", "eval")
+
+
+def test_an_episode_always_starts_from_the_same_state(env):
+    first, _ = env.reset(3)
+    other, _ = env.reset(4)
+    again, _ = env.reset(3)
+    assert np.array_equal(first["state"], again["state"]) and np.array_equal(first["point_cloud"], again["point_cloud"])
+    assert not np.allclose(first["state"][4:7], other["state"][4:7])  # the object moved
+    eval_start, _ = env.reset(3, split="eval")
+    assert not np.allclose(first["state"][4:7], eval_start["state"][4:7])
+
+
+def test_observation_shapes_and_agent_pos(env):
+    obs, _ = env.reset(0)
+    assert obs["state"].shape == (39,) and obs["state"].dtype == np.float32
+    assert np.array_equal(obs["agent_pos"], obs["state"][:4])
+    assert np.allclose(obs["agent_pos"][:3], env.env.get_endeff_pos(), atol=1e-6)
+    assert obs["image"].shape == (84, 84, 3) and obs["image"].dtype == np.uint8 and obs["image"].std() > 10
+    assert obs["point_cloud"].shape == (512, 3) and obs["point_cloud"].dtype == np.float32
+    obs, reward, terminated, truncated, info = env.step(env.expert_action())
+    assert set(obs) == {"state", "agent_pos", "image", "point_cloud"} and "success" in info
+
+
+def test_point_cloud_is_in_the_world_frame_next_to_the_hand_and_the_object(env):
+    obs, _ = env.reset(0)
+    cloud, hand, obj = obs["point_cloud"], obs["agent_pos"][:3], obs["state"][4:7]
+    low, high = np.asarray(env.cameras["point_cloud"].box_low), np.asarray(env.cameras["point_cloud"].box_high)
+    assert np.all(cloud >= low - 1e-6) and np.all(cloud <= high + 1e-6)
+    assert np.linalg.norm(cloud - hand, axis=1).min() < 0.06  # the gripper's fingers hang ~4.5 cm below the hand body
+    assert np.linalg.norm(cloud - obj, axis=1).min() < 0.03
+    assert abs(np.percentile(cloud[:, 2], 20)) < 0.01  # most of the rest is the table top at z = 0
+
+
+def test_selected_keys_only():
+    with MetaWorldEnv("reach-v3", obs_keys=("agent_pos",)) as env:
+        obs, _ = env.reset(0)
+        assert set(obs) == {"agent_pos"} and not env.cameras
+
+
+def test_unprojection_inverts_a_pinhole_camera():
+    rays = pixel_rays(fovy_degrees=60.0, size=4)
+    rotation = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    points = unproject(np.full((4, 4), 2.0), rays, np.array([1.0, 2.0, 3.0]), rotation)
+    camera_frame = (points - [1.0, 2.0, 3.0]) @ rotation
+    assert np.allclose(camera_frame[:, 2], -2.0)  # MuJoCo cameras look down -z
+    top_left, bottom_right = camera_frame[0], camera_frame[-1]
+    assert top_left[0] < 0 < top_left[1] and bottom_right[0] > 0 > bottom_right[1]
+    half_width = 2.0 * np.tan(np.deg2rad(30)) * 3 / 4  # pixel centres of a 4-pixel row: +-3/8 of the width
+    assert np.isclose(bottom_right[0], half_width)
+
+
+def test_sampling_gives_a_fixed_size_spread_out_subset():
+    rng = np.random.default_rng(0)
+    points = rng.uniform(size=(2000, 3))
+    picked = sample(points, 64)
+    assert picked.shape == (64, 3) and picked.dtype == np.float32
+    assert len(np.unique(picked, axis=0)) == 64
+    spacing = lambda p: np.sort(np.linalg.norm(p[:, None] - p[None], axis=-1), 1)[:, 1].min()
+    assert spacing(picked) > 2 * spacing(points[:64].astype(np.float32))
+    assert sample(points[:10], 64).shape == (64, 3)
+
+
+@pytest.mark.parametrize("crop_box", [((0, 0, 0), (0, 1, 1)), ((0, 0, 0.5), (1, 1, 0.4))])
+def test_a_degenerate_crop_box_is_rejected(crop_box):
+    with pytest.raises(ValueError, match="^crop_box: expected"):
+        MetaWorldEnv("reach-v3", obs_keys=("point_cloud",), crop_box=crop_box)
+
+
+def test_a_crop_box_that_holds_no_point_is_an_error():
+    with MetaWorldEnv("reach-v3", obs_keys=("point_cloud",), crop_box=((5, 5, 5), (6, 6, 6))) as env:
+        with pytest.raises(ValueError, match="^crop_box: no depth point"):
+            env.reset(0)
+
+
+def test_unknown_camera_lists_the_model_cameras():
+    with pytest.raises(ValueError, match="camera: unknown name 'corner9'.*corner2"):
+        MetaWorldEnv("reach-v3", obs_keys=("image",), camera="corner9")
