@@ -9,5 +9,6 @@ demos:
   image_size: 84
   depth_size: 128
   n_points: 512
-  # World-frame workspace (metres): the table top and everything on it, not the floor behind.
-  crop_box: [[-0.6, 0.2, -0.01], [0.6, 1.0, 0.6]]
+  # World-frame workspace (metres): objects, gripper and arm above the table top (z = 0). With the
+  # table in, its surface takes most of the 512 points and a 4 cm object gets one or two.
+  crop_box: [[-0.6, 0.2, 0.005], [0.6, 1.0, 0.6]]

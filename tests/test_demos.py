@@ -36,9 +36,9 @@ def store(tmp_path_factory):
 
 
 def test_same_seed_gives_byte_identical_demos_and_another_seed_does_not():
-    first, _ = collect("reach-v3", 1, 2, progress=False, **ENV)
-    again, _ = collect("reach-v3", 1, 2, progress=False, **ENV)
-    other, _ = collect("reach-v3", 1, 2, progress=False, **{**ENV, "seed": ENV["seed"] + 1})
+    first, _, _ = collect("reach-v3", 1, 2, progress=False, **ENV)
+    again, _, _ = collect("reach-v3", 1, 2, progress=False, **ENV)
+    other, _, _ = collect("reach-v3", 1, 2, progress=False, **{**ENV, "seed": ENV["seed"] + 1})
     assert digest(first) == digest(again) != digest(other)
 
 

@@ -63,7 +63,6 @@ def test_point_cloud_is_in_the_world_frame_next_to_the_hand_and_the_object(env):
     assert np.all(cloud >= low - 1e-6) and np.all(cloud <= high + 1e-6)
     assert np.linalg.norm(cloud - hand, axis=1).min() < 0.06  # the gripper's fingers hang ~4.5 cm below the hand body
     assert np.linalg.norm(cloud - obj, axis=1).min() < 0.03
-    assert abs(np.percentile(cloud[:, 2], 20)) < 0.01  # most of the rest is the table top at z = 0
 
 
 def test_selected_keys_only():

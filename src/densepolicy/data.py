@@ -13,10 +13,6 @@ import numpy as np
 import torch
 import zarr
 
-# Stored (N, H, W, 3); the policy takes channels first.
-_IMAGE_KEYS = ("image",)
-
-
 class SequenceDataset(torch.utils.data.Dataset):
     """sample i -> {"obs": {key: (To, ...)}, "action": (T, Da)}; images are uint8 (To, 3, H, W)."""
 
@@ -32,6 +28,8 @@ class SequenceDataset(torch.utils.data.Dataset):
         self.path, self.obs_keys, self.horizon, self.n_obs_steps = path, tuple(obs_keys), horizon, n_obs_steps
         # Demo stores are tens of MB: hold them in memory rather than decompress per sample.
         self.data = {key: root[f"data/{key}"][:] for key in ("action", *self.obs_keys)}
+        # Camera frames are stored (N, H, W, 3); the policy takes them channels first.
+        self.image_keys = [key for key in self.obs_keys if self.data[key].ndim == 4]
         ends = root["meta/episode_ends"][:]
         starts = np.concatenate([[0], ends[:-1]])
         pad_before, pad_after = n_obs_steps - 1, n_action_steps - 1
@@ -47,7 +45,7 @@ class SequenceDataset(torch.utils.data.Dataset):
         t, start, end = self.windows[i]
         steps = np.clip(np.arange(t, t + self.horizon), start, end - 1)
         obs = {key: torch.from_numpy(self.data[key][steps[: self.n_obs_steps]]) for key in self.obs_keys}
-        for key in set(_IMAGE_KEYS) & set(obs):
+        for key in self.image_keys:
             obs[key] = obs[key].permute(0, 3, 1, 2).contiguous()
         return {"obs": obs, "action": torch.from_numpy(self.data["action"][steps])}
 

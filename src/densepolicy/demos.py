@@ -42,8 +42,8 @@ def rollout(env: MetaWorldEnv, k: int) -> tuple[dict[str, np.ndarray], bool]:
     return {key: np.stack([step[key] for step in steps]) for key in steps[0]}, success
 
 
-def collect(task: str, n_demos: int, max_attempts: int, progress: bool = True, **env_settings) -> tuple[list[dict], dict]:
-    """The first n_demos successful demo episodes of `task` and a summary; fails after max_attempts episodes."""
+def collect(task: str, n_demos: int, max_attempts: int, progress: bool = True, **env_settings) -> tuple[list[dict], list[int], dict]:
+    """The first n_demos successful demo episodes of `task`, their indices and a summary; fails after max_attempts episodes."""
     episodes, kept, start = [], [], time.perf_counter()
     with MetaWorldEnv(task, **env_settings) as env, tqdm(total=n_demos, desc=task, disable=not progress) as bar:
         for k in range(max_attempts):
@@ -66,9 +66,8 @@ def collect(task: str, n_demos: int, max_attempts: int, progress: bool = True, *
         "expert_success_rate": round(n_demos / attempts, 4),
         "mean_length": round(float(np.mean([len(e["action"]) for e in episodes])), 1),
         "seconds": round(time.perf_counter() - start, 1),
-        "episodes": kept,
     }
-    return episodes, summary
+    return episodes, kept, summary
 
 
 def write_zarr(path: Path, episodes: list[dict], attrs: dict) -> Path:
@@ -91,9 +90,9 @@ def write_zarr(path: Path, episodes: list[dict], attrs: dict) -> Path:
 
 def generate(task: str, settings: dict, out_dir: Path = DEMO_DIR, results_dir: Path = RESULTS_DIR, progress: bool = True) -> dict:
     env_settings = {key: settings[key] for key in ENV_SETTINGS}
-    episodes, summary = collect(task, settings["n_demos"], settings["max_attempts"], progress, **env_settings)
+    episodes, kept, summary = collect(task, settings["n_demos"], settings["max_attempts"], progress, **env_settings)
     versions = {name: version(name) for name in ("metaworld", "mujoco", "fpsample", "numpy", "zarr")}
-    attrs = {"task": task, **env_settings, "split": "demo", "episodes": summary["episodes"], "versions": versions}
+    attrs = {"task": task, **env_settings, "split": "demo", "episodes": kept, "versions": versions}
     out_dir.mkdir(parents=True, exist_ok=True)
     write_zarr(out_dir / f"{task}.zarr", episodes, attrs)
     results_dir.mkdir(parents=True, exist_ok=True)
@@ -105,7 +104,7 @@ def figure(task: str, out_dir: Path = DEMO_DIR, step: int = 0) -> Path:
     from .plots import rgb_and_point_cloud
 
     root = zarr.open_group(out_dir / f"{task}.zarr", mode="r")
-    path = FIGURE_DIR / f"{task.removesuffix('-v3')}_rgb_pointcloud.png"
+    path = FIGURE_DIR / f"{task}_rgb_pointcloud.png"
     return rgb_and_point_cloud(root["data/image"][step], root["data/point_cloud"][step], path, title=f"{task}, demo 0, step {step}")
 
 

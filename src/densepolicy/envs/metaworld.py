@@ -66,7 +66,7 @@ class MetaWorldEnv:
     """
 
     def __init__(self, task: str, *, seed: int = 0, episode_length: int = 200, obs_keys=OBS_KEYS, camera: str = "corner2",
-                 image_size: int = 84, depth_size: int = 128, crop_box=((-0.6, 0.2, -0.01), (0.6, 1.0, 0.6)), n_points: int = 512):
+                 image_size: int = 84, depth_size: int = 128, crop_box=((-0.6, 0.2, 0.005), (0.6, 1.0, 0.6)), n_points: int = 512):
         self.task, self.seed = check_task(task), seed
         unknown = sorted(set(obs_keys) - set(OBS_KEYS))
         if unknown:

@@ -64,10 +64,15 @@ class PointCloudCamera:
         self.rays = pixel_rays(model.cam_fovy[self.camera_id], size)
 
     def __call__(self, data: mujoco.MjData) -> np.ndarray:
+        return sample(self.points_in_box(self.render_depth(data), data), self.n_points)
+
+    def render_depth(self, data: mujoco.MjData) -> np.ndarray:
         self.renderer.update_scene(data, camera=self.camera_id)
-        depth = self.renderer.render()
+        return self.renderer.render()
+
+    def points_in_box(self, depth: np.ndarray, data: mujoco.MjData) -> np.ndarray:
         points = unproject(depth, self.rays, data.cam_xpos[self.camera_id], data.cam_xmat[self.camera_id].reshape(3, 3))
-        return sample(crop(points, self.box_low, self.box_high), self.n_points)
+        return crop(points, self.box_low, self.box_high)
 
     def close(self) -> None:
         self.renderer.close()
