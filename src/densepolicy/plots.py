@@ -26,7 +26,7 @@ def rgb_and_point_cloud(image: np.ndarray, points: np.ndarray, path: str | Path,
     ax.set_box_aspect(np.ptp(points, axis=0))
     ax.view_init(elev=35, azim=-35)
     ax.set(xlabel="x (m)", ylabel="y (m)", zlabel="z (m)", title=f"point cloud, {len(points)} points")
-    fig.colorbar(dots, ax=ax, shrink=0.6, label="height z (m)")
+    fig.colorbar(dots, ax=ax, shrink=0.6, pad=0.12, label="height z (m)")
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
