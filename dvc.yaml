@@ -23,3 +23,22 @@ stages:
       metrics:
         - results/demos/${item}.json:
             cache: false
+  profile:
+    cmd: python -m densepolicy.profile
+    # Timings belong to the machine that ran them: rerun every time, never restore them from a cache.
+    always_changed: true
+    deps:
+      - src/densepolicy/profile.py
+      - src/densepolicy/paramcount.py
+      - src/densepolicy/config.py
+      - src/densepolicy/policy.py
+      - src/densepolicy/normalizer.py
+      - src/densepolicy/heads
+      - src/densepolicy/encoders
+    params:
+      - profile
+    outs:
+      # One <device>.json per machine; persist keeps the other machines' files.
+      - results/profile:
+          cache: false
+          persist: true

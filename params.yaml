@@ -12,3 +12,15 @@ demos:
   # World-frame workspace (metres): objects, gripper and arm above the table top (z = 0). With the
   # table in, its surface takes most of the 512 points and a 4 cm object gets one or two.
   crop_box: [[-0.6, 0.2, 0.005], [0.6, 1.0, 0.6]]
+
+profile:
+  # Inference latency: untimed warm-up calls, then timed repeats at T = 16 (median and p90).
+  repeats: 50
+  warmup: 10
+  # Horizon sweep (paper Figure 2b), per horizon: fewer, as DP3-size sampling takes seconds on a CPU.
+  sweep_repeats: 10
+  sweep_warmup: 2
+  horizons: [4, 8, 16, 32, 64, 128]
+  # Training cost: batch size and timed steps per head.
+  train_batch: 64
+  train_steps: 3

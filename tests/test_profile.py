@@ -1,0 +1,73 @@
+"""The profile at tiny sizes: its JSON schema, the sequential evaluations counted by hooks, the atomic write."""
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from densepolicy.paramcount import n_params
+from densepolicy.profile import HEADS, SMOKE_WIDTH, build, count_evaluations, main, write_json
+
+PARAMS = Path(__file__).resolve().parents[1] / "params.yaml"
+
+# Figure 2b at T = 128, written out here so that the test does not share the formula it checks.
+PASSES_AT_128 = {"dense": 7, "dp_small_10": 10, "dp_small_20": 20, "dp3_10": 10, "act": 1, "next_token": 128, "next_chunk": 64}
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
+    out = tmp_path_factory.mktemp("profile")
+    path = main(["--smoke", "--device", "cpu", "--params", str(PARAMS), "--out", str(out)])
+    return out, path, json.loads(path.read_text())
+
+
+def test_schema(written):
+    _, path, result = written
+    assert path.name.endswith("-smoke.json") and result["smoke"] and result["device"] == "cpu"
+    assert result["device_name"] and result["torch_threads"] >= 1 and len(result["load_average_before"]) == 3
+    assert list(result["heads"]) == [spec.name for spec in HEADS]
+    for spec in HEADS:
+        head = result["heads"][spec.name]
+        assert head["parameters"]["total"] == head["parameters"]["trainable"] > 0
+        latency = head["latency"]
+        assert 0 < latency["median_ms"] <= latency["p90_ms"] and latency["horizon"] == 16
+        assert [point["horizon"] for point in head["sweep"]] == [4, 8, 16, 32, 64, 128]
+        assert ("training" in head) == spec.times_training
+        if spec.times_training:
+            assert head["training"]["train_step_s"] > 0 and head["training"]["forward_backward_s"] > 0
+        for table in ("ms_per_million_parameters_per_pass", "ms_per_million_weights_read"):
+            assert result["explanation"][table][spec.name] > 0
+    bert = result["heads"]["dense"]["parameters"]["as_huggingface_bert_model"]
+    assert bert["total"] == bert["ours"] + bert["word_embeddings (unused)"] + bert["pooler (unused)"] + bert[
+        "position rows beyond those used"
+    ] + bert["second token type (unused)"]
+    assert all(ratio["measured"] > 0 for ratio in result["ratios"].values())
+    assert result["explanation"]["reported"]["dense"] == {"parameters_millions": 28.77, "latency_ms": 9.65}
+
+
+def test_counted_sequential_evaluations_follow_figure_2b(written):
+    heads = written[2]["heads"]
+    for name, head in heads.items():
+        for point in [head["latency"], *head["sweep"]]:
+            assert point["passes_counted"] == point["passes_formula"], (name, point["horizon"])
+        assert head["sweep"][-1]["passes_counted"] == PASSES_AT_128[name]
+
+
+def test_shared_weights_count_once_per_pass():
+    dense = build(HEADS[0], 16, smoke=True).head.eval()
+    with torch.inference_mode():
+        passes, weights_read = count_evaluations(dense, "dense", torch.randn(1, 2, SMOKE_WIDTH))
+    assert passes == 4
+    assert weights_read == passes * n_params(dense.encoder) + n_params(dense.to_action)
+
+
+def test_writes_atomically(written, tmp_path):
+    out, path, _ = written
+    assert list(out.iterdir()) == [path]
+    target = tmp_path / "profile.json"
+    write_json(target, {"old": 1})
+    with pytest.raises(TypeError):
+        write_json(target, {"new": object()})
+    assert json.loads(target.read_text()) == {"old": 1}
+    assert list(tmp_path.iterdir()) == [target]
