@@ -24,3 +24,7 @@ profile:
   # Training cost: batch size and timed steps per head.
   train_batch: 64
   train_steps: 3
+  # Intra-op threads; null: torch's default (one per core). On a CPU shared with other jobs use 1: there
+  # each pass waits for every thread, and one descheduled thread stalls it (measured: Dense 1354 ms at
+  # 2 threads against 42 ms at 1, at load average 3.6 on 2 cores). Batch-1 passes are memory-bound anyway.
+  threads: 1

@@ -327,6 +327,8 @@ def main(argv=None) -> Path:
     parser.add_argument("--out", type=Path, default=Path("results/profile"))
     args = parser.parse_args(argv)
     settings = yaml.safe_load(args.params.read_text())["profile"] | (SMOKE_SETTINGS if args.smoke else {})
+    if settings["threads"]:
+        torch.set_num_threads(settings["threads"])
     device = torch.device(args.device)
     result = profile(settings, device, args.smoke)
     slug = re.sub(r"[^a-z0-9]+", "-", result["device_name"].lower()).strip("-")
