@@ -7,6 +7,8 @@ STAMP    := $(VENV)/.installed
 # Rendering tests need an offscreen GL; EGL is the fastest headless backend,
 # override with MUJOCO_GL=osmesa on machines without an EGL driver.
 MUJOCO_GL ?= egl
+# Sleeping OpenMP waiters: spinning ones stall torch badly when another process holds a core.
+export OMP_WAIT_POLICY ?= PASSIVE
 # Placeholder: profiles (smoke/paper) get wired into the pipeline later; for
 # now the name only reaches dvc's environment.
 PROFILE  ?=
@@ -27,8 +29,9 @@ $(STAMP): environment.lock
 	$(VENV)/bin/pip install --no-deps -e .
 	touch $@
 
+# Stage commands call `python -m densepolicy...`: the venv must come first on PATH.
 repro: venv
-	PROFILE=$(PROFILE) $(VENV)/bin/dvc repro
+	PATH=$(CURDIR)/$(VENV)/bin:$$PATH PROFILE=$(PROFILE) $(VENV)/bin/dvc repro
 
 test: venv
 	MUJOCO_GL=$(MUJOCO_GL) $(VENV)/bin/python -m pytest -q

@@ -42,3 +42,83 @@ stages:
       - results/profile:
           cache: false
           persist: true
+  train:
+    matrix:
+      variant: ${train.variants}
+      task: ${train.tasks}
+      seed: ${train.seeds}
+    cmd: python -m densepolicy.train --variant ${item.variant} --task ${item.task} --seed ${item.seed}
+    deps:
+      - data/demos/${item.task}.zarr
+      - src/densepolicy/train.py
+      - src/densepolicy/runs.py
+      - src/densepolicy/data.py
+      - src/densepolicy/policy.py
+      - src/densepolicy/config.py
+      - src/densepolicy/normalizer.py
+      - src/densepolicy/heads
+      - src/densepolicy/encoders
+    params:
+      - scale
+      - policy
+      - variants.${item.variant}
+      - train.epochs
+      - train.eval_every
+      - train.batch_size
+    # persist: a run replaces its outputs itself, only once it has finished (a failed or killed
+    # run leaves the previous ones in place and resumes from .scratch/).
+    outs:
+      - runs/${item.variant}/${item.task}/seed${item.seed}/checkpoints:
+          persist: true
+      - results/runs/${item.variant}/${item.task}/seed${item.seed}/train_log.jsonl:
+          cache: false
+          persist: true
+  evaluate:
+    matrix:
+      variant: ${train.variants}
+      task: ${train.tasks}
+      seed: ${train.seeds}
+    cmd: python -m densepolicy.evaluate --variant ${item.variant} --task ${item.task} --seed ${item.seed}
+    deps:
+      - runs/${item.variant}/${item.task}/seed${item.seed}/checkpoints
+      - src/densepolicy/evaluate.py
+      - src/densepolicy/runs.py
+      - src/densepolicy/envs
+    params:
+      - scale
+      - evaluate
+      - demos.seed
+      - demos.camera
+      - demos.image_size
+      - demos.depth_size
+      - demos.crop_box
+      - demos.n_points
+    outs:
+      - runs/${item.variant}/${item.task}/seed${item.seed}/rollout.mp4:
+          persist: true
+    metrics:
+      - results/runs/${item.variant}/${item.task}/seed${item.seed}/eval.json:
+          cache: false
+          persist: true
+  aggregate:
+    cmd: python -m densepolicy.aggregate
+    deps:
+      - results/runs
+      - src/densepolicy/aggregate.py
+    params:
+      - scale
+      - train.variants
+      - train.tasks
+      - train.seeds
+    outs:
+      - results/table_sim.csv:
+          cache: false
+      - results/curves.csv:
+          cache: false
+
+plots:
+  - running_top5_by_test_point:
+      template: linear
+      x: test_point
+      y:
+        results/curves.csv: running_top5

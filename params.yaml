@@ -6,7 +6,7 @@ demos:
   episode_length: 200
   seed: 0
   camera: corner2
-  image_size: 84
+  image_size: 48
   depth_size: 128
   n_points: 512
   # World-frame workspace (metres): objects, gripper and arm above the table top (z = 0). With the
@@ -28,3 +28,59 @@ profile:
   # each pass waits for every thread, and one descheduled thread stalls it (measured: Dense 1354 ms at
   # 2 threads against 42 ms at 1, at load average 3.6 on 2 cores). Batch-1 passes are memory-bound anyway.
   threads: 1
+
+# Which profile these settings are: `cpu` (this file, smoke scale, about 30 minutes on 2 cores)
+# or `paper` (params-paper.yaml, the paper's protocol). Every result file records it.
+scale: cpu
+
+# PolicyConfig fields shared by every run (T = horizon, To = n_obs_steps, Ta = n_action_steps).
+policy:
+  horizon: 16
+  n_obs_steps: 2
+  n_action_steps: 8
+  d_model: 128
+
+# Settings each variant below refers to by YAML anchor (*name); edit them here.
+heads:
+  dense: &dense_head {n_layers: 2, n_heads: 4, ffn_dim: 512, dropout: 0.1, expansion: paper, conditioning: concat}
+  autoregressive: &autoregressive_head {n_layers: 2, n_heads: 4, ffn_dim: 512, dropout: 0.1}
+  diffusion: &diffusion_head {down_dims: [64, 128], step_embed_dim: 64, train_steps: 100, inference_steps: 10, prediction_type: epsilon}
+  act: &act_head {n_encoder_layers: 2, n_decoder_layers: 1, n_vae_layers: 2, n_heads: 4, ffn_dim: 512, latent_dim: 32, kl_weight: 10.0}
+encoders:
+  image: &image_encoder {cameras: [image], crop_size: 44}
+  pointcloud: &pointcloud_encoder {point_dims: [32, 64, 128], out_dim: 64}
+  state: &state_encoder {hidden: [256, 256]}
+# AdamW; cosine schedule after `warmup_steps` of linear warm-up; `ema`: evaluate EMA weights.
+optimizers:
+  dense: &dense_optim {lr: 3.0e-4, betas: [0.95, 0.999], weight_decay: 1.0e-6, warmup_steps: 50, ema: false}
+  diffusion: &diffusion_optim {lr: 1.0e-4, betas: [0.95, 0.999], weight_decay: 1.0e-6, warmup_steps: 50, ema: true}
+  act: &act_optim {lr: 1.0e-5, betas: [0.9, 0.999], weight_decay: 1.0e-4, warmup_steps: 0, ema: false}
+
+# A variant = method x modality with its head, encoder and optimizer; runs are variant x task x seed.
+variants:
+  dense-pointcloud: {method: dense, modality: pointcloud, head: *dense_head, encoder: *pointcloud_encoder, optim: *dense_optim}
+  diffusion-pointcloud: {method: diffusion, modality: pointcloud, head: *diffusion_head, encoder: *pointcloud_encoder, optim: *diffusion_optim}
+  dense-image: {method: dense, modality: image, head: *dense_head, encoder: *image_encoder, optim: *dense_optim}
+  diffusion-image: {method: diffusion, modality: image, head: *diffusion_head, encoder: *image_encoder, optim: *diffusion_optim}
+  act-image: {method: act, modality: image, head: *act_head, encoder: *image_encoder, optim: *act_optim}
+  dense-state: {method: dense, modality: state, head: *dense_head, encoder: *state_encoder, optim: *dense_optim}
+  diffusion-state: {method: diffusion, modality: state, head: *diffusion_head, encoder: *state_encoder, optim: *diffusion_optim}
+  # The paper's ablation (section 4.3): generation order, on the Dense encoder's width and depth.
+  next_token-pointcloud: {method: next_token, modality: pointcloud, head: *autoregressive_head, encoder: *pointcloud_encoder, optim: *dense_optim}
+  next_chunk-pointcloud: {method: next_chunk, modality: pointcloud, head: {<<: *autoregressive_head, chunk_size: 2}, encoder: *pointcloud_encoder, optim: *dense_optim}
+  # Beyond the paper: the expansion rule and the conditioning of the Dense head.
+  dense_linear-pointcloud: {method: dense, modality: pointcloud, head: {<<: *dense_head, expansion: linear}, encoder: *pointcloud_encoder, optim: *dense_optim}
+  dense_cross-pointcloud: {method: dense, modality: pointcloud, head: {<<: *dense_head, conditioning: cross}, encoder: *pointcloud_encoder, optim: *dense_optim}
+
+train:
+  variants: [dense-pointcloud, diffusion-pointcloud, dense-image, diffusion-image, act-image, next_token-pointcloud, next_chunk-pointcloud, dense_linear-pointcloud, dense_cross-pointcloud]
+  tasks: [reach-v3, hammer-v3]
+  seeds: [0, 1, 2]
+  epochs: 2
+  eval_every: 1
+  batch_size: 64
+
+evaluate:
+  # Seeded episodes of the `eval` split per test point (paper: 20), each at most episode_length steps (DP3: 200).
+  episodes: 3
+  episode_length: 120

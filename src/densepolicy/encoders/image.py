@@ -1,7 +1,6 @@
 """2-D encoder: ResNet18 with GroupNorm in place of BatchNorm, one per camera (Diffusion Policy's setting)."""
 
 import torch
-import torchvision
 from torch import nn
 
 from ..config import ImageEncoderConfig
@@ -9,6 +8,8 @@ from ..config import ImageEncoderConfig
 
 def resnet18_groupnorm(channels_per_group: int = 16) -> nn.Module:
     """torchvision's ResNet18, randomly initialised, GroupNorm(C // 16, C) everywhere, 512-d output."""
+    import torchvision  # imported here: it pulls in torch._dynamo, seconds that non-image runs need not pay
+
     net = torchvision.models.resnet18(weights=None, norm_layer=lambda c: nn.GroupNorm(c // channels_per_group, c))
     net.fc = nn.Identity()
     return net

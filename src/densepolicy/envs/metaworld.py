@@ -89,9 +89,10 @@ class MetaWorldEnv:
         self.state, info = self.env.reset()
         return self.observe(), info
 
-    def step(self, action) -> tuple[dict, float, bool, bool, dict]:
+    def step(self, action, observe: bool = True) -> tuple[dict | None, float, bool, bool, dict]:
+        """With observe=False no camera renders and obs is None: for steps whose observation no one reads."""
         self.state, reward, terminated, truncated, info = self.env.step(np.asarray(action, dtype=np.float64))
-        return self.observe(), float(reward), terminated, truncated, info
+        return self.observe() if observe else None, float(reward), terminated, truncated, info
 
     def expert_action(self) -> np.ndarray:
         """MetaWorld's scripted policy for the current state, clipped to the action box [-1, 1]^4."""

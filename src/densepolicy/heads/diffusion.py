@@ -12,7 +12,6 @@ import math
 
 import torch
 import torch.nn.functional as F
-from diffusers import DDIMScheduler
 from torch import nn
 
 from ..config import DiffusionConfig, PolicyConfig
@@ -96,6 +95,8 @@ class DiffusionHead(nn.Module):
         cfg: DiffusionConfig = config.head
         self.horizon, self.action_dim, self.steps = config.horizon, config.action_dim, cfg.inference_steps
         self.unet = ConditionalUnet1D(config.action_dim, config.n_cond_tokens * config.d_model, cfg)
+        from diffusers import DDIMScheduler  # imported here: diffusers loads torch._dynamo, seconds other heads need not pay
+
         self.scheduler = DDIMScheduler(
             num_train_timesteps=cfg.train_steps,
             beta_schedule=cfg.beta_schedule,

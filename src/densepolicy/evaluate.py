@@ -1,0 +1,159 @@
+"""Stage `evaluate`: every saved test point of a run on seeded evaluation episodes, DP3's protocol.
+
+    python -m densepolicy.evaluate --variant dense-pointcloud --task reach-v3 --seed 0     a pipeline run
+    python -m densepolicy.evaluate --checkpoint PATH --task reach-v3 --episodes 20        any saved policy
+
+Evaluation episodes come from the `eval` split of the task's starts, disjoint from the demos by
+construction. The policy sees the latest To observations (the first one repeated at the start)
+and executes Ta actions per inference; an episode succeeds if MetaWorld reports success at any
+step (it then stops early). The paper's metric is the mean of the top-5 test-point success rates.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from collections import deque
+from pathlib import Path
+
+import imageio.v3 as iio
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from .demos import ENV_SETTINGS
+from .envs import MetaWorldEnv
+from .policy import Policy, load_policy
+from .runs import Run, check_run, load_params
+
+TOP_K = 5
+
+
+def top_k_mean(rates: list[float], k: int = TOP_K) -> float:
+    """DP3's SR_test_L5: the mean of the k best test-point success rates (all of them if fewer)."""
+    return float(np.mean(sorted(rates, reverse=True)[:k]))
+
+
+def policy_input(history, keys, cameras) -> dict[str, torch.Tensor]:
+    """The last To env observations -> the policy's obs dict (1, To, ...), images channels-first."""
+    obs = {key: torch.from_numpy(np.stack([step[key] for step in history]))[None] for key in keys}
+    for key in cameras:
+        obs[key] = obs[key].permute(0, 1, 4, 2, 3)
+    return obs
+
+
+def run_episode(policy: Policy, env: MetaWorldEnv, k: int, frames: list | None = None) -> tuple[bool, list[float]]:
+    """Episode k of the eval split: (success, milliseconds per inference). Appends RGB frames if given."""
+    cfg = policy.config
+    cameras = cfg.encoder.cameras if cfg.modality == "image" else ()
+    obs, _ = env.reset(k, split="eval")
+    if frames is not None:
+        frames.append(obs["image"])
+    history = deque([obs] * cfg.n_obs_steps, maxlen=cfg.n_obs_steps)
+    timings = []
+    while True:
+        started = time.perf_counter()
+        actions = policy.predict_action(policy_input(history, policy.obs_keys, cameras))["action"][0].cpu().numpy()
+        timings.append(1e3 * (time.perf_counter() - started))
+        for i, action in enumerate(actions):
+            # Only the observations the next inference will read are rendered.
+            observe = frames is not None or i >= len(actions) - cfg.n_obs_steps
+            obs, _, _, truncated, info = env.step(action, observe=observe)
+            if observe:
+                history.append(obs)
+                if frames is not None:
+                    frames.append(obs["image"])
+            if info["success"]:
+                return True, timings
+            if truncated:
+                return False, timings
+
+
+def evaluate_policy(policy: Policy, task: str, episodes: int, env_settings: dict, frames: list | None = None, progress: bool = True) -> dict:
+    """Success over `episodes` evaluation episodes; with `frames`, episode 0's RGB frames are appended to it."""
+    policy.eval()
+    keys = tuple(dict.fromkeys((*policy.obs_keys, *(("image",) if frames is not None else ()))))
+    successes, timings = [], []
+    with MetaWorldEnv(task, obs_keys=keys, **env_settings) as env:
+        for k in tqdm(range(episodes), desc=f"{task} eval", leave=False, disable=not progress):
+            success, ms = run_episode(policy, env, k, frames if k == 0 else None)
+            successes.append(success)
+            timings += ms
+    return {"success_rate": float(np.mean(successes)), "successes": successes, "inference_ms": float(np.mean(timings))}
+
+
+def write_video(frames: list, path: Path, fps: int = 20) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    iio.imwrite(tmp, np.stack(frames), fps=fps, codec="libx264", macro_block_size=4)
+    os.replace(tmp, path)
+
+
+def env_settings(params: dict) -> dict:
+    """The demos' camera and point-cloud settings, with the evaluation's own episode length."""
+    return {**{key: params["demos"][key] for key in ENV_SETTINGS}, "episode_length": params["evaluate"]["episode_length"]}
+
+
+def evaluate_run(run: Run, params: dict, progress: bool = True) -> dict:
+    check_run(params, run)
+    for key in ("episodes", "episode_length"):
+        value = params["evaluate"].get(key)
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"evaluate.{key}: expected an integer >= 1, got {value!r}")
+    episodes = params["evaluate"]["episodes"]
+    checkpoints = sorted(run.checkpoint_dir.glob("epoch_*.safetensors"))
+    if not checkpoints:
+        raise FileNotFoundError(f"{run.checkpoint_dir}: no checkpoints; train the run first (`dvc repro train@{run.variant}-{run.task}-{run.seed}`)")
+    settings, points, frames = env_settings(params), [], []
+    for path in tqdm(checkpoints, desc=run.name, disable=not progress):
+        # The video is the final test point's first episode, recorded while it is evaluated.
+        record = frames if path == checkpoints[-1] else None
+        result = evaluate_policy(load_policy(path), run.task, episodes, settings, record, progress)
+        points.append({"epoch": int(path.stem.split("_")[1]), **result})
+    write_video(frames, Path("runs") / run.name / "rollout.mp4")
+    rates = [point["success_rate"] for point in points]
+    metrics = {
+        "variant": run.variant, "task": run.task, "seed": run.seed, "profile": params.get("profile"),
+        "episodes": episodes, "top5_success": top_k_mean(rates), "final_success": rates[-1],
+        "inference_ms": float(np.mean([point["inference_ms"] for point in points])),
+        "video_success": points[-1]["successes"][0],
+        "test_points": points,
+    }  # fmt: skip
+    run.result_dir.mkdir(parents=True, exist_ok=True)
+    tmp = run.result_dir / ".eval.json.tmp"
+    tmp.write_text(json.dumps(metrics, indent=1))
+    os.replace(tmp, run.result_dir / "eval.json")
+    return metrics
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--variant", help="a key of params.yaml `variants` (pipeline runs)")
+    parser.add_argument("--seed", type=int)
+    parser.add_argument("--task", required=True)
+    parser.add_argument("--checkpoint", type=Path, help="evaluate one saved policy instead of a pipeline run")
+    parser.add_argument("--episodes", type=int, help="with --checkpoint: number of evaluation episodes")
+    parser.add_argument("--params", default="params.yaml")
+    args = parser.parse_args(argv)
+    # Batch-1 inference gains nothing from a second thread, and on a busy machine OpenMP's hand-off
+    # between two threads was measured here to cost 40x (23 ms -> 1 s per call).
+    torch.set_num_threads(1)
+    try:
+        params = load_params(args.params)
+        if args.checkpoint:
+            episodes = args.episodes or params["evaluate"]["episodes"]
+            result = evaluate_policy(load_policy(args.checkpoint), args.task, episodes, env_settings(params))
+            print(json.dumps({"checkpoint": str(args.checkpoint), "task": args.task, "episodes": episodes, **result}, indent=1))
+        elif args.variant is None or args.seed is None:
+            parser.error("give --variant and --seed (a pipeline run) or --checkpoint")
+        else:
+            metrics = evaluate_run(Run(args.variant, args.task, args.seed), params)
+            print(f"{args.variant}/{args.task}/seed{args.seed}: top-5 success {metrics['top5_success']:.2f}, final {metrics['final_success']:.2f}")
+    except (ValueError, FileNotFoundError) as error:
+        raise SystemExit(f"error: {error}") from None
+
+
+if __name__ == "__main__":
+    main()

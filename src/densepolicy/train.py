@@ -1,0 +1,205 @@
+"""Stage `train`: one run = variant x task x seed, trained on the task's demos, a policy saved per test point.
+
+    python -m densepolicy.train --variant dense-pointcloud --task reach-v3 --seed 0
+
+AdamW with a cosine schedule after linear warm-up, optional EMA weights
+(diffusers' EMAModel, Diffusion Policy's warm-up: power 0.75, max decay 0.9999) which are then the
+weights saved and evaluated. After every epoch the full training state (weights, optimizer,
+schedule, EMA, RNG, log) is written to the run's scratch directory, so a killed run resumes where
+it stopped and ends with the same weights as an uninterrupted one. The run's outputs are replaced
+only when it finishes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import os
+import random
+import shutil
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+import zarr
+from tqdm import tqdm
+
+from .data import SequenceDataset
+from .policy import Policy
+from .runs import Run, check_run, load_params, policy_config, train_settings, variant_settings
+
+if TYPE_CHECKING:
+    from diffusers.training_utils import EMAModel
+
+EMA_POWER, EMA_MAX_DECAY = 0.75, 0.9999
+
+
+def store_shapes(path: Path) -> dict[str, tuple]:
+    if not (path / "meta").is_dir():
+        raise FileNotFoundError(f"{path}: no demo store; make it with `dvc repro demos@{path.stem}`")
+    data = zarr.open_group(path, mode="r")["data"]
+    return {key: data[key].shape for key in data.array_keys()}
+
+
+def warmup_cosine(optimizer, warmup_steps: int, total_steps: int) -> torch.optim.lr_scheduler.LambdaLR:
+    """Linear warm-up to the base rate, then a half cosine to zero at the last step (as diffusers' and the authors')."""
+
+    def factor(step: int) -> float:
+        if step < warmup_steps:
+            return step / warmup_steps
+        return 0.5 * (1 + math.cos(math.pi * (step - warmup_steps) / max(1, total_steps - warmup_steps)))
+
+    return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+
+
+def make_ema(policy: Policy) -> "EMAModel":
+    from diffusers.training_utils import EMAModel  # imported here: a second of start-up that only EMA runs need
+
+    return EMAModel(policy.parameters(), decay=EMA_MAX_DECAY, use_ema_warmup=True, power=EMA_POWER)
+
+
+def checkpoint_epochs(epochs: int, eval_every: int) -> list[int]:
+    """Test points: every eval_every epochs, and always the last epoch."""
+    return sorted({*range(eval_every, epochs + 1, eval_every), epochs})
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def epoch_order(n: int, seed: int, epoch: int) -> list[int]:
+    """The data order of an epoch depends on (seed, epoch) only, so a resumed run draws the same batches."""
+    return torch.randperm(n, generator=torch.Generator().manual_seed(seed * 1_000_003 + epoch)).tolist()
+
+
+def _atomic_torch_save(obj, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def _fingerprint(config: dict, train: dict, optim: dict, store: Path) -> str:
+    demo_attrs = dict(zarr.open_group(store, mode="r").attrs)
+    blob = json.dumps([config, train, optim, demo_attrs], sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def train(run: Run, params: dict, *, progress: bool = True, stop_after_epoch: int | None = None) -> Path | None:
+    """Train one run; returns its checkpoint directory. `stop_after_epoch` simulates a kill (tests)."""
+    check_run(params, run)
+    settings, cfg = variant_settings(params, run.variant), train_settings(params)
+    optim, shapes = settings["optim"], store_shapes(run.demo_store)
+    config = policy_config(params, run.variant, shapes)
+    device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+    seed_everything(run.seed)
+    policy = Policy(config).to(device)
+    dataset = SequenceDataset(run.demo_store, policy.obs_keys, config.horizon, config.n_obs_steps, config.n_action_steps)
+    policy.normalizer.fit(dataset.normalizer_data(policy.normalized_keys))
+    policy.to(device)  # again: the fitted statistics are new buffers
+    batches_per_epoch = -(-len(dataset) // cfg["batch_size"])
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=optim["lr"], betas=tuple(optim["betas"]),
+                                  weight_decay=optim["weight_decay"], fused=True)
+    schedule = warmup_cosine(optimizer, optim["warmup_steps"], cfg["epochs"] * batches_per_epoch)
+    ema = make_ema(policy) if optim["ema"] else None
+
+    scratch, state_path = run.scratch_dir, run.scratch_dir / "state.pt"
+    fingerprint = _fingerprint(config.to_dict(), cfg, optim, run.demo_store)
+    start_epoch, log = 0, []
+    if state_path.is_file():
+        state = torch.load(state_path, weights_only=True)
+        if state["fingerprint"] == fingerprint:
+            policy.load_state_dict(state["policy"])
+            optimizer.load_state_dict(state["optimizer"])
+            schedule.load_state_dict(state["schedule"])
+            if ema is not None:
+                ema.load_state_dict(state["ema"])
+            torch.set_rng_state(state["torch_rng"])
+            start_epoch, log = state["epoch"], state["log"]
+            print(f"{run.name}: resuming after epoch {start_epoch}")
+        else:
+            print(f"{run.name}: settings changed since the interrupted run; starting over")
+            shutil.rmtree(scratch)
+    (scratch / "checkpoints").mkdir(parents=True, exist_ok=True)
+
+    test_points = set(checkpoint_epochs(cfg["epochs"], cfg["eval_every"]))
+    bar = tqdm(range(start_epoch, cfg["epochs"]), desc=run.name, initial=start_epoch, total=cfg["epochs"], disable=not progress)
+    for epoch in bar:
+        policy.train()
+        started, sums = time.perf_counter(), {}
+        order = epoch_order(len(dataset), run.seed, epoch)
+        for i in range(0, len(order), cfg["batch_size"]):
+            batch = torch.utils.data.default_collate([dataset[j] for j in order[i : i + cfg["batch_size"]]])
+            batch = {"obs": {k: v.to(device) for k, v in batch["obs"].items()}, "action": batch["action"].to(device)}
+            loss, logs = policy.compute_loss(batch)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            schedule.step()
+            if ema is not None:
+                ema.step(policy.parameters())
+            for key, value in {"loss": loss.detach(), **logs}.items():
+                sums[key] = sums.get(key, 0.0) + float(value)
+        record = {"epoch": epoch + 1, "step": (epoch + 1) * batches_per_epoch, "lr": schedule.get_last_lr()[0],
+                  **{key: total / batches_per_epoch for key, total in sums.items()}, "seconds": time.perf_counter() - started}
+        log.append(record)
+        bar.set_postfix(loss=f"{record['loss']:.4f}")
+        if epoch + 1 in test_points:
+            _save_policy(policy, ema, scratch / "checkpoints" / f"epoch_{epoch + 1:05d}.safetensors")
+        _atomic_torch_save({"fingerprint": fingerprint, "epoch": epoch + 1, "log": log, "policy": policy.state_dict(),
+                            "optimizer": optimizer.state_dict(), "schedule": schedule.state_dict(),
+                            "ema": ema.state_dict() if ema is not None else None, "torch_rng": torch.get_rng_state()}, state_path)
+        if stop_after_epoch is not None and epoch + 1 >= stop_after_epoch:
+            return None
+    return _publish(run, scratch, log, config)
+
+
+def _save_policy(policy: Policy, ema: "EMAModel | None", path: Path) -> None:
+    if ema is None:
+        policy.save(path)
+        return
+    ema.store(policy.parameters())
+    ema.copy_to(policy.parameters())
+    policy.save(path)
+    ema.restore(policy.parameters())
+
+
+def _publish(run: Run, scratch: Path, log: list[dict], config) -> Path:
+    """Swap the finished checkpoints into place and write the log; only now are old outputs replaced."""
+    target = run.checkpoint_dir
+    target.parent.mkdir(parents=True, exist_ok=True)
+    staged = target.with_name(f".{target.name}.new")
+    shutil.rmtree(staged, ignore_errors=True)
+    os.replace(scratch / "checkpoints", staged)
+    shutil.rmtree(target, ignore_errors=True)
+    os.replace(staged, target)
+    run.result_dir.mkdir(parents=True, exist_ok=True)
+    lines = "".join(json.dumps(record) + "\n" for record in log)
+    tmp = run.result_dir / ".train_log.jsonl.tmp"
+    tmp.write_text(lines)
+    os.replace(tmp, run.result_dir / "train_log.jsonl")
+    shutil.rmtree(scratch)
+    return target
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--variant", required=True, help="a key of params.yaml `variants`, e.g. dense-pointcloud")
+    parser.add_argument("--task", required=True, help="a MetaWorld task, e.g. reach-v3")
+    parser.add_argument("--seed", type=int, required=True)
+    parser.add_argument("--params", default="params.yaml")
+    args = parser.parse_args(argv)
+    try:
+        train(Run(args.variant, args.task, args.seed), load_params(args.params))
+    except (ValueError, FileNotFoundError) as error:
+        raise SystemExit(f"error: {error}") from None
+
+
+if __name__ == "__main__":
+    main()

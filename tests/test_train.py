@@ -1,0 +1,145 @@
+"""Training runs: resume after a kill equals an uninterrupted run, seeds are reproducible, bad input stops early."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+from diffusers.training_utils import EMAModel
+from safetensors.torch import load_file
+
+from densepolicy import Policy
+from densepolicy.demos import write_zarr
+from densepolicy.runs import Run
+from densepolicy.train import _save_policy, checkpoint_epochs, train
+
+from conftest import TINY_HEADS, tiny_config
+
+REPO = Path(__file__).resolve().parents[1]
+TASK = "reach-v3"
+
+
+def synthetic_episode(rng, length):
+    return {
+        "action": rng.uniform(-1, 1, (length, 4)).astype(np.float32),
+        "agent_pos": rng.normal(size=(length, 4)).astype(np.float32),
+        "state": rng.normal(size=(length, 39)).astype(np.float32),
+    }
+
+
+def tiny_params(**train) -> dict:
+    params = yaml.safe_load((REPO / "params.yaml").read_text())
+    optim = {"lr": 1e-3, "betas": [0.95, 0.999], "weight_decay": 1e-6, "warmup_steps": 2, "ema": False}
+    params["policy"] = {"horizon": 8, "n_obs_steps": 2, "n_action_steps": 4, "d_model": 32}
+    params["variants"] = {
+        "dense-state": {"method": "dense", "modality": "state", "head": TINY_HEADS["dense"] | {"dropout": 0.1}, "encoder": {"hidden": [32]}, "optim": optim},
+        "diffusion-state": {"method": "diffusion", "modality": "state", "head": TINY_HEADS["diffusion"], "encoder": {"hidden": [32]}, "optim": optim | {"ema": True}},
+    }
+    params["train"] = {"epochs": 3, "eval_every": 1, "batch_size": 8} | train
+    params["evaluate"] = {"episodes": 1, "episode_length": 12}
+    params["demos"]["episode_length"] = 12
+    return params
+
+
+@pytest.fixture
+def workdir(tmp_path, monkeypatch):
+    """A scratch repository root holding one synthetic demo store."""
+    monkeypatch.chdir(tmp_path)
+    rng = np.random.default_rng(0)
+    write_zarr(Path("data/demos") / f"{TASK}.zarr", [synthetic_episode(rng, 20), synthetic_episode(rng, 15)], {"task": TASK})
+    return tmp_path
+
+
+def checkpoint_tensors(run: Run) -> dict[str, dict]:
+    return {path.name: load_file(path) for path in sorted(run.checkpoint_dir.iterdir())}
+
+
+def same_tensors(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(x.keys() == y.keys() and all(torch.equal(x[k], y[k]) for k in x) for x, y in zip(a.values(), b.values()))
+
+
+def losses(run: Run) -> list[float]:
+    return [json.loads(line)["loss"] for line in (run.result_dir / "train_log.jsonl").read_text().splitlines()]
+
+
+@pytest.mark.parametrize("variant", ["dense-state", "diffusion-state"])
+def test_resuming_a_killed_run_gives_the_same_weights_as_an_uninterrupted_one(workdir, variant):
+    params = tiny_params()
+    killed = Run(variant, TASK, 0)
+    train(killed, params, progress=False)
+    reference, reference_losses = checkpoint_tensors(killed), losses(killed)
+    for path in list(killed.checkpoint_dir.iterdir()):
+        path.unlink()
+    assert train(killed, params, progress=False, stop_after_epoch=1) is None
+    assert (killed.scratch_dir / "state.pt").is_file() and not any(killed.checkpoint_dir.iterdir())
+    train(killed, params, progress=False)
+    assert same_tensors(checkpoint_tensors(killed), reference)
+    assert losses(killed) == reference_losses
+    assert not killed.scratch_dir.exists()
+
+
+def test_same_seed_same_results_and_another_seed_differs(workdir):
+    params = tiny_params(epochs=2)
+    a, b = Run("dense-state", TASK, 0), Run("dense-state", TASK, 1)
+    train(a, params, progress=False)
+    first = (checkpoint_tensors(a), losses(a))
+    train(a, params, progress=False)
+    train(b, params, progress=False)
+    assert same_tensors(checkpoint_tensors(a), first[0]) and losses(a) == first[1]
+    assert losses(b) != first[1]
+
+
+def test_a_checkpoint_is_saved_at_every_test_point_and_at_the_end(workdir):
+    assert checkpoint_epochs(6, 2) == [2, 4, 6] and checkpoint_epochs(5, 2) == [2, 4, 5]
+    run = Run("dense-state", TASK, 0)
+    train(run, tiny_params(epochs=3, eval_every=2), progress=False)
+    assert sorted(p.name for p in run.checkpoint_dir.iterdir()) == ["epoch_00002.safetensors", "epoch_00003.safetensors"]
+    log = [json.loads(line) for line in (run.result_dir / "train_log.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in log] == [1, 2, 3] and {"loss", "lr", "step", "seconds"} <= log[0].keys()
+
+
+def test_ema_weights_are_the_ones_saved_and_training_weights_are_restored(tmp_path):
+    policy = Policy(tiny_config("dense", "state"))
+    policy.normalizer.fit({"action": torch.randn(10, 3), "agent_pos": torch.randn(10, 2), "state": torch.randn(10, 6)})
+    ema = EMAModel(policy.parameters(), decay=0.9, use_ema_warmup=True, power=0.75)
+    live = [p.detach().clone() for p in policy.parameters()]
+    for _ in range(2):  # the first EMA step copies the weights (warm-up decay 0), the second averages
+        with torch.no_grad():
+            for p in policy.parameters():
+                p.add_(1.0)
+        ema.step(policy.parameters())
+    _save_policy(policy, ema, tmp_path / "ema.safetensors")
+    saved = load_file(tmp_path / "ema.safetensors")
+    names = [name for name, _ in policy.named_parameters()]
+    assert all(torch.allclose(saved[n], s) for n, s in zip(names, ema.shadow_params))
+    assert all(torch.allclose(p, old + 2.0) for p, old in zip(policy.parameters(), live))
+    assert not torch.allclose(saved[names[0]], policy.get_parameter(names[0]))
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda p, run: (p, Run("transformer-state", TASK, 0)), r"^variant: unknown value 'transformer-state'; expected one of dense-state, diffusion-state$"),
+        (lambda p, run: (p, Run("dense-state", "reach-v9", 0)), r"^task: unknown MetaWorld task 'reach-v9'; expected one of "),
+        (lambda p, run: (p | {"train": p["train"] | {"epochs": 0}}, run), r"^train\.epochs: expected an integer >= 1, got 0$"),
+        (lambda p, run: (p | {"train": p["train"] | {"eval_every": 5}}, run), r"^train\.eval_every: 5 is larger than train\.epochs=3"),
+        (lambda p, run: (p | {"policy": p["policy"] | {"horizon": 4, "n_action_steps": 6}}, run), r"^n_action_steps: 6 exceeds horizon - n_obs_steps \+ 1 = 3$"),
+        (lambda p, run: ({**p, "variants": {"dense-state": {**p["variants"]["dense-state"], "modality": "lidar"}}}, run), r"^variants\.dense-state\.modality: unknown value 'lidar'; expected one of image, pointcloud, state$"),
+    ],
+)
+def test_bad_input_stops_before_compute_and_keeps_existing_outputs(workdir, change, message):
+    run = Run("dense-state", TASK, 0)
+    run.checkpoint_dir.mkdir(parents=True)
+    (run.checkpoint_dir / "epoch_00001.safetensors").write_text("an earlier result")
+    params, bad_run = change(tiny_params(), run)
+    with pytest.raises(ValueError, match=message):
+        train(bad_run, params, progress=False)
+    assert (run.checkpoint_dir / "epoch_00001.safetensors").read_text() == "an earlier result"
+    assert not Path(".scratch").exists()
+
+
+def test_missing_demo_store_names_the_stage_to_run(workdir):
+    with pytest.raises(FileNotFoundError, match=r"data/demos/hammer-v3\.zarr: no demo store; make it with `dvc repro demos@hammer-v3`"):
+        train(Run("dense-state", "hammer-v3", 0), tiny_params(), progress=False)
