@@ -9,8 +9,7 @@ STAMP    := $(VENV)/.installed
 MUJOCO_GL ?= egl
 # Sleeping OpenMP waiters: spinning ones stall torch badly when another process holds a core.
 export OMP_WAIT_POLICY ?= PASSIVE
-# Placeholder: profiles (smoke/paper) get wired into the pipeline later; for
-# now the name only reaches dvc's environment.
+# Empty: params.yaml as it is (the CPU profile as committed); `paper`: params-paper.yaml.
 PROFILE  ?=
 # Prefer the venv's pinned uv so the lock does not depend on what is on PATH.
 UV       ?= $(firstword $(wildcard $(VENV)/bin/uv) $(shell command -v uv 2>/dev/null) uv)
@@ -30,8 +29,13 @@ $(STAMP): environment.lock
 	touch $@
 
 # Stage commands call `python -m densepolicy...`: the venv must come first on PATH.
+# `make repro PROFILE=paper` first copies params-paper.yaml over params.yaml; every stage records
+# the `scale` key, so results say which profile made them (`git checkout params.yaml` switches back).
 repro: venv
-	PATH=$(CURDIR)/$(VENV)/bin:$$PATH PROFILE=$(PROFILE) $(VENV)/bin/dvc repro
+ifneq ($(PROFILE),)
+	cp params-$(PROFILE).yaml params.yaml
+endif
+	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/dvc repro
 
 test: venv
 	MUJOCO_GL=$(MUJOCO_GL) $(VENV)/bin/python -m pytest -q

@@ -1,9 +1,14 @@
 """Tiny, fast policy configurations and synthetic batches shared by the model tests."""
 
+from pathlib import Path
+
+import numpy as np
 import pytest
 import torch
+import yaml
 
 from densepolicy import Policy, PolicyConfig
+from densepolicy.demos import write_zarr
 
 TINY_HEADS = {
     "dense": dict(n_layers=2, n_heads=4, ffn_dim=64, dropout=0.0),
@@ -18,6 +23,8 @@ TINY_ENCODERS = {
     "state": dict(state_dim=6, hidden=(32,)),
 }
 IMAGE_SIZE, N_POINTS = 16, 32
+REPO = Path(__file__).resolve().parents[1]
+TASK = "reach-v3"
 
 
 def tiny_config(method="dense", modality="state", head=None, encoder=None, **overrides) -> PolicyConfig:
@@ -61,3 +68,34 @@ def _single_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
+
+
+def synthetic_episode(rng, length):
+    return {
+        "action": rng.uniform(-1, 1, (length, 4)).astype(np.float32),
+        "agent_pos": rng.normal(size=(length, 4)).astype(np.float32),
+        "state": rng.normal(size=(length, 39)).astype(np.float32),
+    }
+
+
+def tiny_params(**train) -> dict:
+    params = yaml.safe_load((REPO / "params.yaml").read_text())
+    optim = {"lr": 1e-3, "betas": [0.95, 0.999], "weight_decay": 1e-6, "warmup_steps": 2, "ema": False}
+    params["policy"] = {"horizon": 8, "n_obs_steps": 2, "n_action_steps": 4, "d_model": 32}
+    params["variants"] = {
+        "dense-state": {"method": "dense", "modality": "state", "head": TINY_HEADS["dense"] | {"dropout": 0.1}, "encoder": {"hidden": [32]}, "optim": optim},
+        "diffusion-state": {"method": "diffusion", "modality": "state", "head": TINY_HEADS["diffusion"], "encoder": {"hidden": [32]}, "optim": optim | {"ema": True}},
+    }
+    params["train"] = {"epochs": 3, "eval_every": 1, "batch_size": 8} | train
+    params["evaluate"] = {"episodes": 1, "episode_length": 12}
+    params["demos"]["episode_length"] = 12
+    return params
+
+
+@pytest.fixture
+def workdir(tmp_path, monkeypatch):
+    """A scratch repository root holding one synthetic demo store for TASK (state, proprio, actions)."""
+    monkeypatch.chdir(tmp_path)
+    rng = np.random.default_rng(0)
+    write_zarr(Path("data/demos") / f"{TASK}.zarr", [synthetic_episode(rng, 20), synthetic_episode(rng, 15)], {"task": TASK})
+    return tmp_path

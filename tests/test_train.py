@@ -3,53 +3,16 @@
 import json
 from pathlib import Path
 
-import numpy as np
 import pytest
 import torch
-import yaml
 from diffusers.training_utils import EMAModel
 from safetensors.torch import load_file
 
 from densepolicy import Policy
-from densepolicy.demos import write_zarr
 from densepolicy.runs import Run
 from densepolicy.train import _save_policy, checkpoint_epochs, train
 
-from conftest import TINY_HEADS, tiny_config
-
-REPO = Path(__file__).resolve().parents[1]
-TASK = "reach-v3"
-
-
-def synthetic_episode(rng, length):
-    return {
-        "action": rng.uniform(-1, 1, (length, 4)).astype(np.float32),
-        "agent_pos": rng.normal(size=(length, 4)).astype(np.float32),
-        "state": rng.normal(size=(length, 39)).astype(np.float32),
-    }
-
-
-def tiny_params(**train) -> dict:
-    params = yaml.safe_load((REPO / "params.yaml").read_text())
-    optim = {"lr": 1e-3, "betas": [0.95, 0.999], "weight_decay": 1e-6, "warmup_steps": 2, "ema": False}
-    params["policy"] = {"horizon": 8, "n_obs_steps": 2, "n_action_steps": 4, "d_model": 32}
-    params["variants"] = {
-        "dense-state": {"method": "dense", "modality": "state", "head": TINY_HEADS["dense"] | {"dropout": 0.1}, "encoder": {"hidden": [32]}, "optim": optim},
-        "diffusion-state": {"method": "diffusion", "modality": "state", "head": TINY_HEADS["diffusion"], "encoder": {"hidden": [32]}, "optim": optim | {"ema": True}},
-    }
-    params["train"] = {"epochs": 3, "eval_every": 1, "batch_size": 8} | train
-    params["evaluate"] = {"episodes": 1, "episode_length": 12}
-    params["demos"]["episode_length"] = 12
-    return params
-
-
-@pytest.fixture
-def workdir(tmp_path, monkeypatch):
-    """A scratch repository root holding one synthetic demo store."""
-    monkeypatch.chdir(tmp_path)
-    rng = np.random.default_rng(0)
-    write_zarr(Path("data/demos") / f"{TASK}.zarr", [synthetic_episode(rng, 20), synthetic_episode(rng, 15)], {"task": TASK})
-    return tmp_path
+from conftest import TASK, tiny_config, tiny_params
 
 
 def checkpoint_tensors(run: Run) -> dict[str, dict]:

@@ -115,7 +115,7 @@ def evaluate_run(run: Run, params: dict, progress: bool = True) -> dict:
     write_video(frames, Path("runs") / run.name / "rollout.mp4")
     rates = [point["success_rate"] for point in points]
     metrics = {
-        "variant": run.variant, "task": run.task, "seed": run.seed, "profile": params.get("profile"),
+        "variant": run.variant, "task": run.task, "seed": run.seed, "scale": params.get("scale"),
         "episodes": episodes, "top5_success": top_k_mean(rates), "final_success": rates[-1],
         "inference_ms": float(np.mean([point["inference_ms"] for point in points])),
         "video_success": points[-1]["successes"][0],

@@ -1,0 +1,89 @@
+demos:
+  # The paper's seven MetaWorld tasks (MetaWorld v3; the paper used v2).
+  tasks: [bin-picking-v3, box-close-v3, hammer-v3, peg-insert-side-v3, disassemble-v3, shelf-place-v3, reach-v3]
+  n_demos: 10
+  max_attempts: 50
+  episode_length: 200
+  seed: 0
+  camera: corner2
+  image_size: 84
+  depth_size: 128
+  n_points: 512
+  # World-frame workspace (metres): objects, gripper and arm above the table top (z = 0). With the
+  # table in, its surface takes most of the 512 points and a 4 cm object gets one or two.
+  crop_box: [[-0.6, 0.2, 0.005], [0.6, 1.0, 0.6]]
+
+profile:
+  # Inference latency: untimed warm-up calls, then timed repeats at T = 16 (median and p90).
+  repeats: 50
+  warmup: 10
+  # Horizon sweep (paper Figure 2b), per horizon: fewer, as DP3-size sampling takes seconds on a CPU.
+  sweep_repeats: 10
+  sweep_warmup: 2
+  horizons: [4, 8, 16, 32, 64, 128]
+  # Training cost: batch size and timed steps per head.
+  train_batch: 64
+  train_steps: 3
+  # Intra-op threads; null: torch's default (one per core). On a CPU shared with other jobs use 1: there
+  # each pass waits for every thread, and one descheduled thread stalls it (measured: Dense 1354 ms at
+  # 2 threads against 42 ms at 1, at load average 3.6 on 2 cores). Batch-1 passes are memory-bound anyway.
+  threads: null
+
+# Which profile these settings are: `paper` (this file: the paper's protocol, as DP3 ran it on
+# MetaWorld) or `cpu` (params.yaml, smoke scale). Every result file records it.
+# Switch with `make repro PROFILE=paper`, which copies this file over params.yaml.
+scale: paper
+
+# PolicyConfig fields shared by every run (T = horizon, To = n_obs_steps, Ta = n_action_steps).
+policy:
+  horizon: 16
+  n_obs_steps: 2
+  n_action_steps: 8
+  d_model: 512
+
+# Settings each variant below refers to by YAML anchor (*name); edit them here.
+heads:
+  dense: &dense_head {n_layers: 4, n_heads: 8, ffn_dim: 2048, dropout: 0.1, expansion: paper, conditioning: concat}
+  autoregressive: &autoregressive_head {n_layers: 4, n_heads: 8, ffn_dim: 2048, dropout: 0.1}
+  # DP3's UNet and noise prediction for the 3-D baseline, Diffusion Policy's for the 2-D one.
+  dp3: &dp3_head {down_dims: [512, 1024, 2048], step_embed_dim: 128, train_steps: 100, inference_steps: 10, prediction_type: sample}
+  dp: &dp_head {down_dims: [256, 512, 1024], step_embed_dim: 256, train_steps: 100, inference_steps: 10, prediction_type: epsilon}
+  act: &act_head {n_encoder_layers: 4, n_decoder_layers: 1, n_vae_layers: 4, n_heads: 8, ffn_dim: 3200, latent_dim: 32, kl_weight: 10.0}
+encoders:
+  image: &image_encoder {cameras: [image], crop_size: 76}
+  pointcloud: &pointcloud_encoder {point_dims: [64, 128, 256], out_dim: 64}
+  state: &state_encoder {hidden: [256, 256]}
+# AdamW; cosine schedule after `warmup_steps` of linear warm-up; `ema`: evaluate EMA weights.
+optimizers:
+  dense: &dense_optim {lr: 3.0e-4, betas: [0.95, 0.999], weight_decay: 1.0e-6, warmup_steps: 500, ema: false}
+  diffusion: &diffusion_optim {lr: 1.0e-4, betas: [0.95, 0.999], weight_decay: 1.0e-6, warmup_steps: 500, ema: true}
+  act: &act_optim {lr: 1.0e-5, betas: [0.9, 0.999], weight_decay: 1.0e-4, warmup_steps: 0, ema: false}
+
+# A variant = method x modality with its head, encoder and optimizer; runs are variant x task x seed.
+variants:
+  dense-pointcloud: {method: dense, modality: pointcloud, head: *dense_head, encoder: *pointcloud_encoder, optim: *dense_optim}
+  diffusion-pointcloud: {method: diffusion, modality: pointcloud, head: *dp3_head, encoder: *pointcloud_encoder, optim: *diffusion_optim}
+  dense-image: {method: dense, modality: image, head: *dense_head, encoder: *image_encoder, optim: *dense_optim}
+  diffusion-image: {method: diffusion, modality: image, head: *dp_head, encoder: *image_encoder, optim: *diffusion_optim}
+  act-image: {method: act, modality: image, head: *act_head, encoder: *image_encoder, optim: *act_optim}
+  dense-state: {method: dense, modality: state, head: *dense_head, encoder: *state_encoder, optim: *dense_optim}
+  diffusion-state: {method: diffusion, modality: state, head: *dp_head, encoder: *state_encoder, optim: *diffusion_optim}
+  # The paper's ablation (section 4.3): generation order, on the Dense encoder's width and depth.
+  next_token-pointcloud: {method: next_token, modality: pointcloud, head: *autoregressive_head, encoder: *pointcloud_encoder, optim: *dense_optim}
+  next_chunk-pointcloud: {method: next_chunk, modality: pointcloud, head: {<<: *autoregressive_head, chunk_size: 2}, encoder: *pointcloud_encoder, optim: *dense_optim}
+  # Beyond the paper: the expansion rule and the conditioning of the Dense head.
+  dense_linear-pointcloud: {method: dense, modality: pointcloud, head: {<<: *dense_head, expansion: linear}, encoder: *pointcloud_encoder, optim: *dense_optim}
+  dense_cross-pointcloud: {method: dense, modality: pointcloud, head: {<<: *dense_head, conditioning: cross}, encoder: *pointcloud_encoder, optim: *dense_optim}
+
+train:
+  variants: [dense-pointcloud, diffusion-pointcloud, dense-image, diffusion-image, act-image, next_token-pointcloud, next_chunk-pointcloud, dense_linear-pointcloud, dense_cross-pointcloud]
+  tasks: [bin-picking-v3, box-close-v3, hammer-v3, peg-insert-side-v3, disassemble-v3, shelf-place-v3, reach-v3]
+  seeds: [0, 1, 2]
+  epochs: 3000
+  eval_every: 200
+  batch_size: 128
+
+evaluate:
+  # Seeded episodes of the `eval` split per test point (paper: 20), each at most episode_length steps (DP3: 200).
+  episodes: 20
+  episode_length: 200

@@ -1,0 +1,90 @@
+"""Evaluation by DP3's protocol: the top-5 metric, a run's eval.json and video, any saved policy, aggregation."""
+
+import json
+import subprocess
+import sys
+
+import imageio.v3 as iio
+import pytest
+
+from densepolicy import aggregate
+from densepolicy.evaluate import evaluate_run, top_k_mean
+from densepolicy.runs import Run
+from densepolicy.train import train
+
+from conftest import TASK, tiny_params
+
+
+def test_top5_is_the_mean_of_the_five_best_test_points():
+    assert top_k_mean([0.1, 0.5, 0.9, 0.2, 0.3, 0.8]) == pytest.approx((0.9 + 0.8 + 0.5 + 0.3 + 0.2) / 5)
+    assert top_k_mean([0.4, 0.2]) == pytest.approx(0.3)  # fewer than five: all of them
+
+
+@pytest.fixture
+def trained(workdir):
+    params = tiny_params(epochs=2)
+    run = Run("dense-state", TASK, 0)
+    train(run, params, progress=False)
+    return run, params
+
+
+def test_a_run_is_evaluated_at_every_test_point_with_a_video(trained):
+    run, params = trained
+    metrics = evaluate_run(run, params, progress=False)
+    saved = json.loads((run.result_dir / "eval.json").read_text())
+    assert saved == metrics
+    assert [p["epoch"] for p in saved["test_points"]] == [1, 2]
+    assert {"top5_success", "final_success", "inference_ms", "episodes", "scale", "video_success"} <= saved.keys()
+    assert saved["final_success"] == saved["test_points"][-1]["success_rate"]
+    assert saved["top5_success"] == pytest.approx(top_k_mean([p["success_rate"] for p in saved["test_points"]]))
+    assert all(len(p["successes"]) == params["evaluate"]["episodes"] for p in saved["test_points"])
+    frames = iio.imread(f"runs/{run.name}/rollout.mp4")
+    # An unsuccessful 12-step episode: the first observation and one frame per step.
+    assert frames.shape[0] == 1 + params["evaluate"]["episode_length"] or saved["video_success"]
+    assert frames.shape[-1] == 3 and frames.std() > 0
+
+
+def test_any_saved_policy_can_be_evaluated_from_the_command_line(trained, tmp_path):
+    run, params = trained
+    (tmp_path / "params.yaml").write_text(json.dumps(params))  # JSON is YAML
+    checkpoint = sorted(run.checkpoint_dir.iterdir())[-1]
+    out = subprocess.run([sys.executable, "-m", "densepolicy.evaluate", "--checkpoint", str(checkpoint), "--task", TASK, "--episodes", "2"],
+                         capture_output=True, text=True, check=True)
+    result = json.loads(out.stdout)
+    assert result["episodes"] == 2 and len(result["successes"]) == 2 and result["inference_ms"] > 0
+
+
+def test_evaluating_an_untrained_run_names_the_stage_to_run(workdir):
+    with pytest.raises(FileNotFoundError, match=r"no checkpoints; train the run first \(`dvc repro train@dense-state-reach-v3-0`\)"):
+        evaluate_run(Run("dense-state", TASK, 0), tiny_params(), progress=False)
+
+
+def write_eval(run: Run, rates: list[float]) -> None:
+    run.result_dir.mkdir(parents=True, exist_ok=True)
+    points = [{"epoch": 10 * (i + 1), "success_rate": r, "successes": [], "inference_ms": 1.0} for i, r in enumerate(rates)]
+    metrics = {"variant": run.variant, "task": run.task, "seed": run.seed, "top5_success": top_k_mean(rates),
+               "final_success": rates[-1], "inference_ms": 1.0, "test_points": points}
+    (run.result_dir / "eval.json").write_text(json.dumps(metrics))
+
+
+def test_aggregate_writes_mean_and_std_over_seeds_and_running_top5_curves(workdir):
+    params = tiny_params()
+    params["train"] |= {"variants": ["dense-state"], "tasks": [TASK], "seeds": [0, 1]}
+    write_eval(Run("dense-state", TASK, 0), [0.0, 0.5, 1.0, 0.5, 0.5, 0.0])
+    write_eval(Run("dense-state", TASK, 1), [0.0, 0.0, 0.0, 0.0, 0.0, 0.5])
+    evaluations = aggregate.load_evaluations(aggregate.grid(params))
+    row = aggregate.table(evaluations, params).iloc[0]
+    assert (row["seeds"], row["top5_mean"], row["top5_std"]) == (2, 30.0, 20.0)  # 50 and 10, ddof=0
+    assert (row["final_mean"], row["method"], row["modality"]) == (25.0, "dense", "state")
+    curves = aggregate.curves(evaluations, params)
+    seed0 = curves[curves.seed == 0]
+    assert seed0["running_top5"].round(4).tolist() == [0.0, 25.0, 50.0, 50.0, 50.0, 50.0]
+    assert seed0["success"].tolist() == [0.0, 50.0, 100.0, 50.0, 50.0, 0.0]
+
+
+def test_aggregate_names_the_first_missing_evaluation(workdir):
+    params = tiny_params()
+    params["train"] |= {"variants": ["dense-state"], "tasks": [TASK], "seeds": [0, 1]}
+    write_eval(Run("dense-state", TASK, 0), [0.5])
+    with pytest.raises(FileNotFoundError, match=r"seed1/eval\.json: missing; run `dvc repro evaluate@dense-state-reach-v3-1` \(1 of 2"):
+        aggregate.load_evaluations(aggregate.grid(params))
