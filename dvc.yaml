@@ -116,6 +116,31 @@ stages:
       - results/curves.csv:
           cache: false
 
+  notebooks:
+    foreach: [table_sim, fig_ablation, fig_inference, fig_training_efficiency, table_real, demos]
+    do:
+      # -k python3: ipykernel's own kernelspec, installed into .venv by `make venv` (a venv's kernelspecs
+      # win over the user's), starts the interpreter papermill runs under, i.e. .venv's python with the
+      # venv first on PATH (`make repro`); no registration step for a fresh clone. --cwd notebooks: the
+      # kernel runs where JupyterLab runs it, so the notebooks' relative paths hold in both.
+      cmd: >-
+        mkdir -p results/figures/${item} &&
+        papermill notebooks/${item}.ipynb results/figures/${item}/${item}.ipynb -k python3 --cwd notebooks --no-progress-bar &&
+        jupyter nbconvert --to html --log-level WARN results/figures/${item}/${item}.ipynb &&
+        rm results/figures/${item}/${item}.ipynb
+      deps:
+        - notebooks/${item}.ipynb
+        - src/densepolicy/plots.py
+        - src/densepolicy/paper.py
+        - results/table_sim.csv
+        - results/curves.csv
+        - results/profile
+        - results/demos
+      outs:
+        # PNGs and the executed notebook as HTML, committed to git.
+        - results/figures/${item}:
+            cache: false
+
 plots:
   - running_top5_by_test_point:
       template: linear
