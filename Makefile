@@ -14,7 +14,7 @@ PROFILE  ?=
 # Prefer the venv's pinned uv so the lock does not depend on what is on PATH.
 UV       ?= $(firstword $(wildcard $(VENV)/bin/uv) $(shell command -v uv 2>/dev/null) uv)
 
-.PHONY: venv repro test lock clean-venv
+.PHONY: venv repro repro-serial profile-params test lock clean-venv
 
 venv: $(STAMP)
 
@@ -28,14 +28,25 @@ $(STAMP): environment.lock
 	$(VENV)/bin/pip install --no-deps -e .
 	touch $@
 
-# Stage commands call `python -m densepolicy...`: the venv must come first on PATH.
-# `make repro PROFILE=paper` first copies params-paper.yaml over params.yaml; every stage records
-# the `scale` key, so results say which profile made them (`git checkout params.yaml` switches back).
-repro: venv
+# `make repro` runs the pending train/evaluate stages JOBS at a time (default: one per core) through
+# densepolicy.sweep, which records them in dvc.lock and then hands the rest to `dvc repro`;
+# SWEEP='--backend slurm --partition ...' sends them to SLURM instead. `make repro-serial` is plain
+# `dvc repro`, one stage at a time. Stage commands call `python -m densepolicy...`: the venv comes first on PATH.
+JOBS     ?= $(shell nproc)
+SWEEP    ?= --backend local -j $(JOBS)
+
+repro: venv profile-params
+	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/python -m densepolicy.sweep $(SWEEP)
+
+repro-serial: venv profile-params
+	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/dvc repro
+
+# `PROFILE=paper` first copies params-paper.yaml over params.yaml; every stage records the `scale`
+# key, so results say which profile made them (`git checkout params.yaml` switches back).
+profile-params:
 ifneq ($(PROFILE),)
 	cp params-$(PROFILE).yaml params.yaml
 endif
-	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/dvc repro
 
 test: venv
 	MUJOCO_GL=$(MUJOCO_GL) $(VENV)/bin/python -m pytest -q
@@ -49,3 +60,15 @@ lock:
 
 clean-venv:
 	rm -rf $(VENV)
+
+# JupyterLab from the venv, with the project's kernel "densepolicy" (the notebooks ask for it by name)
+# registered inside .venv (--sys-prefix, not the user's folders): it runs .venv's python, as the DVC
+# notebooks stage does, and Lab starts it in notebooks/, the folder that stage passes papermill as --cwd.
+KERNEL := $(VENV)/share/jupyter/kernels/densepolicy/kernel.json
+
+.PHONY: lab
+lab: venv $(KERNEL)
+	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/jupyter lab notebooks
+
+$(KERNEL): $(STAMP)
+	$(VENV)/bin/python -m ipykernel install --sys-prefix --name densepolicy --display-name "Python (densepolicy)"

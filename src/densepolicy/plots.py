@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -9,6 +11,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
+import pandas as pd  # noqa: E402
+import zarr  # noqa: E402
+
+from . import paper  # noqa: E402
 
 
 def rgb_and_point_cloud(image: np.ndarray, points: np.ndarray, path: str | Path, title: str = "") -> Path:
@@ -32,3 +39,348 @@ def rgb_and_point_cloud(image: np.ndarray, points: np.ndarray, path: str | Path,
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+# ---------------------------------------------------------------------------------------------
+# The notebooks' loaders and figures. Every figure helper saves a PNG and returns it as an
+# IPython Image, so the notebook shows exactly the file it wrote; where its input is missing it
+# returns the explanation instead, so a notebook never stops on a traceback.
+
+NOT_RUN = "not run"
+OURS, PAPER = "tab:blue", "0.35"  # ours in colour, the paper's values in grey, dashed or hatched
+PAPER_STYLE = dict(color=PAPER, linestyle="--", marker="x")
+
+# Table 1's rows: the paper's method -> our variant, then our modality beyond the paper.
+SIM_ROWS = {
+    "3D Dense": "dense-pointcloud",
+    "DP3": "diffusion-pointcloud",
+    "2D Dense": "dense-image",
+    "DP": "diffusion-image",
+    "state Dense (beyond the paper)": "dense-state",
+    "state DP (beyond the paper)": "diffusion-state",
+}
+WHY_NOT_RUN = {
+    "Adroit": "Adroit comes in a later issue",
+    "DexArt": "DexArt needs SAPIEN, not reproducible here",
+}
+PARADIGMS = {"next_token-pointcloud": "next-token", "next_chunk-pointcloud": "next-chunk", "dense-pointcloud": "Dense"}
+DENSE_ABLATIONS = {
+    "dense-pointcloud": "Dense: paper's expansion, concat conditioning (default)",
+    "dense_linear-pointcloud": "Dense: linear upsampling (authors' code)",
+    "dense_cross-pointcloud": "Dense: true cross-attention",
+}
+EFFICIENCY_VARIANTS = {"act-image": "ACT", "diffusion-image": "DP", "dense-image": "Dense"}
+# Profile heads -> labels; dp_small is the UNet whose size matches the paper's DP count.
+PROFILE_HEADS = {
+    "act": "ACT", "dense": "Dense", "dp_small_10": "DP, 10 steps", "dp_small_20": "DP, 20 steps",
+    "dp3_10": "DP3-size UNet, 10 steps", "next_token": "next-token", "next_chunk": "next-chunk",
+}  # fmt: skip
+
+
+def _markdown(text: str):
+    from IPython.display import Markdown
+
+    return Markdown(text)
+
+
+def missing(path: Path, command: str):
+    """The message a notebook shows in place of what it cannot make without `path`."""
+    return _markdown(f"**Not run: `{path}` not found.** Make it with `{command}`, then rerun this notebook.")
+
+
+def load_csv(path: str | Path, command: str) -> pd.DataFrame | None:
+    """The results table at `path`, or None after showing how to make it."""
+    from IPython.display import display
+
+    path = Path(path)
+    if not path.is_file():
+        display(missing(path, command))
+        return None
+    return pd.read_csv(path)
+
+
+def scale_note(frame: pd.DataFrame | None) -> str:
+    """What profile made the results (params.yaml `scale`), said plainly: smoke-scale numbers are not the paper's."""
+    if frame is None or frame.empty:
+        return "No results yet."
+    scales = sorted(frame["scale"].astype(str).unique())
+    episodes = ", ".join(str(e) for e in sorted(frame["episodes"].unique())) if "episodes" in frame else "?"
+    if scales == ["paper"]:
+        return f"Scale `paper`: the paper's protocol ({episodes} evaluation episodes per test point)."
+    return (f"Scale `{'/'.join(scales)}`: smoke-scale runs (few epochs, {episodes} evaluation episodes per test point, "
+            "against the paper's 20); they show the pipeline works, not the paper's success rates.")
+
+
+def _save(fig, path: str | Path):
+    from IPython.display import Image
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return Image(filename=str(path))
+
+
+def _mean_std(mean: float, std: float) -> str:
+    return f"{mean:.0f} ± {std:.0f}"
+
+
+def sim_table(table: pd.DataFrame | None) -> pd.DataFrame:
+    """Table 1 as text: one cell per method x task, ours above the paper's; "not run" where we have nothing."""
+    ours = {} if table is None else {(r.variant, r.task): r for r in table.itertuples()}
+    columns = {**{task: None for task in paper.SIM_TASKS}, **{name: env for env, name in paper.METAWORLD_TASKS.items()}}
+    rows = {}
+    for method, variant in SIM_ROWS.items():
+        reported = paper.TABLE_SIM.get(method, {})
+        cells, run = {}, []
+        for task, env in columns.items():
+            result = ours.get((variant, env))
+            if result is not None:
+                run.append((task, result))
+            mine = _mean_std(result.top5_mean, result.top5_std) if result is not None else NOT_RUN
+            theirs = _mean_std(*reported[task]) if task in reported else "not in the paper"
+            cells[task] = f"ours: {mine}\npaper: {theirs}"
+        cells["Avg"] = _average(run, reported)
+        rows[method] = cells
+    return pd.DataFrame.from_dict(rows, orient="index")
+
+
+def _average(run: list, reported: dict) -> str:
+    """The paper's Avg is the mean over its 11 tasks of the means and of the stds; ours, over the tasks run."""
+    if not run:
+        mine = NOT_RUN
+    else:
+        mean = np.mean([r.top5_mean for _, r in run])
+        std = np.mean([r.top5_std for _, r in run])
+        mine = f"{_mean_std(mean, std)} ({len(run)}/{len(paper.SIM_TASKS)} tasks)"
+    if not reported:
+        return f"ours: {mine}\npaper: not in the paper"
+    same = [reported[task][0] for task, _ in run]
+    subset = f"\npaper, same {len(same)}: {np.mean(same):.0f}" if same else ""
+    return f"ours: {mine}\npaper: {_mean_std(*reported['Avg'])}{subset}"
+
+
+def table_figure(cells: pd.DataFrame, path: str | Path, title: str, col_width: float = 1.25, row_height: float = 0.55):
+    """A text table as a PNG, for the figures folder and the README."""
+    n_rows, n_cols = cells.shape
+    fig, ax = plt.subplots(figsize=(2.2 + col_width * n_cols, 0.9 + row_height * (n_rows + 1)))
+    ax.axis("off")
+    drawn = ax.table(cellText=cells.to_numpy(), rowLabels=list(cells.index), colLabels=list(cells.columns), loc="center", cellLoc="center")
+    drawn.auto_set_font_size(False)
+    drawn.set_fontsize(7.5)
+    drawn.scale(1, 3.2)
+    for (row, _), cell in drawn.get_celld().items():
+        if row == 0:
+            cell.set_text_props(weight="bold")
+        cell.set_text_props(wrap=True)
+    ax.set_title(textwrap.fill(title, 160), fontsize=10)
+    return _save(fig, path)
+
+
+def ablation_figure(curves: pd.DataFrame | None, path: str | Path, title: str):
+    """The paper's ablation figure: running top-5 success per test point, one line per paradigm, shaded ± std over seeds."""
+    if curves is None:
+        return missing(Path("results/curves.csv"), "dvc repro aggregate")
+    import seaborn as sns
+
+    runs = curves[curves["variant"].isin(PARADIGMS)].assign(paradigm=lambda f: f["variant"].map(PARADIGMS))
+    if runs.empty:
+        return _markdown(f"**Not run:** no {', '.join(PARADIGMS)} runs in curves.csv; add them to params.yaml `train.variants`.")
+    tasks = sorted(runs["task"].unique())
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.6), squeeze=False, sharey=True)
+    for ax, task in zip(axes[0], tasks):
+        sns.lineplot(runs[runs["task"] == task], x="test_point", y="running_top5", hue="paradigm", hue_order=list(PARADIGMS.values()),
+                     errorbar="sd", marker="o", ax=ax)
+        name = paper.METAWORLD_TASKS.get(task, task)
+        if name in paper.TABLE_SIM["3D Dense"]:
+            ax.axhline(paper.TABLE_SIM["3D Dense"][name][0], label="paper: 3D Dense, Table 1", **{**PAPER_STYLE, "marker": None})
+        ax.set(title=name, xlabel="test point (checkpoint index)", ylabel="running top-5 success (%)", ylim=(-3, 103))
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def dense_ablation_table(table: pd.DataFrame | None) -> pd.DataFrame:
+    """Expansion rule and conditioning: top-5 success per task for the Dense variants, beside the paper's 3D Dense."""
+    ours = {} if table is None else {(r.variant, r.task): r for r in table.itertuples()}
+    tasks = sorted({task for _, task in ours}) or sorted(paper.METAWORLD_TASKS)
+    rows = {}
+    for variant, label in DENSE_ABLATIONS.items():
+        rows[label] = {}
+        for task in tasks:
+            name = paper.METAWORLD_TASKS[task]
+            result = ours.get((variant, task))
+            mine = _mean_std(result.top5_mean, result.top5_std) if result is not None else NOT_RUN
+            theirs = _mean_std(*paper.TABLE_SIM["3D Dense"][name]) if variant == "dense-pointcloud" else "not in the paper"
+            rows[label][name] = f"ours: {mine}\npaper: {theirs}"
+    return pd.DataFrame.from_dict(rows, orient="index")
+
+
+def load_profile(profile_dir: str | Path) -> dict | None:
+    """The newest full profile in `profile_dir` (a smoke one only if there is nothing else), or None after saying how to make one."""
+    from IPython.display import display
+
+    paths = sorted(Path(profile_dir).glob("*.json"))
+    if not paths:
+        display(missing(Path(profile_dir) / "<device>.json", "dvc repro profile"))
+        return None
+    profiles = [json.loads(p.read_text()) for p in paths]
+    return max(profiles, key=lambda p: (not p["smoke"], p["measured_at"]))
+
+
+def profile_note(profile: dict) -> str:
+    load = ", ".join(f"{x:.1f}" for x in profile["load_average_before"])
+    smoke = " **Smoke profile: tiny heads, not the paper's sizes.**" if profile["smoke"] else ""
+    return (f"Measured on {profile['device_name']} ({profile['device']}, {profile['torch_threads']} torch threads, load average "
+            f"{load}) at {profile['measured_at']}; the paper's hardware is not stated (its robot workstation has an RTX 2080 Ti).{smoke}")
+
+
+def _bars_and_line(ax, labels: list[str], millions: list[float], ms: list[float], paper_style: bool) -> None:
+    x = np.arange(len(labels))
+    bar_style = dict(color="white", edgecolor=PAPER, hatch="//") if paper_style else dict(color=OURS, alpha=0.75)
+    ax.bar(x, millions, **bar_style)
+    ax.set_xticks(x, labels, rotation=25, ha="right")
+    ax.set_ylabel("head parameters (M)")
+    right = ax.twinx()
+    right.plot(x, ms, **(PAPER_STYLE if paper_style else dict(color="tab:red", marker="o")))
+    right.set_ylabel("inference latency (ms)")
+    right.set_ylim(0, 1.15 * max(ms))
+    for xi, value in zip(x, ms):
+        right.annotate(f"{value:.1f} ms", (xi, value), textcoords="offset points", xytext=(0, 5), ha="center", fontsize=8)
+
+
+def inference_figure(profile: dict | None, path: str | Path):
+    """The paper's figure "infcomp" (bars: head parameters, line: latency at T = 16), the paper's panel beside ours."""
+    if profile is None:
+        return missing(Path("results/profile/<device>.json"), "dvc repro profile")
+    heads = {label: profile["heads"][name] for name, label in PROFILE_HEADS.items() if name in profile["heads"]}
+    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.2), gridspec_kw={"width_ratios": [3, 7]})
+    _bars_and_line(left, list(paper.INFERENCE), [v["parameters_millions"] for v in paper.INFERENCE.values()],
+                   [v["latency_ms"] for v in paper.INFERENCE.values()], paper_style=True)
+    left.set_title("paper (reported, hardware not stated)")
+    _bars_and_line(right, list(heads), [h["parameters"]["total"] / 1e6 for h in heads.values()],
+                   [h["latency"]["median_ms"] for h in heads.values()], paper_style=False)
+    right.set_title(f"ours: median of {profile['settings']['repeats']} calls, {profile['device_name']}"
+                    + (" (SMOKE: tiny heads)" if profile["smoke"] else ""))
+    fig.suptitle("Action head alone, batch 1, T = 16: parameters (bars) and inference latency (line)")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def complexity_figure(profile: dict | None, path: str | Path):
+    """The paper's Figure 2b, measured: latency and counted sequential evaluations against the horizon T, per head."""
+    if profile is None:
+        return missing(Path("results/profile/<device>.json"), "dvc repro profile")
+    fig, (latency, passes) = plt.subplots(1, 2, figsize=(12, 4.2))
+    for i, (name, label) in enumerate(PROFILE_HEADS.items()):
+        if name not in profile["heads"]:
+            continue
+        sweep = pd.DataFrame(profile["heads"][name]["sweep"])
+        color = f"C{i}"
+        latency.plot(sweep["horizon"], sweep["median_ms"], marker="o", color=color, label=label)
+        passes.plot(sweep["horizon"], sweep["passes_counted"], marker="o", color=color, label=f"{label}, counted")
+        passes.plot(sweep["horizon"], sweep["passes_formula"], linestyle="--", color=PAPER, linewidth=0.8)
+    passes.plot([], [], linestyle="--", color=PAPER, label="paper's complexity (formula)")
+    for ax in (latency, passes):
+        ax.set_xscale("log", base=2)
+        ax.set_xlabel("horizon T (actions)")
+        ax.grid(alpha=0.3)
+    latency.set(yscale="log", ylabel="median latency (ms)", title=f"latency, {profile['device_name']}")
+    passes.set(yscale="log", ylabel="sequential network evaluations", title="counted with forward hooks vs the paper's formula")
+    passes.legend(fontsize=7)
+    latency.legend(fontsize=7)
+    fig.suptitle("Inference cost against the horizon (paper Figure 2b: Dense O(log T), next-token O(T), DP O(steps), ACT O(1))")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def efficiency_figure(curves: pd.DataFrame | None, path: str | Path, title: str):
+    """Success against training epoch for ACT, DP and Dense in 2D: ours per simulated task, the paper's real-robot curve apart."""
+    import seaborn as sns
+
+    runs = pd.DataFrame() if curves is None else curves[curves["variant"].isin(EFFICIENCY_VARIANTS)]
+    tasks = sorted(runs["task"].unique()) if not runs.empty else []
+    # One colour per method in both panels, so that ours and the paper's curve of a method match.
+    palette = {method: f"C{i}" for i, method in enumerate(EFFICIENCY_VARIANTS.values())}
+    fig, axes = plt.subplots(1, len(tasks) + 1, figsize=(4.2 * (len(tasks) + 1), 3.6), squeeze=False)
+    for ax, task in zip(axes[0], tasks):
+        frame = runs[runs["task"] == task].assign(method=lambda f: f["variant"].map(EFFICIENCY_VARIANTS))
+        sns.lineplot(frame, x="epoch", y="success", hue="method", palette=palette, errorbar="sd", marker="o", ax=ax)
+        ax.set(title=f"ours (simulation): {paper.METAWORLD_TASKS.get(task, task)}", xlabel="training epoch", ylabel="success (%)", ylim=(-3, 103))
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax = axes[0][-1]
+    for method, values in paper.LEARNING_EFFICIENCY.items():
+        ax.plot(paper.LEARNING_EFFICIENCY_EPOCHS, values, linestyle="--", marker="x", color=palette[method], label=method)
+    ax.set(title="paper (real robot): Pour Balls, 2D", xlabel="training epoch", ylabel="balls poured (% of max)", ylim=(-3, 103))
+    ax.legend()
+    if not tasks:
+        axes[0][0].set_title(axes[0][0].get_title() + f"\nours: {NOT_RUN} (results/curves.csv missing)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def real_table() -> pd.DataFrame:
+    """Table 2 as the paper prints it: counts with its decimals, "-" where it did not evaluate."""
+    columns = [f"{task}\n{metric}" for task, metric in paper.TABLE_REAL_COLUMNS]
+    decimals = [{"Balls (of 10)": 2, "Flowers (of 3)": 1}.get(metric, 0) for _, metric in paper.TABLE_REAL_COLUMNS]
+    rows = {method: ["-" if v is None else f"{v:.{d}f}" for v, d in zip(values, decimals)] for method, values in paper.TABLE_REAL.items()}
+    return pd.DataFrame.from_dict(rows, orient="index", columns=columns)
+
+
+def load_demos(demos_dir: str | Path, data_dir: str | Path) -> pd.DataFrame | None:
+    """Per task: the expert's success and the demo lengths (min/max from the zarr store where it is present)."""
+    from IPython.display import display
+
+    paths = sorted(Path(demos_dir).glob("*.json"))
+    if not paths:
+        display(missing(Path(demos_dir) / "<task>.json", "dvc repro demos"))
+        return None
+    rows = []
+    for path in paths:
+        summary = json.loads(path.read_text())
+        store = Path(data_dir) / f"{summary['task']}.zarr"
+        lengths = np.diff(np.asarray(zarr.open_group(store, mode="r")["meta/episode_ends"]), prepend=0) if store.exists() else None
+        rows.append({**summary, "shortest": NOT_RUN if lengths is None else int(lengths.min()),
+                     "longest": NOT_RUN if lengths is None else int(lengths.max())})
+    return pd.DataFrame(rows).set_index("task")
+
+
+def demos_figure(demos: pd.DataFrame | None, path: str | Path):
+    if demos is None:
+        return missing(Path("results/demos/<task>.json"), "dvc repro demos")
+    fig, (success, length) = plt.subplots(1, 2, figsize=(11, 3.6))
+    success.bar(demos.index, 100 * demos["expert_success_rate"], color=OURS)
+    success.axhline(98.7, label="paper: MetaWorld experts, 98.7% mean", **{**PAPER_STYLE, "marker": None})
+    success.set(ylabel="expert success (%)", ylim=(0, 105), title="scripted expert success")
+    success.legend(fontsize=8, loc="lower left")
+    length.bar(demos.index, demos["mean_length"], color=OURS)
+    length.set(ylabel="steps", title=f"mean demo length ({int(demos['n_demos'].iloc[0])} demos per task)")
+    for ax in (success, length):
+        ax.tick_params(axis="x", rotation=30)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def point_cloud_figure(figures_dir: str | Path, task: str):
+    """The demos stage's RGB + point-cloud figure of `task`, or how to make it."""
+    from IPython.display import Image
+
+    path = Path(figures_dir) / f"{task}_rgb_pointcloud.png"
+    return Image(filename=str(path)) if path.is_file() else missing(path, f"python -m densepolicy.demos --task {task} --figure")
+
+
+def rollout_video(results_dir: str | Path, runs_dir: str | Path, variant: str, task: str, seed: int):
+    """The final test point's first evaluation episode, embedded, with its outcome; or how to get it."""
+    from IPython.display import HTML, Video
+
+    video = Path(runs_dir) / variant / task / f"seed{seed}" / "rollout.mp4"
+    if not video.is_file():
+        return missing(video, f"dvc pull {video} (or dvc repro evaluate@{variant}-{task}-{seed})")
+    evaluation = Path(results_dir) / "runs" / variant / task / f"seed{seed}" / "eval.json"
+    outcome = json.loads(evaluation.read_text())["video_success"] if evaluation.is_file() else None
+    caption = {True: "succeeded", False: "failed", None: "outcome unknown (no eval.json)"}[outcome]
+    player = Video(str(video), embed=True, width=320)._repr_html_()
+    return HTML(f"<p>{variant} on {task}, seed {seed}, final test point, evaluation episode 0: {caption}</p>{player}")

@@ -1,0 +1,155 @@
+"""The six notebooks: committed without outputs, and executed by papermill against small fixture results."""
+
+import json
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import nbformat
+import numpy as np
+import papermill
+import pytest
+import torch
+
+from densepolicy import plots
+from densepolicy.aggregate import curves, table, write_csv
+from densepolicy.demos import write_zarr
+from densepolicy.evaluate import write_video
+from densepolicy.profile import profile, write_json
+from densepolicy.runs import load_params
+
+from conftest import synthetic_episode
+
+REPO = Path(__file__).resolve().parents[1]
+NOTEBOOKS = REPO / "notebooks"
+# Each notebook -> the figures it must write when its results are there.
+FIGURES = {
+    "table_sim": ["table_sim.png"],
+    "fig_ablation": ["fig_ablation.png", "table_dense_ablation.png"],
+    "fig_inference": ["fig_inference.png", "fig_complexity.png"],
+    "fig_training_efficiency": ["fig_training_efficiency.png"],
+    "table_real": ["table_real.png"],
+    "demos": ["demos.png"],
+}
+# One notebook per kind of input: a results table, the profile folder, the demo summaries.
+MISSING = ("table_sim", "fig_inference", "demos")
+TASKS, SEEDS = ("reach-v3", "hammer-v3"), (0, 1)
+VIDEO_RUN = ("dense-pointcloud", "reach-v3", 0)
+PROFILE_SETTINGS = dict(repeats=1, warmup=0, sweep_repeats=1, sweep_warmup=0, horizons=[4, 16, 128], train_batch=2, train_steps=1, threads=1)
+
+
+def fake_evaluation(variant: str, task: str, seed: int, rng) -> dict:
+    rates = rng.choice([0.0, 1 / 3, 2 / 3, 1.0], size=3).tolist()
+    return {
+        "variant": variant, "task": task, "seed": seed, "top5_success": float(np.mean(rates)), "final_success": rates[-1],
+        "inference_ms": 5.0, "test_points": [{"epoch": epoch, "success_rate": rate} for epoch, rate in enumerate(rates, 1)],
+    }  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def fixture_results(tmp_path_factory) -> Path:
+    """A repository root with every results file the notebooks read, made by the pipeline's own writers."""
+    root = tmp_path_factory.mktemp("repo")
+    results, rng = root / "results", np.random.default_rng(0)
+    params = load_params(REPO / "params.yaml")
+    grid = [(v, t, s) for v in params["train"]["variants"] for t in TASKS for s in SEEDS] + [("dense-state", "reach-v3", 0)]
+    evaluations = [fake_evaluation(*run, rng) for run in grid]
+    write_csv(table(evaluations, params), results / "table_sim.csv")
+    write_csv(curves(evaluations, params), results / "curves.csv")
+    torch.manual_seed(0)
+    write_json(results / "profile" / "fixture-smoke.json", profile(PROFILE_SETTINGS, torch.device("cpu"), smoke=True))
+    for task in TASKS:
+        summary = {"task": task, "n_demos": 2, "attempts": 2, "expert_success_rate": 1.0, "mean_length": 17.5, "seconds": 1.0}
+        (results / "demos").mkdir(parents=True, exist_ok=True)
+        (results / "demos" / f"{task}.json").write_text(json.dumps(summary))
+    # One task with its store, figure and video, the other without: both branches of the demos notebook.
+    write_zarr(root / "data/demos" / f"{TASKS[0]}.zarr", [synthetic_episode(rng, 20), synthetic_episode(rng, 15)], {"task": TASKS[0]})
+    (results / "figures").mkdir()
+    plots.rgb_and_point_cloud(rng.integers(0, 255, (8, 8, 3), dtype=np.uint8), rng.normal(size=(16, 3)), results / "figures" / f"{TASKS[0]}_rgb_pointcloud.png")
+    variant, task, seed = VIDEO_RUN
+    write_video([rng.integers(0, 255, (16, 16, 3), dtype=np.uint8) for _ in range(4)], root / "runs" / variant / task / f"seed{seed}" / "rollout.mp4")
+    (results / "runs" / variant / task / f"seed{seed}").mkdir(parents=True)
+    (results / "runs" / variant / task / f"seed{seed}" / "eval.json").write_text(json.dumps({"video_success": True}))
+    return root
+
+
+def execute(name: str, root: Path, out: Path) -> nbformat.NotebookNode:
+    out.mkdir(parents=True, exist_ok=True)
+    parameters = {"results_dir": str(root / "results"), "figures_dir": str(out / "figures")}
+    if name == "demos":
+        parameters |= {"data_dir": str(root / "data/demos"), "runs_dir": str(root / "runs")}
+    # python3: ipykernel's own kernelspec, which starts the interpreter running this test (the DVC stage's choice too).
+    return papermill.execute_notebook(NOTEBOOKS / f"{name}.ipynb", out / f"{name}.ipynb", parameters=parameters,
+                                      kernel_name="python3", cwd=NOTEBOOKS, progress_bar=False)  # fmt: skip
+
+
+def outputs(notebook: nbformat.NotebookNode) -> list[dict]:
+    return [output for cell in notebook.cells if cell.cell_type == "code" for output in cell.outputs]
+
+
+def text_of(notebook: nbformat.NotebookNode) -> str:
+    return json.dumps(outputs(notebook), ensure_ascii=False)
+
+
+def test_every_notebook_is_listed():
+    assert sorted(p.stem for p in NOTEBOOKS.glob("*.ipynb")) == sorted(FIGURES)
+
+
+@pytest.mark.parametrize("name", sorted(FIGURES))
+def test_committed_without_outputs_and_with_parameters(name):
+    notebook = nbformat.read(NOTEBOOKS / f"{name}.ipynb", as_version=4)
+    nbformat.validate(notebook)
+    code = [cell for cell in notebook.cells if cell.cell_type == "code"]
+    assert all(not cell.outputs and cell.execution_count is None for cell in code), f"{name}: clear outputs before committing"
+    assert sum("parameters" in cell.metadata.get("tags", []) for cell in code) == 1
+
+
+@pytest.fixture(scope="module")
+def executed(fixture_results, tmp_path_factory) -> dict:
+    """(notebook, "fixture" or "missing") -> (output folder, executed notebook); the kernels run side by side,
+    as most of each run is the kernel starting and importing torch."""
+    out = tmp_path_factory.mktemp("executed")
+    jobs = {(name, "fixture"): (fixture_results, out / "fixture") for name in FIGURES}
+    jobs |= {(name, "missing"): (out / "empty", out / "missing") for name in MISSING}
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        futures = {key: pool.submit(execute, key[0], root, folder) for key, (root, folder) in jobs.items()}
+    return {key: (jobs[key][1], future.result()) for key, future in futures.items()}
+
+
+@pytest.mark.parametrize("name", sorted(FIGURES))
+def test_renders_its_figures(name, executed):
+    out, notebook = executed[name, "fixture"]
+    for figure in FIGURES[name]:
+        path = out / "figures" / figure
+        assert path.is_file() and path.stat().st_size > 1000, f"{name}: {figure} missing or empty"
+    assert not [o for o in outputs(notebook) if o["output_type"] == "error"]
+    assert "Not run" not in text_of(notebook) or name == "demos", "every results file was given"
+
+
+def test_table_sim_shows_ours_beside_the_paper_and_not_run(executed):
+    text = text_of(executed["table_sim", "fixture"][1])
+    assert "paper: 47 ± 10" in text  # 3D Dense, Bin Picking: not run by the fixture
+    assert "ours: not run" in text and "(2/11 tasks)" in text and "Scale `cpu`: smoke-scale" in text
+
+
+def test_demos_embeds_the_video_and_says_how_to_make_the_rest(executed):
+    text = text_of(executed["demos", "fixture"][1])
+    assert "<video" in text and "succeeded" in text
+    assert "python -m densepolicy.demos --task hammer-v3 --figure" in text and "dvc pull" in text
+
+
+@pytest.mark.parametrize("name", MISSING)
+def test_missing_results_give_a_message_not_a_traceback(name, executed):
+    notebook = executed[name, "missing"][1]
+    assert not [o for o in outputs(notebook) if o["output_type"] == "error"]
+    assert "not found.** Make it with `dvc repro" in text_of(notebook)
+
+
+def test_every_figure_helper_explains_missing_results_instead_of_failing(tmp_path):
+    for figure in (plots.ablation_figure(None, tmp_path / "a.png", ""), plots.inference_figure(None, tmp_path / "i.png"),
+                   plots.complexity_figure(None, tmp_path / "c.png"), plots.demos_figure(None, tmp_path / "d.png")):
+        assert "not found" in figure.data
+    assert not list(tmp_path.iterdir()), "no figure is drawn from nothing"
+    # The learning-efficiency figure still shows the paper's panel; Table 1 and the ablation table stay full of "not run".
+    assert plots.efficiency_figure(None, tmp_path / "e.png", "").filename == str(tmp_path / "e.png")
+    for cells in (plots.sim_table(None), plots.dense_ablation_table(None)):
+        assert cells.map(lambda cell: cell.startswith(f"ours: {plots.NOT_RUN}\n")).all().all()

@@ -1,0 +1,71 @@
+"""The paper's reported numbers in densepolicy.paper, against the paper's .tex and its own text."""
+
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from densepolicy import paper
+
+REPO = Path(__file__).resolve().parents[1]
+TEX = Path(os.environ.get("DENSEPOLICY_PAPER_TEX", REPO.parent / "shared/paper/dense_policy_iccv2025.tex"))
+
+
+@pytest.fixture(scope="module")
+def tex() -> str:
+    if not TEX.is_file():
+        pytest.skip(f"{TEX}: the paper's .tex is not here; point DENSEPOLICY_PAPER_TEX at it")
+    return TEX.read_text()
+
+
+def table_rows(tex: str, label: str) -> dict[str, list[str]]:
+    """The body rows of the tabular labelled `label`: method -> its cells, LaTeX markup stripped."""
+    tabular = tex[: tex.index(f"\\label{{{label}}}")].rsplit("\\begin{tabular}", 1)[1]
+    body = tabular.split("\\hline", 2)[2]  # after the header, which sits between the first two rules
+    rows = {}
+    for line in body.split("\\\\"):
+        line = re.sub(r"\\cellcolor\[HTML\]\{\w+\}|\\mathbf|\\cite\{\w+\}|[${}~]|\\hline", "", line).replace("\\pm", "±")
+        cells = [cell.strip() for cell in line.split("&")]
+        if len(cells) > 2:
+            rows[cells[0].replace("\\model", "Dense").strip()] = cells[1:]
+    return rows
+
+
+def test_table_sim_matches_the_tex_cell_by_cell(tex):
+    rows = table_rows(tex, "simtask")
+    assert list(rows) == list(paper.TABLE_SIM)
+    for method, cells in rows.items():
+        assert [f"{mean}±{std}" for mean, std in paper.TABLE_SIM[method].values()] == [c.replace(" ", "") for c in cells], method
+
+
+def test_table_real_spot_values_match_the_tex(tex):
+    rows = table_rows(tex, "realtask")
+    assert rows["3D Dense"][:4] == ["85", "45", "85", "7.30/10"] and rows["RISE"][6] == "0.6/3.0"
+    assert rows["ACT"][0] == "35" and rows["2D Dense"][5] == "-"
+    assert paper.TABLE_REAL["3D Dense"][:4] == (85, 45, 85, 7.30) and paper.TABLE_REAL["RISE"][6] == 0.6
+    assert paper.TABLE_REAL["ACT"][0] == 35 and paper.TABLE_REAL["2D Dense"][5] is None
+
+
+def test_the_texts_own_claims_follow_from_the_numbers(tex):
+    # Section 4.2: "19% higher success rate compared to DP3, and 27% higher ... compared to DP".
+    assert "\\textbf{19\\% higher}" in tex and "\\textbf{27\\% higher}" in tex
+    assert paper.TABLE_SIM["3D Dense"]["Avg"][0] - paper.TABLE_SIM["DP3"]["Avg"][0] == 19
+    assert paper.TABLE_SIM["2D Dense"]["Avg"][0] - paper.TABLE_SIM["DP"]["Avg"][0] == 27
+    # Section 5.4: "9.19M more parameters than DP", "nearly ten times faster".
+    assert "9.19M more parameters than DP" in tex
+    dense, dp = paper.INFERENCE["Dense"], paper.INFERENCE["DP"]
+    assert round(dense["parameters_millions"] - dp["parameters_millions"], 2) == 9.19
+    assert 9.5 < dp["latency_ms"] / dense["latency_ms"] < 10.5
+
+
+def test_the_average_column_is_the_mean_over_the_eleven_tasks():
+    for method, row in paper.TABLE_SIM.items():
+        means, stds = zip(*(row[task] for task in paper.SIM_TASKS))
+        assert abs(np.mean(means) - row["Avg"][0]) <= 0.5 and abs(np.mean(stds) - row["Avg"][1]) <= 0.5, method
+
+
+def test_every_metaworld_task_is_a_column_of_table_1():
+    assert set(paper.METAWORLD_TASKS.values()) == set(paper.SIM_BENCHMARKS["MetaWorld"])
+    assert all(len(values) == len(paper.LEARNING_EFFICIENCY_EPOCHS) for values in paper.LEARNING_EFFICIENCY.values())
