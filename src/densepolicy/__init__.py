@@ -9,6 +9,15 @@ import os
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from .config import METHODS, MODALITIES, PolicyConfig
-from .policy import Policy, load_policy
 
 __all__ = ["METHODS", "MODALITIES", "Policy", "PolicyConfig", "load_policy"]
+
+
+def __getattr__(name: str):
+    # torch loads on first use, not on `import densepolicy`: the notebooks and the GL probe of
+    # `densepolicy.envs` import the package without needing a model.
+    if name in ("Policy", "load_policy"):
+        from . import policy
+
+        return getattr(policy, name)
+    raise AttributeError(f"module 'densepolicy' has no attribute {name!r}")
