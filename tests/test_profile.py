@@ -43,7 +43,7 @@ def test_schema(written):
         "position rows beyond those used"
     ] + bert["second token type (unused)"]
     assert all(ratio["measured"] > 0 for ratio in result["ratios"].values())
-    assert result["explanation"]["reported"]["dense"] == {"parameters_millions": 28.77, "latency_ms": 9.65}
+    assert result["explanation"]["reported"]["Dense"] == {"parameters_millions": 28.77, "latency_ms": 9.65}
 
 
 def test_counted_sequential_evaluations_follow_figure_2b(written):

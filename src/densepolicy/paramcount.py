@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 from torch import nn
 
+from . import paper
 from .config import PolicyConfig
 from .policy import Policy
 
@@ -29,12 +30,12 @@ class HeadVariant:
 
 
 VARIANTS = (
-    HeadVariant("Dense Policy", "dense", {}, True, 28.77, "paper's figure counts a HuggingFace BertModel: see below"),
-    HeadVariant("Diffusion (small UNet 256-512, DP in the paper)", "diffusion", {"down_dims": (256, 512)}, False, 19.58,
+    HeadVariant("Dense Policy", "dense", {}, True, paper.INFERENCE["Dense"]["parameters_millions"], "paper's figure counts a HuggingFace BertModel: see below"),
+    HeadVariant("Diffusion (small UNet 256-512, DP in the paper)", "diffusion", {"down_dims": (256, 512)}, False, paper.INFERENCE["DP"]["parameters_millions"],
                 "conditioned on the 512-d observation feature alone, as the paper's count implies"),
     HeadVariant("Diffusion (DP3-size UNet 512-1024-2048)", "diffusion", {"down_dims": (512, 1024, 2048)}, False, None,
                 "DP3's own head; DP3 conditions on 2 x 128-d features, not 512"),
-    HeadVariant("ACT (1 decoder layer, as ACT runs)", "act", {}, True, 62.35,
+    HeadVariant("ACT (1 decoder layer, as ACT runs)", "act", {}, True, paper.INFERENCE["ACT"]["parameters_millions"],
                 "62.35M matches no head-only count; it probably includes a ResNet-18 trunk"),
     HeadVariant("ACT (7 decoder layers, as ACT declares)", "act", {"n_decoder_layers": 7}, True, None, ""),
     HeadVariant("Next-token (ablation)", "next_token", {}, True, None, "same width and depth as Dense"),

@@ -27,6 +27,7 @@ import numpy as np
 import torch
 import yaml
 
+from . import paper
 from .config import PolicyConfig
 from .paramcount import bert_equivalent, head_parameters, profiling_config
 from .policy import Policy
@@ -58,11 +59,7 @@ HEADS = (
 SEQUENTIAL_MODULE = {"dense": "encoder", "next_token": "layers", "next_chunk": "layers", "diffusion": "unet", "act": "decoder"}
 
 # The paper's figure, hardware not stated (the authors' robot workstation had an RTX 2080 Ti).
-REPORTED = {
-    "act": {"parameters_millions": 62.35, "latency_ms": 7.82},
-    "dense": {"parameters_millions": 28.77, "latency_ms": 9.65},
-    "diffusion (DP)": {"parameters_millions": 19.58, "latency_ms": 95.98},
-}
+REPORTED = paper.INFERENCE  # the paper's figure, labelled as reported in the output
 
 SMOKE_WIDTH = 16
 SMOKE_HEADS = {
@@ -241,7 +238,7 @@ def profile(settings: dict, device: torch.device, smoke: bool = False) -> dict:
     }
 
 
-def paper(numerator: str, denominator: str, key: str = "latency_ms") -> float:
+def reported_ratio(numerator: str, denominator: str, key: str = "latency_ms") -> float:
     return REPORTED[numerator][key] / REPORTED[denominator][key]
 
 
@@ -254,9 +251,9 @@ def ratios(heads: dict) -> dict:
         return sweep[128] / sweep[16] if {16, 128} <= sweep.keys() else None
 
     return {
-        "dp_small_20 / dense latency": {"measured": latency["dp_small_20"] / latency["dense"], "reported": paper("diffusion (DP)", "dense")},
-        "dense / act latency": {"measured": latency["dense"] / latency["act"], "reported": paper("dense", "act")},
-        "dense / act parameters": {"measured": params["dense"] / params["act"], "reported": paper("dense", "act", "parameters_millions")},
+        "dp_small_20 / dense latency": {"measured": latency["dp_small_20"] / latency["dense"], "reported": reported_ratio("DP", "Dense")},
+        "dense / act latency": {"measured": latency["dense"] / latency["act"], "reported": reported_ratio("Dense", "ACT")},
+        "dense / act parameters": {"measured": params["dense"] / params["act"], "reported": reported_ratio("Dense", "ACT", "parameters_millions")},
         "dense latency T=128 / T=16": {"measured": growth("dense")},
         "next_token latency T=128 / T=16": {"measured": growth("next_token")},
     }

@@ -111,21 +111,8 @@ def train(run: Run, params: dict, *, progress: bool = True, stop_after_epoch: in
 
     scratch, state_path = run.scratch_dir, run.scratch_dir / "state.pt"
     fingerprint = _fingerprint(config.to_dict(), cfg, optim, run.demo_store)
-    start_epoch, log = 0, []
-    if state_path.is_file():
-        state = torch.load(state_path, weights_only=True)
-        if state["fingerprint"] == fingerprint:
-            policy.load_state_dict(state["policy"])
-            optimizer.load_state_dict(state["optimizer"])
-            schedule.load_state_dict(state["schedule"])
-            if ema is not None:
-                ema.load_state_dict(state["ema"])
-            torch.set_rng_state(state["torch_rng"])
-            start_epoch, log = state["epoch"], state["log"]
-            print(f"{run.name}: resuming after epoch {start_epoch}")
-        else:
-            print(f"{run.name}: settings changed since the interrupted run; starting over")
-            shutil.rmtree(scratch)
+    trainable = {"policy": policy, "optimizer": optimizer, "schedule": schedule, "ema": ema}
+    start_epoch, log = _resume(run, state_path, fingerprint, trainable, device)
     (scratch / "checkpoints").mkdir(parents=True, exist_ok=True)
 
     test_points = set(checkpoint_epochs(cfg["epochs"], cfg["eval_every"]))
@@ -152,12 +139,31 @@ def train(run: Run, params: dict, *, progress: bool = True, stop_after_epoch: in
         bar.set_postfix(loss=f"{record['loss']:.4f}")
         if epoch + 1 in test_points:
             _save_policy(policy, ema, scratch / "checkpoints" / f"epoch_{epoch + 1:05d}.safetensors")
-        _atomic_torch_save({"fingerprint": fingerprint, "epoch": epoch + 1, "log": log, "policy": policy.state_dict(),
-                            "optimizer": optimizer.state_dict(), "schedule": schedule.state_dict(),
-                            "ema": ema.state_dict() if ema is not None else None, "torch_rng": torch.get_rng_state()}, state_path)
+        states = {name: part.state_dict() if part is not None else None for name, part in trainable.items()}
+        rng = {"torch_rng": torch.get_rng_state(), "cuda_rng": torch.cuda.get_rng_state_all() if device.type == "cuda" else []}
+        _atomic_torch_save({"fingerprint": fingerprint, "epoch": epoch + 1, "log": log, **states, **rng}, state_path)
         if stop_after_epoch is not None and epoch + 1 >= stop_after_epoch:
             return None
-    return _publish(run, scratch, log, config)
+    return _publish(run, scratch, log)
+
+
+def _resume(run: Run, state_path: Path, fingerprint: str, trainable: dict, device: torch.device) -> tuple[int, list[dict]]:
+    """Load an interrupted run's state into `trainable` in place; (epochs done, log so far), (0, []) if none."""
+    if not state_path.is_file():
+        return 0, []
+    state = torch.load(state_path, weights_only=True)
+    if state["fingerprint"] != fingerprint:
+        print(f"{run.name}: settings changed since the interrupted run; starting over")
+        shutil.rmtree(state_path.parent)
+        return 0, []
+    for name, part in trainable.items():
+        if part is not None:
+            part.load_state_dict(state[name])
+    torch.set_rng_state(state["torch_rng"])
+    if device.type == "cuda":
+        torch.cuda.set_rng_state_all(state["cuda_rng"])
+    print(f"{run.name}: resuming after epoch {state['epoch']}")
+    return state["epoch"], state["log"]
 
 
 def _save_policy(policy: Policy, ema: "EMAModel | None", path: Path) -> None:
@@ -170,7 +176,7 @@ def _save_policy(policy: Policy, ema: "EMAModel | None", path: Path) -> None:
     ema.restore(policy.parameters())
 
 
-def _publish(run: Run, scratch: Path, log: list[dict], config) -> Path:
+def _publish(run: Run, scratch: Path, log: list[dict]) -> Path:
     """Swap the finished checkpoints into place and write the log; only now are old outputs replaced."""
     target = run.checkpoint_dir
     target.parent.mkdir(parents=True, exist_ok=True)
