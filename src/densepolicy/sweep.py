@@ -1,0 +1,277 @@
+"""Run the pending train/evaluate stages of the pipeline in parallel, then the rest with `dvc repro`.
+
+`dvc repro` runs one stage at a time. The sweep finds the pending `train@...` and `evaluate@...`
+matrix stages, runs their commands on a backend (`local`: a pool of -j processes; `slurm`: a job
+array through submitit), records each finished one in dvc.lock with `dvc commit`, and finally runs
+`dvc repro`, which finds the runs up to date and reproduces what depends on them (aggregate, ...).
+
+A run that fails stops neither the others nor the sweep: the sweep reports it with the end of its
+output, exits non-zero, and a rerun picks up only what is still pending (training resumes from
+.scratch/). Stage outputs are written by the runs; only this process touches dvc.lock, one commit
+at a time, so DVC's lock is never contended.
+
+    python -m densepolicy.sweep --backend local -j 4
+    python -m densepolicy.sweep --backend slurm --partition gpu --timeout-min 720
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import queue
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+import networkx as nx
+import submitit
+import yaml
+from dvc.exceptions import DvcException
+from dvc.parsing import JOIN
+from dvc.repo import Repo
+
+SWEPT_GROUPS = ("train", "evaluate")
+LOG_DIR = Path(".scratch") / "sweep"
+LOG_TAIL_LINES = 20
+# The job settings of the slurm backend: params.yaml `sweep:` keys, overridden by the flag of each.
+SUBMITIT_SETTINGS = [("partition", str, "SLURM partition"), ("timeout_min", int, "time limit per run"),
+                     ("cpus_per_task", int, "CPUs (and torch threads) per run"), ("gpus_per_node", int, "GPUs per run"),
+                     ("mem_gb", float, "memory per run"), ("array_parallelism", int, "runs at once at most")]
+# Children must find the venv's `python` and `dvc` first, as `make repro` arranges for `dvc repro`.
+CHILD_PATH = os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])
+
+
+@dataclass(frozen=True)
+class PendingStage:
+    name: str
+    cmd: str
+    wdir: Path  # where DVC would run the command
+    needs: frozenset[str]  # pending swept stages whose outputs this one reads
+
+
+@dataclass(frozen=True)
+class Plan:
+    upstream: list[str]  # pending stages the runs depend on (demos): `dvc repro` brings them up to date first
+    waves: list[list[PendingStage]]  # every stage of a wave needs only stages of earlier waves
+
+
+class StageFailed(RuntimeError):
+    pass
+
+
+def find_pending(repo: Repo) -> Plan:
+    """The pending swept stages in dependency order, and the pending stages they depend on.
+
+    `dvc status` lists a stage whose own dependencies changed, but not evaluate@X while train@X is
+    still to run (its checkpoints have not changed yet); every stage downstream of a changed one is
+    pending too, so the changed set is closed over the stage graph.
+    """
+    changed = set(repo.status())
+    graph = repo.index.graph  # edges point from a stage to the stages it depends on
+    pending = {stage for stage in graph if stage.addressing in changed}
+    pending |= {downstream for stage in list(pending) for downstream in nx.ancestors(graph, stage)}
+    swept = {stage for stage in pending if _is_swept(stage.addressing)}
+    upstream = {dependency for stage in swept for dependency in nx.descendants(graph, stage)} & pending - swept
+    order = graph.subgraph(swept).reverse()
+    waves = [
+        [PendingStage(stage.addressing, stage.cmd, Path(stage.wdir),
+                      frozenset(needed.addressing for needed in order.predecessors(stage)))
+         for stage in sorted(generation, key=lambda stage: stage.addressing)]
+        for generation in nx.topological_generations(order)
+    ]
+    return Plan(sorted(stage.addressing for stage in upstream), waves)
+
+
+def _is_swept(name: str) -> bool:
+    group, _, item = name.partition(JOIN)
+    return group in SWEPT_GROUPS and bool(item)
+
+
+def run_stage(cmd: str, cwd: Path, log: Path, env: dict[str, str]) -> None:
+    """Run one stage's command with its output in `log`; a failure raises with the output's last lines."""
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with log.open("w") as output:
+        code = subprocess.run(cmd, shell=True, cwd=cwd, env={**os.environ, "PATH": CHILD_PATH, **env},
+                              stdout=output, stderr=subprocess.STDOUT).returncode
+    if code:
+        # Progress bars redraw with carriage returns: only the last state of each line is worth showing.
+        lines = [line.rsplit("\r", 1)[-1] for line in log.read_text(errors="replace").splitlines()]
+        tail = "\n".join(f"    {line}" for line in lines[-LOG_TAIL_LINES:])
+        raise StageFailed(f"`{cmd}` exited with {code}; the end of {log}:\n{tail}")
+
+
+class LocalPool:
+    """`jobs` stage commands at a time on this machine, the cores and GPUs shared out between them."""
+
+    def __init__(self, root: Path, jobs: int):
+        self.root, self.jobs = root, jobs
+        self.threads = max(1, len(os.sched_getaffinity(0)) // jobs)
+        self.gpus = _visible_gpus()
+
+    def describe(self) -> str:
+        gpus = f", GPUs {','.join(self.gpus)} shared round-robin" if self.gpus else ""
+        return f"local pool of {self.jobs} ({self.threads} torch threads each{gpus})"
+
+    def run(self, stages: list[PendingStage]) -> Iterator[tuple[PendingStage, BaseException | None]]:
+        # A slot is a worker's seat: its index picks the GPU, so no two concurrent runs share one unless
+        # there are more workers than GPUs.
+        free_slots = queue.SimpleQueue()
+        for slot in range(self.jobs):
+            free_slots.put(slot)
+
+        def run_in_slot(stage: PendingStage) -> None:
+            slot = free_slots.get()
+            env = {"OMP_NUM_THREADS": str(self.threads), "MKL_NUM_THREADS": str(self.threads)}
+            if self.gpus:
+                env["CUDA_VISIBLE_DEVICES"] = self.gpus[slot % len(self.gpus)]
+            try:
+                run_stage(stage.cmd, stage.wdir, _log_path(self.root, stage), env)
+            finally:
+                free_slots.put(slot)
+
+        pool = ThreadPoolExecutor(self.jobs)
+        try:
+            futures = {pool.submit(run_in_slot, stage): stage for stage in stages}
+            for future in as_completed(futures):
+                yield futures[future], future.exception()
+        finally:
+            # On an interrupt, start nothing more (the running children got the same signal).
+            pool.shutdown(cancel_futures=True)
+
+
+def _visible_gpus() -> list[str]:
+    if "CUDA_VISIBLE_DEVICES" in os.environ:
+        return [gpu for gpu in os.environ["CUDA_VISIBLE_DEVICES"].split(",") if gpu]
+    # Here only: the sweep, and each submitit job it starts, need no torch otherwise.
+    import torch
+
+    return [str(index) for index in range(torch.cuda.device_count())]
+
+
+class StageJob(submitit.helpers.Checkpointable):
+    """A stage's command as a job that submitit requeues when it times out or is preempted.
+
+    The requeued job runs the command again, and training resumes from its last epoch in .scratch/.
+    """
+
+    def __call__(self, cmd: str, wdir: Path, log: Path, env: dict[str, str]) -> None:
+        run_stage(cmd, wdir, log, env)
+
+
+class SubmititArray:
+    """Each wave as one job array through submitit: SLURM, or submitit's local executor (`cluster="local"`)."""
+
+    def __init__(self, root: Path, cluster: str, settings: dict):
+        self.root, self.settings = root, settings
+        self.executor = submitit.AutoExecutor(folder=root / LOG_DIR / "submitit", cluster=cluster)
+        # None leaves a setting to the cluster's default.
+        self.executor.update_parameters(
+            name="densepolicy-sweep", timeout_min=settings["timeout_min"], cpus_per_task=settings["cpus_per_task"],
+            gpus_per_node=settings["gpus_per_node"], mem_gb=settings["mem_gb"],
+            slurm_partition=settings["partition"], slurm_array_parallelism=settings["array_parallelism"])
+
+    def describe(self) -> str:
+        shown = ", ".join(f"{key} {value}" for key, value in self.settings.items() if value is not None)
+        return f"submitit ({self.executor.cluster}) job arrays: {shown}"
+
+    def run(self, stages: list[PendingStage]) -> Iterator[tuple[PendingStage, BaseException | None]]:
+        threads = self.settings["cpus_per_task"]
+        env = {"OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)} if threads else {}
+        jobs = self.executor.map_array(StageJob(), [stage.cmd for stage in stages], [stage.wdir for stage in stages],
+                                       [_log_path(self.root, stage) for stage in stages], [env] * len(stages))
+        stage_of = {job.job_id: stage for job, stage in zip(jobs, stages)}
+        print(f"  submitted {len(jobs)} jobs: {jobs[0].job_id} ... (logs in {LOG_DIR / 'submitit'})", flush=True)
+        try:
+            # submitit's watcher rate-limits its queries to the cluster itself, so polling often is cheap.
+            for job in submitit.helpers.as_completed(jobs, poll_frequency=1):
+                yield stage_of[job.job_id], job.exception()
+        finally:
+            # On an interrupt, leave no job behind that a rerun would submit a second time.
+            for job in jobs:
+                if not job.done():
+                    job.cancel(check=False)
+
+
+def _log_path(root: Path, stage: PendingStage) -> Path:
+    return root / LOG_DIR / "logs" / f"{stage.name}.log"
+
+
+def sweep(repo: Repo, waves: list[list[PendingStage]], backend: LocalPool | SubmititArray) -> dict[str, str]:
+    """Run the stages wave after wave, committing each as it finishes; returns why the others did not."""
+    total = sum(len(wave) for wave in waves)
+    print(f"sweep: {total} pending stages in {len(waves)} waves on {backend.describe()}", flush=True)
+    failures: dict[str, str] = {}
+    for wave in waves:
+        blocked = [stage for stage in wave if stage.needs & failures.keys()]
+        for stage in blocked:
+            failures[stage.name] = f"not run: needs {', '.join(sorted(stage.needs & failures.keys()))}"
+        runnable = [stage for stage in wave if stage not in blocked]
+        if not runnable:
+            continue
+        started = time.perf_counter()
+        for stage, error in backend.run(runnable):
+            if error is None:
+                try:
+                    repo.commit(stage.name, force=True)
+                except DvcException as commit_error:
+                    error = commit_error
+            if error is None:
+                print(f"  done   {stage.name} ({time.perf_counter() - started:.0f} s into the wave)", flush=True)
+            else:
+                failures[stage.name] = str(error)
+                print(f"  FAILED {stage.name}", flush=True)
+    return failures
+
+
+def _dvc(*args: str) -> int:
+    return subprocess.run([sys.executable, "-m", "dvc", *args], env={**os.environ, "PATH": CHILD_PATH}).returncode
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--backend", choices=["local", "slurm"], default="local")
+    parser.add_argument("-j", "--jobs", type=int, default=len(os.sched_getaffinity(0)),
+                        help="local: stages at once (default: one per core); the cores are split between them")
+    parser.add_argument("--cluster", default="slurm",
+                        help="slurm: submitit's executor; `local` runs the same job arrays on this machine")
+    for key, kind, meaning in SUBMITIT_SETTINGS:
+        parser.add_argument(f"--{key.replace('_', '-')}", dest=key, type=kind,
+                            help=f"slurm: {meaning} (default: params.yaml sweep.{key})")
+    parser.add_argument("--dry-run", action="store_true", help="list the pending stages and stop")
+    args = parser.parse_args(argv)
+    with Repo() as repo:
+        root = Path(repo.root_dir)
+        plan = find_pending(repo)
+        if args.dry_run:
+            for name in plan.upstream:
+                print(f"dvc repro first: {name}")
+            for index, wave in enumerate(plan.waves):
+                print(f"wave {index + 1}: {' '.join(stage.name for stage in wave)}")
+            return 0
+        if args.backend == "local":
+            backend = LocalPool(root, args.jobs)
+        else:
+            # The paper profile's params file may have no `sweep:` section: then the flags or the cluster decide.
+            params = yaml.safe_load((root / "params.yaml").read_text()).get("sweep") or {}
+            settings = {key: params.get(key) if getattr(args, key) is None else getattr(args, key)
+                        for key, _, _ in SUBMITIT_SETTINGS}
+            backend = SubmititArray(root, args.cluster, settings)
+        if plan.upstream:
+            print(f"sweep: `dvc repro` first for what the runs read: {' '.join(plan.upstream)}", flush=True)
+            if code := _dvc("repro", *plan.upstream):
+                return code
+        failures = sweep(repo, plan.waves, backend)
+    if failures:
+        print(f"sweep: {len(failures)} stages did not finish; rerun to retry only these:", file=sys.stderr)
+        for name, reason in failures.items():
+            print(f"  {name}: {reason}", file=sys.stderr)
+        return 1
+    return _dvc("repro")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,129 @@
+"""The sweep on a tiny generated DVC pipeline: two train@ runs, an evaluate@ per run, an aggregate."""
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+from dvc.repo import Repo
+
+from densepolicy import sweep
+
+# Each run appends its name to calls.txt (not an output), so a test can tell which stages ran.
+STEP = """\
+import os, pathlib, sys
+group, run = sys.argv[1:]
+with open("calls.txt", "a") as calls:
+    calls.write(f"{group}@{run}\\n")
+if pathlib.Path(f"fail-{run}").exists():
+    sys.exit(f"run {run} was told to fail")
+source = pathlib.Path(f"inputs/{run}.txt" if group == "train" else f"out/train-{run}.txt").read_text()
+pathlib.Path(f"out/{group}-{run}.txt").write_text(source + f"{group} threads={os.environ.get('OMP_NUM_THREADS')}\\n")
+"""
+PIPELINE = """\
+stages:
+  train:
+    matrix:
+      run: [a, b]
+    cmd: python step.py train ${item.run}
+    deps:
+      - step.py
+      - inputs/${item.run}.txt
+    outs:
+      - out/train-${item.run}.txt
+  evaluate:
+    matrix:
+      run: [a, b]
+    cmd: python step.py evaluate ${item.run}
+    deps:
+      - step.py
+      - out/train-${item.run}.txt
+    outs:
+      - out/evaluate-${item.run}.txt
+  aggregate:
+    cmd: cat out/evaluate-a.txt out/evaluate-b.txt > total.txt
+    deps: [out/evaluate-a.txt, out/evaluate-b.txt]
+    outs: [total.txt]
+"""
+ALL_RUNS = {"train@a", "train@b", "evaluate@a", "evaluate@b"}
+# submitit's local executor stands in for SLURM; its job settings come from params.yaml, then the flags.
+PARAMS = "sweep: {timeout_min: 5, cpus_per_task: 3}\n"
+BACKENDS = {"local-pool": ["--backend", "local", "-j", "2"],
+            "submitit-local": ["--backend", "slurm", "--cluster", "local", "--cpus-per-task", "1"]}
+# Torch threads per run: the local pool splits the cores; the flag overrides params.yaml's 3.
+THREADS = {"local-pool": max(1, len(os.sched_getaffinity(0)) // 2), "submitit-local": 1}
+
+
+@pytest.fixture
+def pipeline(tmp_path, monkeypatch):
+    for command in (["git", "init", "-q"], [sys.executable, "-m", "dvc", "init", "-q"]):
+        subprocess.run(command, cwd=tmp_path, check=True)
+    (tmp_path / "step.py").write_text(STEP)
+    (tmp_path / "dvc.yaml").write_text(PIPELINE)
+    (tmp_path / "params.yaml").write_text(PARAMS)
+    (tmp_path / "inputs").mkdir()
+    (tmp_path / "out").mkdir()
+    for run in "ab":
+        (tmp_path / "inputs" / f"{run}.txt").write_text(f"input {run}\n")
+    monkeypatch.chdir(tmp_path)
+    # The children's `python` must be this interpreter, whatever PATH the tests run with.
+    monkeypatch.setenv("PATH", "/usr/bin:/bin")
+    return tmp_path
+
+
+def pending_status(root) -> set[str]:
+    with Repo(root) as repo:
+        return set(repo.status())
+
+
+def calls(root) -> list[str]:
+    return (root / "calls.txt").read_text().split()
+
+
+def test_discovery_orders_the_runs_and_includes_what_waits_on_a_changed_run(pipeline):
+    with Repo(pipeline) as repo:
+        plan = sweep.find_pending(repo)
+    assert plan.upstream == []
+    assert [[stage.name for stage in wave] for wave in plan.waves] == [["train@a", "train@b"], ["evaluate@a", "evaluate@b"]]
+    evaluate_a = plan.waves[1][0]
+    assert evaluate_a.cmd == "python step.py evaluate a" and evaluate_a.wdir == pipeline
+    assert evaluate_a.needs == {"train@a"}
+
+    subprocess.run([sys.executable, "-m", "dvc", "repro", "-q"], env={**os.environ, "PATH": sweep.CHILD_PATH}, check=True)
+    (pipeline / "inputs" / "a.txt").write_text("new input a\n")
+    # `dvc status` names only train@a; evaluate@a reads its output, so it is pending as well.
+    assert pending_status(pipeline) == {"train@a"}
+    with Repo(pipeline) as repo:
+        plan = sweep.find_pending(repo)
+    assert [[stage.name for stage in wave] for wave in plan.waves] == [["train@a"], ["evaluate@a"]]
+
+
+def test_runs_are_committed_and_the_downstream_stage_reproduced(pipeline):
+    assert sweep.main(BACKENDS["local-pool"]) == 0
+    assert pending_status(pipeline) == set()
+    assert sorted(calls(pipeline)) == sorted(ALL_RUNS)
+    threads = THREADS["local-pool"]
+    assert (pipeline / "total.txt").read_text().splitlines() == [
+        "input a", f"train threads={threads}", f"evaluate threads={threads}",
+        "input b", f"train threads={threads}", f"evaluate threads={threads}"]
+
+
+# With submitit, the rerun is also the run of two stages through its executor, checked by `dvc status`.
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_failed_run_is_reported_the_others_finish_and_a_rerun_retries_only_it(pipeline, backend, capsys):
+    (pipeline / "fail-b").touch()
+    assert sweep.main(BACKENDS[backend]) == 1
+    report = capsys.readouterr().err
+    assert "train@b: " in report and "`python step.py train b` exited with 1" in report
+    assert "run b was told to fail" in report
+    assert "evaluate@b: not run: needs train@b" in report
+    assert sorted(calls(pipeline)) == ["evaluate@a", "train@a", "train@b"]
+    assert pending_status(pipeline) == {"train@b", "evaluate@b", "aggregate"}
+
+    (pipeline / "fail-b").unlink()
+    (pipeline / "calls.txt").unlink()
+    assert sweep.main(BACKENDS[backend]) == 0
+    assert sorted(calls(pipeline)) == ["evaluate@b", "train@b"]
+    assert pending_status(pipeline) == set()
+    assert f"evaluate threads={THREADS[backend]}" in (pipeline / "out" / "evaluate-b.txt").read_text()
