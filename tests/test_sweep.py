@@ -99,6 +99,17 @@ def test_discovery_orders_the_runs_and_includes_what_waits_on_a_changed_run(pipe
     assert [[stage.name for stage in wave] for wave in plan.waves] == [["train@a"], ["evaluate@a"]]
 
 
+def test_a_pending_stage_the_runs_read_is_reproduced_before_them(pipeline):
+    (pipeline / "inputs").rename(pipeline / "seeds")
+    with (pipeline / "dvc.yaml").open("a") as dvc_yaml:
+        dvc_yaml.write("  prepare:\n    cmd: cp -r seeds inputs\n    deps: [seeds]\n    outs: [inputs]\n")
+    with Repo(pipeline) as repo:
+        assert sweep.find_pending(repo).upstream == ["prepare"]
+    assert sweep.main(BACKENDS["local-pool"]) == 0
+    assert pending_status(pipeline) == set()
+    assert sorted(calls(pipeline)) == sorted(ALL_RUNS)
+
+
 def test_runs_are_committed_and_the_downstream_stage_reproduced(pipeline):
     assert sweep.main(BACKENDS["local-pool"]) == 0
     assert pending_status(pipeline) == set()
