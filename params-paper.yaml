@@ -87,3 +87,14 @@ evaluate:
   # Seeded episodes of the `eval` split per test point (paper: 20), each at most episode_length steps (DP3: 200).
   episodes: 20
   episode_length: 200
+
+# `python -m densepolicy.sweep --backend slurm` (make repro SWEEP='--backend slurm'): each run is one task of
+# a submitit job array with these resources; its flags override them, null leaves one to the cluster's default.
+sweep:
+  partition: null
+  timeout_min: 720
+  cpus_per_task: 8
+  gpus_per_node: 1
+  mem_gb: 32
+  # slurm_array_parallelism: the most runs of an array on the cluster at once.
+  array_parallelism: 64

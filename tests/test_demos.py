@@ -49,7 +49,8 @@ def test_store_has_the_replay_buffer_layout_and_records_its_provenance(store):
     ends = group["meta/episode_ends"][:]
     assert len(ends) == 2 and ends[-1] == group["data/action"].shape[0]
     shapes = {key: group[f"data/{key}"].shape[1:] for key in group["data"].array_keys()}
-    assert shapes == {"action": (4,), "state": (39,), "agent_pos": (4,), "point_cloud": (512, 3), "image": (84, 84, 3)}
+    assert shapes == {"action": (4,), "state": (39,), "agent_pos": (4,), "point_cloud": (512, 3),
+                      "image": (SETTINGS["image_size"], SETTINGS["image_size"], 3)}
     assert group.attrs["task"] == "reach-v3" and group.attrs["camera"] == "corner2" and "mujoco" in group.attrs["versions"]
     assert group.attrs["crop_box"] == SETTINGS["crop_box"]
     assert [p.name for p in path.parent.iterdir()] == ["reach-v3.zarr"]  # the temporary store was renamed away
@@ -74,7 +75,7 @@ def test_generation_stops_after_max_attempts():
 @pytest.mark.parametrize("modality, keys", [("pointcloud", ("point_cloud", "agent_pos")), ("image", ("image", "agent_pos"))])
 def test_a_batch_of_real_demos_trains_a_tiny_policy(store, modality, keys):
     root, _ = store
-    config = tiny_config("dense", modality, action_dim=4, proprio_dim=4, encoder={"crop_size": 76} if modality == "image" else None)
+    config = tiny_config("dense", modality, action_dim=4, proprio_dim=4, encoder={"crop_size": SETTINGS["image_size"] - 8} if modality == "image" else None)
     dataset = SequenceDataset(root / "data" / "reach-v3.zarr", keys, config.horizon, config.n_obs_steps, config.n_action_steps)
     policy = Policy(config)
     policy.normalizer.fit(dataset.normalizer_data(policy.normalized_keys))

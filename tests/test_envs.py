@@ -1,5 +1,8 @@
 """MetaWorld wrapper: seeded episode starts, observation shapes, world-frame point clouds, clear errors."""
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -109,3 +112,16 @@ def test_a_crop_box_that_holds_no_point_is_an_error():
 def test_unknown_camera_lists_the_model_cameras():
     with pytest.raises(ValueError, match="camera: unknown name 'corner9'.*corner2"):
         MetaWorldEnv("reach-v3", obs_keys=("image",), camera="corner9")
+
+
+def test_torch_compiler_stack_can_load_after_the_first_rendered_frame():
+    """torchvision and diffusers import torch._dynamo -> triton lazily; after a GL context that used to segfault."""
+    script = (
+        "from densepolicy.envs import MetaWorldEnv\n"
+        "with MetaWorldEnv('reach-v3', obs_keys=('image',), image_size=16) as env:\n"
+        "    env.reset(0)\n"
+        "import torchvision, diffusers  # noqa\n"
+        "print('ok')\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stdout.strip().endswith("ok"), done.stderr[-2000:]

@@ -1,5 +1,6 @@
 """Simulated environments. Importing this package picks a headless GL backend before MuJoCo loads."""
 
+import importlib.util
 import os
 import subprocess
 import sys
@@ -18,6 +19,15 @@ def _select_gl_backend() -> None:
     os.environ["MUJOCO_GL"] = "egl" if egl_works else "osmesa"
 
 
+def _load_triton_first() -> None:
+    """Mesa's software renderer (llvmpipe) and triton each carry their own LLVM; loading triton
+    after a GL context exists segfaults (seen here: torchvision or diffusers importing
+    torch._dynamo, which imports triton, after the first rendered frame). Loaded first, both work."""
+    if importlib.util.find_spec("triton") is not None:
+        import triton  # noqa: F401
+
+
+_load_triton_first()
 _select_gl_backend()
 
 from .metaworld import OBS_KEYS, TASKS, MetaWorldEnv, episode_seed  # noqa: E402
