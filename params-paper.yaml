@@ -14,6 +14,8 @@ demos:
   crop_box: [[-0.6, 0.2, 0.005], [0.6, 1.0, 0.6]]
 
 profile:
+  # Heads to time: every head of the paper's figure and of Figure 2b.
+  heads: [dense, dp_small_10, dp_small_20, dp3_10, act, next_token, next_chunk]
   # Inference latency: untimed warm-up calls, then timed repeats at T = 16 (median and p90).
   repeats: 50
   warmup: 10

@@ -14,16 +14,19 @@ demos:
   crop_box: [[-0.6, 0.2, 0.005], [0.6, 1.0, 0.6]]
 
 profile:
+  # Heads to time. The DP3-size UNet (266M parameters, about 4 s a call on 1 CPU thread) alone would take
+  # 13 minutes of the CPU profile's budget, so only the paper profile times it.
+  heads: [dense, dp_small_10, dp_small_20, act, next_token, next_chunk]
   # Inference latency: untimed warm-up calls, then timed repeats at T = 16 (median and p90).
   repeats: 50
   warmup: 10
   # Horizon sweep (paper Figure 2b), per horizon: fewer, as DP3-size sampling takes seconds on a CPU.
-  sweep_repeats: 10
-  sweep_warmup: 2
+  sweep_repeats: 3
+  sweep_warmup: 1
   horizons: [4, 8, 16, 32, 64, 128]
   # Training cost: batch size and timed steps per head.
   train_batch: 64
-  train_steps: 3
+  train_steps: 2
   # Intra-op threads; null: torch's default (one per core). On a CPU shared with other jobs use 1: there
   # each pass waits for every thread, and one descheduled thread stalls it (measured: Dense 1354 ms at
   # 2 threads against 42 ms at 1, at load average 3.6 on 2 cores). Batch-1 passes are memory-bound anyway.

@@ -5,9 +5,10 @@ from pathlib import Path
 
 import pytest
 import torch
+import yaml
 
 from densepolicy.paramcount import n_params
-from densepolicy.profile import HEADS, SMOKE_WIDTH, build, count_evaluations, main, write_json
+from densepolicy.profile import HEADS, SMOKE_WIDTH, build, count_evaluations, main, selected_heads, write_json
 
 PARAMS = Path(__file__).resolve().parents[1] / "params.yaml"
 
@@ -17,8 +18,11 @@ PASSES_AT_128 = {"dense": 7, "dp_small_10": 10, "dp_small_20": 20, "dp3_10": 10,
 
 @pytest.fixture(scope="module")
 def written(tmp_path_factory):
-    out = tmp_path_factory.mktemp("profile")
-    path = main(["--smoke", "--device", "cpu", "--params", str(PARAMS), "--out", str(out)])
+    out, settings = tmp_path_factory.mktemp("profile"), tmp_path_factory.mktemp("params") / "params.yaml"
+    params = yaml.safe_load(PARAMS.read_text())
+    params["profile"]["heads"] = [spec.name for spec in HEADS]
+    settings.write_text(yaml.safe_dump(params))
+    path = main(["--smoke", "--device", "cpu", "--params", str(settings), "--out", str(out)])
     return out, path, json.loads(path.read_text())
 
 
@@ -71,3 +75,11 @@ def test_writes_atomically(written, tmp_path):
         write_json(target, {"new": object()})
     assert json.loads(target.read_text()) == {"old": 1}
     assert list(tmp_path.iterdir()) == [target]
+
+
+def test_head_selection_names_unknown_heads_and_keeps_the_ratios_heads():
+    assert [spec.name for spec in selected_heads(["act", "dense", "dp_small_20", "next_token"])] == ["dense", "dp_small_20", "act", "next_token"]
+    with pytest.raises(ValueError, match=r"^profile\.heads: unknown head 'dp4'; expected some of dense, "):
+        selected_heads(["dense", "dp4"])
+    with pytest.raises(ValueError, match=r"^profile\.heads: 'dp_small_20' is needed for the paper's ratios"):
+        selected_heads(["dense", "act", "next_token"])

@@ -55,6 +55,9 @@ HEADS = (
     ProfiledHead("next_chunk", "next_chunk", {"chunk_size": 2}),
 )
 
+# The heads the paper's ratios compare; every profile run includes them.
+RATIO_HEADS = ("dense", "dp_small_20", "act", "next_token")
+
 # Each call of this submodule is one sequential network evaluation of the head.
 SEQUENTIAL_MODULE = {"dense": "encoder", "next_token": "layers", "next_chunk": "layers", "diffusion": "unet", "act": "decoder"}
 
@@ -202,11 +205,22 @@ def device_name(device: torch.device) -> str:
     return models[0].strip() if models else os.uname().machine
 
 
+def selected_heads(names: list[str]) -> list[ProfiledHead]:
+    known = [spec.name for spec in HEADS]
+    unknown = [name for name in names if name not in known]
+    if unknown:
+        raise ValueError(f"profile.heads: unknown head {unknown[0]!r}; expected some of {', '.join(known)}")
+    missing = [name for name in RATIO_HEADS if name not in names]
+    if missing:
+        raise ValueError(f"profile.heads: {missing[0]!r} is needed for the paper's ratios; keep {', '.join(RATIO_HEADS)}")
+    return [spec for spec in HEADS if spec.name in names]
+
+
 def profile(settings: dict, device: torch.device, smoke: bool = False) -> dict:
     torch.manual_seed(0)
     load_before = os.getloadavg()
     heads = {}
-    for spec in HEADS:
+    for spec in selected_heads(settings["heads"]):
         policy = build(spec, PAPER_HORIZON, smoke).to(device)
         heads[spec.name] = {
             "method": spec.method,
