@@ -14,7 +14,7 @@ PROFILE  ?=
 # Prefer the venv's pinned uv so the lock does not depend on what is on PATH.
 UV       ?= $(firstword $(wildcard $(VENV)/bin/uv) $(shell command -v uv 2>/dev/null) uv)
 
-.PHONY: venv repro repro-serial profile-params test lock clean-venv
+.PHONY: venv repro repro-serial profile-params machine test lock clean-venv
 
 venv: $(STAMP)
 
@@ -35,11 +35,17 @@ $(STAMP): environment.lock
 JOBS     ?= $(shell nproc)
 SWEEP    ?= --backend local -j $(JOBS)
 
-repro: venv profile-params
+repro: venv profile-params machine
 	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/python -m densepolicy.sweep $(SWEEP)
 
-repro-serial: venv profile-params
+repro-serial: venv profile-params machine
 	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/dvc repro
+
+# The profile stage depends on the name of the device it would time, so its timings are redone on
+# another machine (and kept on this one); rewritten only when the name changes.
+machine: venv
+	$(VENV)/bin/python -m densepolicy.profile --which-device > .machine.new
+	cmp -s .machine.new .machine && rm .machine.new || mv .machine.new .machine
 
 # `PROFILE=paper` first copies params-paper.yaml over params.yaml; every stage records the `scale`
 # key, so results say which profile made them (`git checkout params.yaml` switches back).

@@ -25,9 +25,11 @@ stages:
             cache: false
   profile:
     cmd: python -m densepolicy.profile
-    # Timings belong to the machine that ran them: rerun every time, never restore them from a cache.
-    always_changed: true
+    # Timings belong to the machine that ran them: the stage depends on .machine, the name of the device
+    # it profiles (written by `make repro`), so it reruns on another machine and is up to date on this one;
+    # the output is never cached, so no machine's timings are restored on another.
     deps:
+      - .machine
       - src/densepolicy/profile.py
       - src/densepolicy/paramcount.py
       - src/densepolicy/config.py

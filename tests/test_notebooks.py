@@ -14,7 +14,7 @@ from densepolicy import plots
 from densepolicy.aggregate import curves, table, write_csv
 from densepolicy.demos import write_zarr
 from densepolicy.evaluate import write_video
-from densepolicy.profile import profile, write_json
+from densepolicy.profile import HEADS, profile, write_json
 from densepolicy.runs import load_params
 
 from conftest import synthetic_episode
@@ -34,7 +34,7 @@ FIGURES = {
 MISSING = ("table_sim", "fig_inference", "demos")
 TASKS, SEEDS = ("reach-v3", "hammer-v3"), (0, 1)
 VIDEO_RUN = ("dense-pointcloud", "reach-v3", 0)
-PROFILE_SETTINGS = dict(repeats=1, warmup=0, sweep_repeats=1, sweep_warmup=0, horizons=[4, 16, 128], train_batch=2, train_steps=1, threads=1)
+PROFILE_SETTINGS = dict(heads=[spec.name for spec in HEADS], repeats=1, warmup=0, sweep_repeats=1, sweep_warmup=0, horizons=[4, 16, 128], train_batch=2, train_steps=1, threads=1)
 
 
 def fake_evaluation(variant: str, task: str, seed: int, rng) -> dict:

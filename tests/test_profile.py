@@ -8,7 +8,7 @@ import torch
 import yaml
 
 from densepolicy.paramcount import n_params
-from densepolicy.profile import HEADS, SMOKE_WIDTH, build, count_evaluations, main, selected_heads, write_json
+from densepolicy.profile import HEADS, SMOKE_WIDTH, build, count_evaluations, device_name, main, selected_heads, write_json
 
 PARAMS = Path(__file__).resolve().parents[1] / "params.yaml"
 
@@ -83,3 +83,8 @@ def test_head_selection_names_unknown_heads_and_keeps_the_ratios_heads():
         selected_heads(["dense", "dp4"])
     with pytest.raises(ValueError, match=r"^profile\.heads: 'dp_small_20' is needed for the paper's ratios"):
         selected_heads(["dense", "act", "next_token"])
+
+
+def test_which_device_names_the_device_the_stage_would_profile(capsys):
+    assert main(["--which-device", "--device", "cpu"]) is None
+    assert capsys.readouterr().out.strip() == device_name(torch.device("cpu"))

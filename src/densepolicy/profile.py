@@ -330,13 +330,17 @@ def table(result: dict) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> Path:
+def main(argv=None) -> Path | None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--smoke", action="store_true", help="tiny heads and few repeats, for tests")
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
     parser.add_argument("--out", type=Path, default=Path("results/profile"))
+    parser.add_argument("--which-device", action="store_true", help="print the name of the device it would profile, and stop")
     args = parser.parse_args(argv)
+    if args.which_device:
+        print(device_name(torch.device(args.device)))
+        return None
     settings = yaml.safe_load(args.params.read_text())["profile"] | (SMOKE_SETTINGS if args.smoke else {})
     if settings["threads"]:
         torch.set_num_threads(settings["threads"])
