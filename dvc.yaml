@@ -5,8 +5,10 @@ stages:
       cmd: python -m densepolicy.demos --task ${item}
       deps:
         - src/densepolicy/demos.py
+        - src/densepolicy/atomic.py
         - src/densepolicy/envs/__init__.py
         - src/densepolicy/envs/metaworld.py
+        - src/densepolicy/experts/__init__.py
         - src/densepolicy/envs/observations.py
       params:
         - demos.n_demos
@@ -23,6 +25,31 @@ stages:
       metrics:
         - results/demos/${item}.json:
             cache: false
+  adroit_demos:
+    foreach: ${adroit.tasks}
+    do:
+      cmd: python -m densepolicy.demos --task ${item}
+      deps:
+        - src/densepolicy/demos.py
+        - src/densepolicy/atomic.py
+        - src/densepolicy/envs/__init__.py
+        - src/densepolicy/envs/adroit.py
+        - src/densepolicy/envs/observations.py
+        - src/densepolicy/experts
+      params:
+        - demos.n_demos
+        - demos.seed
+        - demos.image_size
+        - demos.n_points
+        - adroit.episode_length
+        - adroit.depth_size
+        - adroit.max_attempts
+        - adroit.${item}
+      outs:
+        - data/demos/${item}.zarr
+      metrics:
+        - results/demos/${item}.json:
+            cache: false
   profile:
     cmd: python -m densepolicy.profile
     # Timings belong to the machine that ran them: the stage depends on .machine, the name of the device
@@ -31,6 +58,7 @@ stages:
     deps:
       - .machine
       - src/densepolicy/profile.py
+      - src/densepolicy/atomic.py
       - src/densepolicy/paramcount.py
       - src/densepolicy/config.py
       - src/densepolicy/policy.py
@@ -53,6 +81,7 @@ stages:
     deps:
       - data/demos/${item.task}.zarr
       - src/densepolicy/train.py
+      - src/densepolicy/atomic.py
       - src/densepolicy/runs.py
       - src/densepolicy/data.py
       - src/densepolicy/policy.py
@@ -84,11 +113,14 @@ stages:
     deps:
       - runs/${item.variant}/${item.task}/seed${item.seed}/checkpoints
       - src/densepolicy/evaluate.py
+      - src/densepolicy/demos.py
+      - src/densepolicy/atomic.py
       - src/densepolicy/runs.py
       - src/densepolicy/envs
     params:
       - scale
       - evaluate
+      - adroit
       - demos.seed
       - demos.camera
       - demos.image_size
@@ -107,6 +139,7 @@ stages:
     deps:
       - results/runs
       - src/densepolicy/aggregate.py
+      - src/densepolicy/atomic.py
     params:
       - scale
       - train.variants

@@ -13,6 +13,30 @@ demos:
   # table in, its surface takes most of the 512 points and a 4 cm object gets one or two.
   crop_box: [[-0.6, 0.2, 0.005], [0.6, 1.0, 0.6]]
 
+# Adroit Door and Pen (gymnasium-robotics) in DP3's setting. Their demos come from the planning experts
+# in densepolicy/experts (inverse kinematics + MPPI on the simulator's state), not from the paper's VRL3
+# agents, whose checkpoints are downloads. Keys here and under each task override `demos` for them.
+adroit:
+  tasks: [adroit-door, adroit-pen]
+  # DP3: 200-step episodes scored at the last step (`evaluate.episode_length` leaves them alone),
+  # 84 x 84 depth frames.
+  episode_length: 200
+  depth_size: 84
+  max_attempts: 30
+  # planner: MPPI rollouts per step, horizon and knot spacing in env steps, knot noise (normalised
+  # actions), softmax temperature (costs scaled best = 0, median = 1), mujoco.rollout threads.
+  adroit-door:
+    camera: top
+    crop_box: [[-0.6, -0.7, 0.005], [0.6, 0.7, 1.0]]
+    # approach_steps of servoing to the inverse-kinematics pre-grasp (palm at handle + palm_offset, m).
+    expert: {approach_steps: 35, palm_offset: [0.0, -0.04, 0.0], planner: {samples: 40, horizon: 30, knot_every: 6, noise: 0.3, temperature: 0.3, threads: 1}}
+  adroit-pen:
+    # The Pen planner succeeds on about 4 in 10 starts (Door: nearly all), so it gets more attempts.
+    max_attempts: 40
+    camera: vil_camera
+    crop_box: [[-0.4, -0.6, 0.005], [0.4, 0.2, 0.6]]
+    expert: {planner: {samples: 40, horizon: 30, knot_every: 6, noise: 0.3, temperature: 0.3, threads: 1}}
+
 profile:
   # Heads to time. The DP3-size UNet (266M parameters, about 4 s a call on 1 CPU thread) alone would take
   # 13 minutes of the CPU profile's budget, so only the paper profile times it.
@@ -77,7 +101,8 @@ variants:
 
 train:
   variants: [dense-pointcloud, diffusion-pointcloud, dense-image, diffusion-image, act-image, next_token-pointcloud, next_chunk-pointcloud, dense_linear-pointcloud, dense_cross-pointcloud]
-  tasks: [reach-v3, hammer-v3]
+  # Adroit Door: 10 planner demos of 200 steps (the Pen demos are made, not trained on, in this profile).
+  tasks: [reach-v3, hammer-v3, adroit-door]
   seeds: [0, 1, 2]
   epochs: 2
   eval_every: 1

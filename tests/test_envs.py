@@ -6,8 +6,8 @@ import sys
 import numpy as np
 import pytest
 
-from densepolicy.envs import MetaWorldEnv, TASKS
-from densepolicy.envs.metaworld import SPLITS, episode_seed
+from densepolicy.envs import MetaWorldEnv
+from densepolicy.envs.metaworld import SPLITS, TASKS, episode_seed
 from densepolicy.envs.observations import pixel_rays, sample, unproject
 
 

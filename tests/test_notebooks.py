@@ -6,11 +6,12 @@ from pathlib import Path
 
 import nbformat
 import numpy as np
+import pandas as pd
 import papermill
 import pytest
 import torch
 
-from densepolicy import plots
+from densepolicy import paper, plots
 from densepolicy.aggregate import curves, table, write_csv
 from densepolicy.demos import write_zarr
 from densepolicy.evaluate import write_video
@@ -151,5 +152,22 @@ def test_every_figure_helper_explains_missing_results_instead_of_failing(tmp_pat
     assert not list(tmp_path.iterdir()), "no figure is drawn from nothing"
     # The learning-efficiency figure still shows the paper's panel; Table 1 and the ablation table stay full of "not run".
     assert plots.efficiency_figure(None, tmp_path / "e.png", "").filename == str(tmp_path / "e.png")
-    for cells in (plots.sim_table(None), plots.dense_ablation_table(None)):
+    # DexArt's columns say it cannot be reproduced here rather than that it was not run.
+    sim = plots.sim_table(None)
+    dexart = list(paper.SIM_BENCHMARKS["DexArt"])
+    assert sim[dexart].map(lambda cell: cell.startswith("ours: not reproducible here\n")).all().all()
+    for cells in (sim.drop(columns=dexart), plots.dense_ablation_table(None)):
         assert cells.map(lambda cell: cell.startswith(f"ours: {plots.NOT_RUN}\n")).all().all()
+    assert {"Door", "Pen"} <= set(plots.dense_ablation_table(None).columns)
+
+
+def test_start_bias_table_compares_kept_failed_and_evaluation_starts():
+    group = {"n": 3, "mean": 40.0, "std": 5.0, "min": 30.0, "max": 50.0}
+    stats = {"measure": "rotation (degrees)", "kept": group, "failed": {"n": 0}, "eval": {**group, "mean": 60.0}}
+    demos = pd.DataFrame([{"task": "adroit-pen", "attempts": 3, "start_stats": stats},
+                          {"task": "reach-v3", "attempts": 10, "start_stats": None}]).set_index("task")
+    table = plots.start_bias_table(demos)
+    assert list(table.index) == ["adroit-pen"]
+    assert table.loc["adroit-pen", "kept demos"] == "40 ± 5 (n=3)" and table.loc["adroit-pen", "failed attempts"] == "none"
+    assert table.loc["adroit-pen", "evaluation starts"].startswith("60 ±") and table.loc["adroit-pen", "attempts"] == 3
+    assert plots.start_bias_table(demos.drop(columns="start_stats")) is None

@@ -22,7 +22,8 @@ def test_every_variant_builds_a_valid_policy_and_the_grid_is_runnable(name):
         policy_config(params, variant, METAWORLD_SHAPES)
     train = train_settings(params)
     assert set(train["variants"]) <= set(params["variants"])
-    assert set(train["tasks"]) <= set(params["demos"]["tasks"]), "every trained task needs its demos stage"
+    demo_tasks = {*params["demos"]["tasks"], *params["adroit"]["tasks"]}
+    assert set(train["tasks"]) <= demo_tasks, "every trained task needs its demos stage"
 
 
 def test_both_profiles_have_the_same_keys():
@@ -38,7 +39,8 @@ def test_the_paper_profile_is_the_papers_protocol():
     assert params["policy"] == {"horizon": 16, "n_obs_steps": 2, "n_action_steps": 8, "d_model": 512}
     assert (params["train"]["epochs"], params["train"]["eval_every"], params["train"]["seeds"]) == (3000, 200, [0, 1, 2])
     assert (params["evaluate"]["episodes"], params["evaluate"]["episode_length"], params["demos"]["n_demos"]) == (20, 200, 10)
-    assert len(params["train"]["tasks"]) == 7 and params["demos"]["image_size"] == 84
+    assert len(params["train"]["tasks"]) == 9 and params["demos"]["image_size"] == 84
+    assert params["adroit"]["episode_length"] == 200 and params["adroit"]["depth_size"] == 84
     dense = variant_settings(params, "dense-pointcloud")
     assert (dense["head"]["n_layers"], dense["head"]["n_heads"], dense["optim"]["lr"]) == (4, 8, 3e-4)
     assert variant_settings(params, "diffusion-pointcloud")["head"]["down_dims"] == [512, 1024, 2048]

@@ -85,7 +85,7 @@ def test_ema_weights_are_the_ones_saved_and_training_weights_are_restored(tmp_pa
     "change, message",
     [
         (lambda p, run: (p, Run("transformer-state", TASK, 0)), r"^variant: unknown value 'transformer-state'; expected one of dense-state, diffusion-state$"),
-        (lambda p, run: (p, Run("dense-state", "reach-v9", 0)), r"^task: unknown MetaWorld task 'reach-v9'; expected one of "),
+        (lambda p, run: (p, Run("dense-state", "reach-v9", 0)), r"^task: unknown task 'reach-v9'; expected a MetaWorld v3 task"),
         (lambda p, run: (p | {"train": p["train"] | {"epochs": 0}}, run), r"^train\.epochs: expected an integer >= 1, got 0$"),
         (lambda p, run: (p | {"train": p["train"] | {"eval_every": 5}}, run), r"^train\.eval_every: 5 is larger than train\.epochs=3"),
         (lambda p, run: (p | {"policy": p["policy"] | {"horizon": 4, "n_action_steps": 6}}, run), r"^n_action_steps: 6 exceeds horizon - n_obs_steps \+ 1 = 3$"),

@@ -1,18 +1,20 @@
-"""Stage `demos`: roll out MetaWorld's scripted expert, keep the successful episodes, store them as zarr.
+"""Stages `demos` and `adroit_demos`: roll out a task's expert, keep the successful episodes, store them as zarr.
 
     python -m densepolicy.demos --task bin-picking-v3            settings from params.yaml's `demos`
+    python -m densepolicy.demos --task adroit-door               `demos` with `adroit`'s keys on top
     python -m densepolicy.demos --task bin-picking-v3 --figure   RGB frame next to its point cloud
 
 The store follows Diffusion Policy's replay buffer: data/{action, state, agent_pos, point_cloud,
 image} concatenate all steps of all episodes, meta/episode_ends holds each episode's end index.
-An episode ends at the expert's first success or after `episode_length` steps; only successes are kept.
+Experts: MetaWorld's scripted policies, whose episodes end at the first success, and the Adroit
+planning experts (densepolicy.experts), whose episodes run their full length and count if they
+succeed at the last step (DP3's Adroit protocol). Only successful episodes are kept.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import time
 from importlib.metadata import version
 from pathlib import Path
@@ -22,42 +24,73 @@ import yaml
 import zarr
 from tqdm import tqdm
 
-from .envs import MetaWorldEnv
+from .atomic import replacing, write_text
+from .envs import adroit, check_task, make_env
+from .experts import make_expert
 
 DEMO_DIR, RESULTS_DIR, FIGURE_DIR = Path("data/demos"), Path("results/demos"), Path("results/figures")
 ENV_SETTINGS = ("seed", "episode_length", "camera", "image_size", "depth_size", "crop_box", "n_points")
 
 
-def rollout(env: MetaWorldEnv, k: int) -> tuple[dict[str, np.ndarray], bool]:
-    """Demo episode k: (arrays over steps, whether the expert succeeded)."""
+def task_settings(params: dict, task: str) -> dict:
+    """The demo settings of `task`: params.yaml `demos`, and for an Adroit task `adroit`'s shared keys
+    and then its own section (`adroit.<task>`) on top."""
+    if not isinstance(params.get("demos"), dict):
+        raise ValueError("demos: missing section in params.yaml")
+    settings = {key: value for key, value in params["demos"].items() if key != "tasks"}
+    if check_task(task) in adroit.TASKS:
+        section = params.get("adroit")
+        if not isinstance(section, dict) or not isinstance(section.get(task), dict):
+            raise ValueError(f"adroit.{task}: missing section in params.yaml (camera, crop_box and expert of the task)")
+        settings.update({key: value for key, value in section.items() if key != "tasks" and key not in adroit.TASKS})
+        settings.update(section[task])
+    return settings
+
+
+def rollout(env, expert, k: int) -> tuple[dict[str, np.ndarray], bool]:
+    """Demo episode k: (arrays over steps, whether it ended in success)."""
     obs, _ = env.reset(k, split="demo")
-    steps, success = [], False
-    while not success:
-        action = env.expert_action()
+    expert.reset()
+    steps = []
+    while True:
+        action = expert()
         steps.append({**obs, "action": action})
-        obs, _, _, truncated, info = env.step(action)
-        success = bool(info["success"])
-        if truncated:
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
             break
-    return {key: np.stack([step[key] for step in steps]) for key in steps[0]}, success
+    return {key: np.stack([step[key] for step in steps]) for key in steps[0]}, bool(info["success"])
 
 
-def collect(task: str, n_demos: int, max_attempts: int, progress: bool = True, **env_settings) -> tuple[list[dict], list[int], dict]:
+def replay(env, k: int, actions: np.ndarray) -> bool:
+    """Demo episode k's actions executed open-loop from its start: whether it ends in success again."""
+    env.reset(k, split="demo")
+    for action in actions:
+        _, _, terminated, truncated, info = env.step(action, observe=False)
+        if terminated or truncated:
+            break
+    return bool(info["success"])
+
+
+def collect(task: str, n_demos: int, max_attempts: int, progress: bool = True, expert: dict | None = None,
+            **env_settings) -> tuple[list[dict], list[int], dict]:
     """The first n_demos successful demo episodes of `task`, their indices and a summary; fails after max_attempts episodes."""
-    episodes, kept, start = [], [], time.perf_counter()
-    with MetaWorldEnv(task, **env_settings) as env, tqdm(total=n_demos, desc=task, disable=not progress) as bar:
+    episodes, kept, replayed, start = [], [], 0, time.perf_counter()
+    with make_env(task, **env_settings) as env, tqdm(total=n_demos, desc=task, disable=not progress) as bar:
+        demonstrator = make_expert(env, expert)
         for k in range(max_attempts):
-            episode, success = rollout(env, k)
+            episode, success = rollout(env, demonstrator, k)
             bar.set_postfix(attempts=k + 1)
             if success:
                 episodes.append(episode)
                 kept.append(k)
+                replayed += replay(env, k, episode["action"])
                 bar.update()
                 if len(episodes) == n_demos:
                     break
     attempts = kept[-1] + 1 if len(episodes) == n_demos else max_attempts
     if len(episodes) < n_demos:
-        raise ValueError(f"demos.max_attempts: the {task} expert succeeded in {len(episodes)} of {max_attempts} episodes, "
+        section = "adroit" if task in adroit.TASKS else "demos"
+        raise ValueError(f"{section}.max_attempts: the {task} expert succeeded in {len(episodes)} of {max_attempts} episodes, "
                          f"fewer than n_demos={n_demos}; raise max_attempts or lower n_demos")
     summary = {
         "task": task,
@@ -65,38 +98,70 @@ def collect(task: str, n_demos: int, max_attempts: int, progress: bool = True, *
         "attempts": attempts,
         "expert_success_rate": round(n_demos / attempts, 4),
         "mean_length": round(float(np.mean([len(e["action"]) for e in episodes])), 1),
+        # Kept demos whose recorded actions, replayed open-loop from the same start, succeed again.
+        "replays_succeeding": replayed,
         "seconds": round(time.perf_counter() - start, 1),
     }
     return episodes, kept, summary
 
 
+def adroit_start_stats(task: str, kept: list[int], settings: dict, eval_episodes: int = 100) -> dict:
+    """How hard the kept demos' starts are against the failed attempts' and the evaluation split's.
+
+    Keeping only the expert's successes biases the demos towards easy starts (for Pen: smaller
+    rotations to the target); this puts a number on it. Resets only, no rollouts.
+    """
+    attempts = range(kept[-1] + 1)
+    with make_env(task, **{**{key: settings[key] for key in ENV_SETTINGS}, "obs_keys": ("state",)}) as env:
+        def measure(split, episodes):
+            values = []
+            for k in episodes:
+                env.reset(k, split)
+                values.append(env.start_difficulty())
+            return values
+
+        demo, evaluation = measure("demo", attempts), measure("eval", range(eval_episodes))
+
+    def stats(values):
+        values = np.asarray(values)
+        if not len(values):
+            return {"n": 0}
+        return {"n": len(values), "mean": round(float(values.mean()), 4), "std": round(float(values.std()), 4),
+                "min": round(float(values.min()), 4), "max": round(float(values.max()), 4)}
+
+    return {
+        "measure": adroit.START_DIFFICULTY[task],
+        "kept": stats([demo[k] for k in kept]),
+        "failed": stats([demo[k] for k in attempts if k not in kept]),
+        "eval": stats(evaluation),
+    }
+
+
 def write_zarr(path: Path, episodes: list[dict], attrs: dict) -> Path:
-    """Write the replay buffer to a temporary sibling, then rename it into place, so `path` is never half-written."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    # zarr format 2 keeps the store readable by Diffusion Policy's and DP3's own (zarr 2) loaders.
-    root = zarr.open_group(tmp, mode="w", zarr_format=2)
-    for key in episodes[0]:
-        values = np.concatenate([episode[key] for episode in episodes])
-        root.create_array(f"data/{key}", data=values, chunks=(min(len(values), 100), *values.shape[1:]))
-    ends = np.cumsum([len(episode["action"]) for episode in episodes])
-    root.create_array("meta/episode_ends", data=ends.astype(np.int64))
-    root.attrs.update(attrs)
-    shutil.rmtree(path, ignore_errors=True)
-    tmp.rename(path)
-    return path
+    """Write the replay buffer to `path` (replaced in one rename, never half-written)."""
+    with replacing(path) as tmp:
+        # zarr format 2 keeps the store readable by Diffusion Policy's and DP3's own (zarr 2) loaders.
+        root = zarr.open_group(tmp, mode="w", zarr_format=2)
+        for key in episodes[0]:
+            values = np.concatenate([episode[key] for episode in episodes])
+            root.create_array(f"data/{key}", data=values, chunks=(min(len(values), 100), *values.shape[1:]))
+        ends = np.cumsum([len(episode["action"]) for episode in episodes])
+        root.create_array("meta/episode_ends", data=ends.astype(np.int64))
+        root.attrs.update(attrs)
+    return Path(path)
 
 
 def generate(task: str, settings: dict, out_dir: Path = DEMO_DIR, results_dir: Path = RESULTS_DIR, progress: bool = True) -> dict:
+    """settings: `task_settings(params, task)`."""
     env_settings = {key: settings[key] for key in ENV_SETTINGS}
-    episodes, kept, summary = collect(task, settings["n_demos"], settings["max_attempts"], progress, **env_settings)
-    versions = {name: version(name) for name in ("metaworld", "mujoco", "fpsample", "numpy", "zarr")}
-    attrs = {"task": task, **env_settings, "split": "demo", "episodes": kept, "versions": versions}
-    out_dir.mkdir(parents=True, exist_ok=True)
-    write_zarr(out_dir / f"{task}.zarr", episodes, attrs)
-    results_dir.mkdir(parents=True, exist_ok=True)
-    (results_dir / f"{task}.json").write_text(json.dumps(summary, indent=2) + "\n")
+    episodes, kept, summary = collect(task, settings["n_demos"], settings["max_attempts"], progress, settings.get("expert"), **env_settings)
+    if task in adroit.TASKS:
+        summary["start_stats"] = adroit_start_stats(task, kept, settings)
+    packages = ("metaworld", "gymnasium-robotics", "mujoco", "fpsample", "numpy", "zarr")
+    attrs = {"task": task, **env_settings, "expert": settings.get("expert"), "split": "demo", "episodes": kept,
+             "versions": {name: version(name) for name in packages}}
+    write_zarr(Path(out_dir) / f"{task}.zarr", episodes, attrs)
+    write_text(Path(results_dir) / f"{task}.json", json.dumps(summary, indent=2) + "\n")
     return summary
 
 
@@ -117,7 +182,11 @@ def main(argv=None) -> None:
     if args.figure:
         print(figure(args.task))
         return
-    print(json.dumps(generate(args.task, yaml.safe_load(args.params.read_text())["demos"])))
+    try:
+        settings = task_settings(yaml.safe_load(args.params.read_text()), args.task)
+        print(json.dumps(generate(args.task, settings)))
+    except ValueError as error:
+        raise SystemExit(f"error: {error}") from None
 
 
 if __name__ == "__main__":

@@ -5,15 +5,16 @@
 
 Evaluation episodes come from the `eval` split of the task's starts, disjoint from the demos by
 construction. The policy sees the latest To observations (the first one repeated at the start)
-and executes Ta actions per inference; an episode succeeds if MetaWorld reports success at any
-step (it then stops early). The paper's metric is the mean of the top-5 test-point success rates.
+and executes Ta actions per inference. An episode's outcome is the environment's success test at
+its last step: MetaWorld episodes stop at the first success, Adroit episodes run their 200 steps
+(DP3's protocol; a dropped pen stops early, as a failure). The paper's metric is the mean of the
+top-5 test-point success rates.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from collections import deque
 from pathlib import Path
@@ -23,8 +24,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from .demos import ENV_SETTINGS
-from .envs import MetaWorldEnv
+from .atomic import replacing, write_text
+from .demos import ENV_SETTINGS, task_settings
+from .envs import adroit, make_env
 from .policy import Policy, load_policy
 from .runs import Run, check_run, load_params
 
@@ -44,7 +46,7 @@ def policy_input(history, keys, cameras) -> dict[str, torch.Tensor]:
     return obs
 
 
-def run_episode(policy: Policy, env: MetaWorldEnv, k: int, frames: list | None = None) -> tuple[bool, list[float]]:
+def run_episode(policy: Policy, env, k: int, frames: list | None = None) -> tuple[bool, list[float]]:
     """Episode k of the eval split: (success, milliseconds per inference). Appends RGB frames if given."""
     cfg = policy.config
     cameras = cfg.encoder.cameras if cfg.modality == "image" else ()
@@ -60,15 +62,13 @@ def run_episode(policy: Policy, env: MetaWorldEnv, k: int, frames: list | None =
         for i, action in enumerate(actions):
             # Only the observations the next inference will read are rendered.
             observe = frames is not None or i >= len(actions) - cfg.n_obs_steps
-            obs, _, _, truncated, info = env.step(action, observe=observe)
+            obs, _, terminated, truncated, info = env.step(action, observe=observe)
             if observe:
                 history.append(obs)
                 if frames is not None:
                     frames.append(obs["image"])
-            if info["success"]:
-                return True, timings
-            if truncated:
-                return False, timings
+            if terminated or truncated:
+                return bool(info["success"]), timings
 
 
 def evaluate_policy(policy: Policy, task: str, episodes: int, env_settings: dict, frames: list | None = None, progress: bool = True) -> dict:
@@ -76,7 +76,7 @@ def evaluate_policy(policy: Policy, task: str, episodes: int, env_settings: dict
     policy.eval()
     keys = tuple(dict.fromkeys((*policy.obs_keys, *(("image",) if frames is not None else ()))))
     successes, timings = [], []
-    with MetaWorldEnv(task, obs_keys=keys, **env_settings) as env:
+    with make_env(task, obs_keys=keys, **env_settings) as env:
         for k in tqdm(range(episodes), desc=f"{task} eval", leave=False, disable=not progress):
             success, ms = run_episode(policy, env, k, frames if k == 0 else None)
             successes.append(success)
@@ -85,15 +85,17 @@ def evaluate_policy(policy: Policy, task: str, episodes: int, env_settings: dict
 
 
 def write_video(frames: list, path: Path, fps: int = 20) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    iio.imwrite(tmp, np.stack(frames), fps=fps, codec="libx264", macro_block_size=4)
-    os.replace(tmp, path)
+    with replacing(path) as tmp:
+        iio.imwrite(tmp, np.stack(frames), fps=fps, codec="libx264", macro_block_size=4)
 
 
-def env_settings(params: dict) -> dict:
-    """The demos' camera and point-cloud settings, with the evaluation's own episode length."""
-    return {**{key: params["demos"][key] for key in ENV_SETTINGS}, "episode_length": params["evaluate"]["episode_length"]}
+def env_settings(params: dict, task: str) -> dict:
+    """The task's demo camera and point-cloud settings; MetaWorld episodes get the evaluation's own
+    length, Adroit ones keep theirs (they are scored at their last step)."""
+    settings = {key: task_settings(params, task)[key] for key in ENV_SETTINGS}
+    if task not in adroit.TASKS:
+        settings["episode_length"] = params["evaluate"]["episode_length"]
+    return settings
 
 
 def evaluate_run(run: Run, params: dict, progress: bool = True) -> dict:
@@ -106,7 +108,7 @@ def evaluate_run(run: Run, params: dict, progress: bool = True) -> dict:
     checkpoints = sorted(run.checkpoint_dir.glob("epoch_*.safetensors"))
     if not checkpoints:
         raise FileNotFoundError(f"{run.checkpoint_dir}: no checkpoints; train the run first (`dvc repro train@{run.variant}-{run.task}-{run.seed}`)")
-    settings, points, frames = env_settings(params), [], []
+    settings, points, frames = env_settings(params, run.task), [], []
     for path in tqdm(checkpoints, desc=run.name, disable=not progress):
         # The video is the final test point's first episode, recorded while it is evaluated.
         record = frames if path == checkpoints[-1] else None
@@ -121,10 +123,7 @@ def evaluate_run(run: Run, params: dict, progress: bool = True) -> dict:
         "video_success": points[-1]["successes"][0],
         "test_points": points,
     }  # fmt: skip
-    run.result_dir.mkdir(parents=True, exist_ok=True)
-    tmp = run.result_dir / ".eval.json.tmp"
-    tmp.write_text(json.dumps(metrics, indent=1))
-    os.replace(tmp, run.result_dir / "eval.json")
+    write_text(run.result_dir / "eval.json", json.dumps(metrics, indent=1))
     return metrics
 
 
@@ -144,7 +143,7 @@ def main(argv=None) -> None:
         params = load_params(args.params)
         if args.checkpoint:
             episodes = args.episodes or params["evaluate"]["episodes"]
-            result = evaluate_policy(load_policy(args.checkpoint), args.task, episodes, env_settings(params))
+            result = evaluate_policy(load_policy(args.checkpoint), args.task, episodes, env_settings(params, args.task))
             print(json.dumps({"checkpoint": str(args.checkpoint), "task": args.task, "episodes": episodes, **result}, indent=1))
         elif args.variant is None or args.seed is None:
             parser.error("give --variant and --seed (a pipeline run) or --checkpoint")

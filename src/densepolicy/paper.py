@@ -24,6 +24,9 @@ METAWORLD_TASKS = {
     "shelf-place-v3": "Shelfplace",
     "reach-v3": "Reach",
 }
+# Our Adroit environment names -> the paper's columns (gymnasium-robotics' AdroitHandDoor/Pen-v1).
+ADROIT_TASKS = {"adroit-door": "Door", "adroit-pen": "Pen"}
+TASK_COLUMNS = {**ADROIT_TASKS, **METAWORLD_TASKS}
 
 
 def _row(*cells: tuple[int, int]) -> dict[str, tuple[int, int]]:

@@ -59,10 +59,9 @@ SIM_ROWS = {
     "state Dense (beyond the paper)": "dense-state",
     "state DP (beyond the paper)": "diffusion-state",
 }
-WHY_NOT_RUN = {
-    "Adroit": "Adroit comes in a later issue",
-    "DexArt": "DexArt needs SAPIEN, not reproducible here",
-}
+# Table 1's benchmark that no run here can fill: its object assets and PPO experts are only
+# distributed outside the package registries (and it needs SAPIEN).
+NOT_REPRODUCIBLE = "DexArt"
 PARADIGMS = {"next_token-pointcloud": "next-token", "next_chunk-pointcloud": "next-chunk", "dense-pointcloud": "Dense"}
 DENSE_ABLATIONS = {
     "dense-pointcloud": "Dense: paper's expansion, concat conditioning (default)",
@@ -128,7 +127,7 @@ def _mean_std(mean: float, std: float) -> str:
 def sim_table(table: pd.DataFrame | None) -> pd.DataFrame:
     """Table 1 as text: one cell per method x task, ours above the paper's; "not run" where we have nothing."""
     ours = {} if table is None else {(r.variant, r.task): r for r in table.itertuples()}
-    columns = {**{task: None for task in paper.SIM_TASKS}, **{name: env for env, name in paper.METAWORLD_TASKS.items()}}
+    columns = {**{task: None for task in paper.SIM_TASKS}, **{name: env for env, name in paper.TASK_COLUMNS.items()}}
     rows = {}
     for method, variant in SIM_ROWS.items():
         reported = paper.TABLE_SIM.get(method, {})
@@ -138,6 +137,8 @@ def sim_table(table: pd.DataFrame | None) -> pd.DataFrame:
             if result is not None:
                 run.append((task, result))
             mine = _mean_std(result.top5_mean, result.top5_std) if result is not None else NOT_RUN
+            if task in paper.SIM_BENCHMARKS[NOT_REPRODUCIBLE]:
+                mine = "not reproducible here"
             theirs = _mean_std(*reported[task]) if task in reported else "not in the paper"
             cells[task] = f"ours: {mine}\npaper: {theirs}"
         cells["Avg"] = _average(run, reported)
@@ -191,7 +192,7 @@ def ablation_figure(curves: pd.DataFrame | None, path: str | Path, title: str):
     for ax, task in zip(axes[0], tasks):
         sns.lineplot(runs[runs["task"] == task], x="test_point", y="running_top5", hue="paradigm", hue_order=list(PARADIGMS.values()),
                      errorbar="sd", marker="o", ax=ax)
-        name = paper.METAWORLD_TASKS.get(task, task)
+        name = paper.TASK_COLUMNS.get(task, task)
         if name in paper.TABLE_SIM["3D Dense"]:
             ax.axhline(paper.TABLE_SIM["3D Dense"][name][0], label="paper: 3D Dense, Table 1", **{**PAPER_STYLE, "marker": None})
         ax.set(title=name, xlabel="test point (checkpoint index)", ylabel="running top-5 success (%)", ylim=(-3, 103))
@@ -205,12 +206,12 @@ def ablation_figure(curves: pd.DataFrame | None, path: str | Path, title: str):
 def dense_ablation_table(table: pd.DataFrame | None) -> pd.DataFrame:
     """Expansion rule and conditioning: top-5 success per task for the Dense variants, beside the paper's 3D Dense."""
     ours = {} if table is None else {(r.variant, r.task): r for r in table.itertuples()}
-    tasks = sorted({task for _, task in ours}) or sorted(paper.METAWORLD_TASKS)
+    tasks = sorted({task for _, task in ours}) or sorted(paper.TASK_COLUMNS)
     rows = {}
     for variant, label in DENSE_ABLATIONS.items():
         rows[label] = {}
         for task in tasks:
-            name = paper.METAWORLD_TASKS[task]
+            name = paper.TASK_COLUMNS[task]
             result = ours.get((variant, task))
             mine = _mean_std(result.top5_mean, result.top5_std) if result is not None else NOT_RUN
             theirs = _mean_std(*paper.TABLE_SIM["3D Dense"][name]) if variant == "dense-pointcloud" else "not in the paper"
@@ -308,7 +309,7 @@ def efficiency_figure(curves: pd.DataFrame | None, path: str | Path, title: str)
     for ax, task in zip(axes[0], tasks):
         frame = runs[runs["task"] == task].assign(method=lambda f: f["variant"].map(EFFICIENCY_VARIANTS))
         sns.lineplot(frame, x="epoch", y="success", hue="method", palette=palette, errorbar="sd", marker="o", ax=ax)
-        ax.set(title=f"ours (simulation): {paper.METAWORLD_TASKS.get(task, task)}", xlabel="training epoch", ylabel="success (%)", ylim=(-3, 103))
+        ax.set(title=f"ours (simulation): {paper.TASK_COLUMNS.get(task, task)}", xlabel="training epoch", ylabel="success (%)", ylim=(-3, 103))
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax = axes[0][-1]
     for method, values in paper.LEARNING_EFFICIENCY.items():
@@ -354,7 +355,7 @@ def demos_figure(demos: pd.DataFrame | None, path: str | Path):
     fig, (success, length) = plt.subplots(1, 2, figsize=(11, 3.6))
     success.bar(demos.index, 100 * demos["expert_success_rate"], color=OURS)
     success.axhline(98.7, label="paper: MetaWorld experts, 98.7% mean", **{**PAPER_STYLE, "marker": None})
-    success.set(ylabel="expert success (%)", ylim=(0, 105), title="scripted expert success")
+    success.set(ylabel="expert success (%)", ylim=(0, 105), title="expert success (MetaWorld: scripted; Adroit: our planner)")
     success.legend(fontsize=8, loc="lower left")
     length.bar(demos.index, demos["mean_length"], color=OURS)
     length.set(ylabel="steps", title=f"mean demo length ({int(demos['n_demos'].iloc[0])} demos per task)")
@@ -362,6 +363,24 @@ def demos_figure(demos: pd.DataFrame | None, path: str | Path):
         ax.tick_params(axis="x", rotation=30)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def start_bias_table(demos: pd.DataFrame | None) -> pd.DataFrame | None:
+    """Adroit: how hard the kept demos' starts are against the failed attempts' and the evaluation split's.
+
+    Keeping only the planner's successes biases the demos towards easier starts; this shows by how much.
+    """
+    if demos is None or "start_stats" not in demos:
+        return None
+    rows = {}
+    for task, stats in demos["start_stats"].dropna().items():
+        def cell(group):
+            values = stats[group]
+            return f"{values['mean']:.3g} ± {values['std']:.2g} (n={values['n']})" if values["n"] else "none"
+
+        rows[task] = {"measure": stats["measure"], "kept demos": cell("kept"), "failed attempts": cell("failed"),
+                      "evaluation starts": cell("eval"), "attempts": int(demos.loc[task, "attempts"])}
+    return pd.DataFrame.from_dict(rows, orient="index")
 
 
 def point_cloud_figure(figures_dir: str | Path, task: str):

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 
 import torch
@@ -21,6 +20,7 @@ from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from .atomic import replacing
 from .config import PolicyConfig
 from .encoders import ObservationEncoder, observation_keys
 from .heads import HEADS
@@ -101,19 +101,11 @@ class Policy(nn.Module):
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write weights, normalizer and config to one safetensors file, atomically."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         tensors = {name: t.detach().cpu().contiguous() for name, t in self.state_dict().items()}
         metadata = {"format": _FORMAT, "config": json.dumps(self.config.to_dict())}
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        os.close(fd)
-        try:
+        with replacing(path) as tmp:
             save_file(tensors, tmp, metadata=metadata)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.remove(tmp)
-        return path
+        return Path(path)
 
 
 def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu") -> Policy:

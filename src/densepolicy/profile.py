@@ -17,7 +17,6 @@ import json
 import math
 import os
 import re
-import tempfile
 import time
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -28,6 +27,7 @@ import torch
 import yaml
 
 from . import paper
+from .atomic import write_text
 from .config import PolicyConfig
 from .paramcount import bert_equivalent, head_parameters, profiling_config
 from .policy import Policy
@@ -288,16 +288,8 @@ def explanation(heads: dict) -> dict:
 
 
 def write_json(path: Path, data: dict) -> None:
-    """Write through a temporary file in the same folder, so a reader never sees half a profile."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(json.dumps(data, indent=2) + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        os.remove(tmp)
-        raise
+    """A reader never sees half a profile (atomic.replacing)."""
+    write_text(path, json.dumps(data, indent=2) + "\n")
 
 
 def row(first, *cells, width: int = 11) -> str:

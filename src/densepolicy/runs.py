@@ -16,7 +16,7 @@ from pathlib import Path
 import yaml
 
 from .config import METHODS, MODALITIES, PolicyConfig
-from .envs.metaworld import check_task
+from .envs import check_task
 
 PARAMS = Path("params.yaml")
 OPTIMIZER_KEYS = ("lr", "betas", "weight_decay", "warmup_steps", "ema")

@@ -1,7 +1,7 @@
-"""Run the pending train/evaluate stages of the pipeline in parallel, then the rest with `dvc repro`.
+"""Run the pending demos/train/evaluate stages of the pipeline in parallel, then the rest with `dvc repro`.
 
-`dvc repro` runs one stage at a time. The sweep finds the pending `train@...` and `evaluate@...`
-matrix stages, runs their commands on a backend (`local`: a pool of -j processes; `slurm`: a job
+`dvc repro` runs one stage at a time. The sweep finds the pending `demos@...`, `adroit_demos@...`,
+`train@...` and `evaluate@...` foreach/matrix stages, runs their commands on a backend (`local`: a pool of -j processes; `slurm`: a job
 array through submitit), records each finished one in dvc.lock with `dvc commit`, and finally runs
 `dvc repro`, which finds the runs up to date and reproduces what depends on them (aggregate, ...).
 
@@ -34,7 +34,7 @@ from dvc.exceptions import DvcException
 from dvc.parsing import JOIN
 from dvc.repo import Repo
 
-SWEPT_GROUPS = ("train", "evaluate")
+SWEPT_GROUPS = ("demos", "adroit_demos", "train", "evaluate")
 LOG_DIR = Path(".scratch") / "sweep"
 LOG_TAIL_LINES = 20
 # The job settings of the slurm backend: params.yaml `sweep:` keys, overridden by the flag of each.

@@ -28,6 +28,7 @@ import torch
 import zarr
 from tqdm import tqdm
 
+from .atomic import replacing, write_text
 from .data import SequenceDataset
 from .policy import Policy
 from .runs import Run, check_run, load_params, policy_config, train_settings, variant_settings
@@ -79,9 +80,8 @@ def epoch_order(n: int, seed: int, epoch: int) -> list[int]:
 
 
 def _atomic_torch_save(obj, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    with replacing(path) as tmp:
+        torch.save(obj, tmp)
 
 
 def _fingerprint(config: dict, train: dict, optim: dict, store: Path) -> str:
@@ -179,17 +179,9 @@ def _save_policy(policy: Policy, ema: "EMAModel | None", path: Path) -> None:
 def _publish(run: Run, scratch: Path, log: list[dict]) -> Path:
     """Swap the finished checkpoints into place and write the log; only now are old outputs replaced."""
     target = run.checkpoint_dir
-    target.parent.mkdir(parents=True, exist_ok=True)
-    staged = target.with_name(f".{target.name}.new")
-    shutil.rmtree(staged, ignore_errors=True)
-    os.replace(scratch / "checkpoints", staged)
-    shutil.rmtree(target, ignore_errors=True)
-    os.replace(staged, target)
-    run.result_dir.mkdir(parents=True, exist_ok=True)
-    lines = "".join(json.dumps(record) + "\n" for record in log)
-    tmp = run.result_dir / ".train_log.jsonl.tmp"
-    tmp.write_text(lines)
-    os.replace(tmp, run.result_dir / "train_log.jsonl")
+    with replacing(target) as staged:
+        os.replace(scratch / "checkpoints", staged)
+    write_text(run.result_dir / "train_log.jsonl", "".join(json.dumps(record) + "\n" for record in log))
     shutil.rmtree(scratch)
     return target
 
@@ -197,7 +189,7 @@ def _publish(run: Run, scratch: Path, log: list[dict]) -> Path:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--variant", required=True, help="a key of params.yaml `variants`, e.g. dense-pointcloud")
-    parser.add_argument("--task", required=True, help="a MetaWorld task, e.g. reach-v3")
+    parser.add_argument("--task", required=True, help="a MetaWorld v3 or Adroit task, e.g. reach-v3 or adroit-door")
     parser.add_argument("--seed", type=int, required=True)
     parser.add_argument("--params", default="params.yaml")
     args = parser.parse_args(argv)

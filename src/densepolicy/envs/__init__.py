@@ -30,6 +30,22 @@ def _load_triton_first() -> None:
 _load_triton_first()
 _select_gl_backend()
 
-from .metaworld import OBS_KEYS, TASKS, MetaWorldEnv, episode_seed  # noqa: E402
+from . import adroit, metaworld  # noqa: E402
+from .adroit import AdroitEnv  # noqa: E402
+from .metaworld import OBS_KEYS, MetaWorldEnv, episode_seed  # noqa: E402
 
-__all__ = ["OBS_KEYS", "TASKS", "MetaWorldEnv", "episode_seed"]
+TASKS = (*metaworld.TASKS, *adroit.TASKS)
+
+
+def check_task(task: str) -> str:
+    if task not in TASKS:
+        raise ValueError(f"task: unknown task {task!r}; expected a MetaWorld v3 task (e.g. reach-v3) or one of {', '.join(adroit.TASKS)}")
+    return task
+
+
+def make_env(task: str, **settings) -> MetaWorldEnv | AdroitEnv:
+    """The environment of any task; both kinds share reset/step/observe/close and the settings' names."""
+    return (AdroitEnv if check_task(task) in adroit.TASKS else MetaWorldEnv)(task, **settings)
+
+
+__all__ = ["OBS_KEYS", "TASKS", "AdroitEnv", "MetaWorldEnv", "check_task", "episode_seed", "make_env"]

@@ -61,7 +61,8 @@ def _variations(task: str, seed: int) -> list:
 class MetaWorldEnv:
     """One MetaWorld task. reset(k, split) -> (obs, info); step(action) -> (obs, reward, terminated, truncated, info).
 
-    `truncated` turns true after `episode_length` steps; `info["success"]` is MetaWorld's success flag.
+    `info["success"]` is MetaWorld's success flag; the episode is over (`terminated`) at the first
+    success, or `truncated` after `episode_length` steps. Its outcome is `info["success"]` at its last step.
     crop_box: ((x_min, y_min, z_min), (x_max, y_max, z_max)), world frame, metres.
     """
 
@@ -91,8 +92,8 @@ class MetaWorldEnv:
 
     def step(self, action, observe: bool = True) -> tuple[dict | None, float, bool, bool, dict]:
         """With observe=False no camera renders and obs is None: for steps whose observation no one reads."""
-        self.state, reward, terminated, truncated, info = self.env.step(np.asarray(action, dtype=np.float64))
-        return self.observe() if observe else None, float(reward), terminated, truncated, info
+        self.state, reward, _, truncated, info = self.env.step(np.asarray(action, dtype=np.float64))
+        return self.observe() if observe else None, float(reward), bool(info["success"]), truncated, info
 
     def expert_action(self) -> np.ndarray:
         """MetaWorld's scripted policy for the current state, clipped to the action box [-1, 1]^4."""

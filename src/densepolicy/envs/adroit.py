@@ -1,0 +1,218 @@
+"""Adroit Door and Pen (gymnasium-robotics) in DP3's setting, behind the interface of `MetaWorldEnv`.
+
+The simulation is gymnasium-robotics' own (its XML assets, actuator gains, action scaling and
+resets); this wrapper changes what DP3 changed for its benchmark:
+
+    cameras    Door gets a `top` camera (pos 0 0 1.5, euler 0 0 3.14), added through MjSpec so the
+               package's XML stays untouched; Pen's `vil_camera` moves to (0, -0.8, 0.8).
+    success    Door: hinge angle > 1.4 rad (gymnasium-robotics: >= 1.35). Pen: orientation
+               similarity > 0.95 (gymnasium-robotics also needs the pen within 0.075 m of the
+               target); a dropped pen (z < 0.075) ends the episode as a failure.
+    score      an episode succeeds if it is successful at its last step (DP3's Adroit protocol),
+               not at any step as MetaWorld's episodes do; so `terminated` is only the pen drop.
+
+Observations:
+    state        Door (39,) / Pen (45,) float32  gymnasium-robotics' observation vector
+    agent_pos    (24,) float32  the hand's joint angles: Door qpos[4:-2] (no arm joints, door
+                                hinge or latch), Pen qpos[:-6] (no pen pose)
+    image        (H, W, 3) uint8  RGB from the task's camera
+    point_cloud  (N, 3) float32   world-frame xyz from the same camera's depth, same code as MetaWorld
+
+Actions are gymnasium-robotics' normalised controls in [-1, 1]: Door 28 (4 arm + 24 hand), Pen 24.
+Episode k of a split starts from `reset(seed=...)` with a seed drawn from (seed, split, k), so the
+demo and evaluation starts are distinct streams and the same triple always gives the same start.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import io
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from .metaworld import SPLITS
+from .observations import PointCloudCamera, RGBCamera
+
+OBS_KEYS = ("state", "agent_pos", "image", "point_cloud")
+DOOR_OPEN_RAD = 1.4
+PEN_ALIGNED_COS = 0.95
+PEN_DROP_Z = 0.075
+
+
+@dataclass(frozen=True)
+class AdroitTask:
+    env_class: str
+    camera: str
+    agent_pos: slice
+    # Sites whose world positions the planning expert reads from mujoco.rollout (added as sensors).
+    tracked_sites: tuple[str, ...]
+
+
+TASKS = {
+    "adroit-door": AdroitTask("AdroitHandDoorEnv", "top", slice(4, -2), ("S_grasp", "S_handle")),
+    "adroit-pen": AdroitTask("AdroitHandPenEnv", "vil_camera", slice(None, -6), ("object_top", "object_bottom", "eps_ball")),
+}
+
+
+# What makes an episode start hard, as `AdroitEnv.start_difficulty` measures it.
+START_DIFFICULTY = {
+    "adroit-door": "distance from the palm to the handle at the start (m)",
+    "adroit-pen": "rotation from the pen's axis to the target's at the start (degrees)",
+}
+
+
+def check_task(task: str) -> str:
+    if task not in TASKS:
+        raise ValueError(f"task: unknown Adroit task {task!r}; expected one of {', '.join(TASKS)}")
+    return task
+
+
+def reset_seed(split: str, k: int, seed: int = 0) -> int:
+    """The gymnasium reset seed of episode k of `split`; the splits never share a start."""
+    if split not in SPLITS:
+        raise ValueError(f"split: unknown value {split!r}; expected one of {', '.join(SPLITS)}")
+    if k < 0:
+        raise ValueError(f"episode: expected an index >= 0, got {k}")
+    return int(np.random.SeedSequence([seed, SPLITS.index(split), k]).generate_state(1)[0])
+
+
+def door_success(hinge: float) -> bool:
+    return bool(hinge > DOOR_OPEN_RAD)
+
+
+def pen_orientation_similarity(pen_top, pen_bottom, target_top, target_bottom) -> float:
+    pen, target = np.subtract(pen_top, pen_bottom), np.subtract(target_top, target_bottom)
+    return float(pen @ target / (np.linalg.norm(pen) * np.linalg.norm(target)))
+
+
+def pen_success(similarity: float) -> bool:
+    return bool(similarity > PEN_ALIGNED_COS)
+
+
+def pen_dropped(pen_z: float) -> bool:
+    return bool(pen_z < PEN_DROP_Z)
+
+
+def _gymnasium_robotics_env(name: str):
+    # Imported on first use: the package prints a notice on import (to stderr) about its dense Adroit
+    # rewards, which this wrapper never uses (sparse rewards; success is tested here, DP3's way).
+    with contextlib.redirect_stderr(io.StringIO()):
+        module = importlib.import_module("gymnasium_robotics.envs.adroit_hand")
+    return getattr(module, name)(reward_type="sparse")
+
+
+def _with_dp3_cameras_and_sensors(task: str, model_path: str) -> mujoco.MjModel:
+    spec = mujoco.MjSpec.from_file(model_path)
+    if task == "adroit-door":
+        quat = np.zeros(4)
+        mujoco.mju_euler2Quat(quat, np.array([0.0, 0.0, 3.14]), "xyz")
+        spec.worldbody.add_camera(name="top", pos=[0.0, 0.0, 1.5], quat=quat)
+    else:
+        spec.camera("vil_camera").pos = [0.0, -0.8, 0.8]
+    for site in TASKS[task].tracked_sites:
+        spec.add_sensor(name=site, type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=site)
+    return spec.compile()
+
+
+class AdroitEnv:
+    """One Adroit task. reset(k, split) -> (obs, info); step(action) -> (obs, reward, terminated, truncated, info).
+
+    `info["success"]` is DP3's success test at this step, `terminated` a dropped pen, `truncated` true
+    after `episode_length` steps; the episode's outcome is `info["success"]` at its last step. The
+    simulator is `self.model` / `self.data` (the planning expert rolls out copies of its state).
+    """
+
+    def __init__(self, task: str, *, seed: int = 0, episode_length: int = 200, obs_keys=OBS_KEYS, camera: str | None = None,
+                 image_size: int = 84, depth_size: int = 84, crop_box=((-1.0, -1.0, 0.0), (1.0, 1.0, 1.0)), n_points: int = 512):
+        self.task, self.seed, self.episode_length = check_task(task), seed, episode_length
+        unknown = sorted(set(obs_keys) - set(OBS_KEYS))
+        if unknown:
+            raise ValueError(f"obs_keys: unknown key {unknown[0]!r}; expected some of {', '.join(OBS_KEYS)}")
+        self.obs_keys, spec = tuple(obs_keys), TASKS[task]
+        self.env = _gymnasium_robotics_env(spec.env_class)
+        # Same joints, bodies and actuators plus one camera and some sensors: the environment's
+        # gain edits and state carry over, and its methods keep working on the new model.
+        model = _with_dp3_cameras_and_sensors(task, self.env.fullpath)
+        model.actuator_gainprm[:] = self.env.model.actuator_gainprm
+        model.actuator_biasprm[:] = self.env.model.actuator_biasprm
+        self.env.model, self.env.data = model, mujoco.MjData(model)
+        self.sensor = {name: slice(model.sensor_adr[i], model.sensor_adr[i] + 3) for i, name in
+                       ((mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, name), name) for name in spec.tracked_sites)}
+        camera = camera or spec.camera
+        self.cameras = {}
+        if "image" in self.obs_keys:
+            self.cameras["image"] = RGBCamera(model, camera, image_size)
+        if "point_cloud" in self.obs_keys:
+            self.cameras["point_cloud"] = PointCloudCamera(model, camera, depth_size, crop_box, n_points)
+        self.steps, self.state, self.episode_seed = 0, None, None
+
+    @property
+    def model(self) -> mujoco.MjModel:
+        return self.env.model
+
+    @property
+    def data(self) -> mujoco.MjData:
+        return self.env.data
+
+    @property
+    def frame_skip(self) -> int:
+        return self.env.frame_skip
+
+    def action_to_ctrl(self, action: np.ndarray) -> np.ndarray:
+        """Normalised actions (..., Da) in [-1, 1] -> MuJoCo controls, as the environment's step maps them."""
+        return self.env.act_mean + np.clip(action, -1.0, 1.0) * self.env.act_rng
+
+    def ctrl_to_action(self, ctrl: np.ndarray) -> np.ndarray:
+        return np.clip((ctrl - self.env.act_mean) / self.env.act_rng, -1.0, 1.0)
+
+    def reset(self, k: int, split: str = "demo") -> tuple[dict, dict]:
+        self.episode_seed = reset_seed(split, k, self.seed)
+        self.state, info = self.env.reset(seed=self.episode_seed)
+        self.steps = 0
+        return self.observe(), info
+
+    def step(self, action, observe: bool = True) -> tuple[dict | None, float, bool, bool, dict]:
+        """With observe=False no camera renders and obs is None: for steps whose observation no one reads."""
+        self.state, reward, _, _, _ = self.env.step(np.asarray(action, dtype=np.float64))
+        self.steps += 1
+        success, terminated = self.success()
+        info = {"success": success}
+        return self.observe() if observe else None, float(reward), terminated, self.steps >= self.episode_length, info
+
+    def success(self) -> tuple[bool, bool]:
+        """(DP3's success test, whether the episode is over early) for the current state."""
+        data, env = self.data, self.env
+        if self.task == "adroit-door":
+            return door_success(data.qpos[env.door_hinge_addrs]), False
+        sites = [data.site_xpos[i] for i in (env.obj_t_site_id, env.obj_b_site_id, env.tar_t_site_id, env.tar_b_site_id)]
+        if pen_dropped(data.xpos[env.obj_body_id][2]):
+            return False, True
+        return pen_success(pen_orientation_similarity(*sites)), False
+
+    def start_difficulty(self) -> float:
+        """START_DIFFICULTY[task] for the current state (meant right after reset)."""
+        data, env = self.data, self.env
+        if self.task == "adroit-door":
+            return float(np.linalg.norm(data.site_xpos[env.grasp_site_id] - data.site_xpos[env.handle_site_id]))
+        sites = [data.site_xpos[i] for i in (env.obj_t_site_id, env.obj_b_site_id, env.tar_t_site_id, env.tar_b_site_id)]
+        return float(np.degrees(np.arccos(np.clip(pen_orientation_similarity(*sites), -1.0, 1.0))))
+
+    def observe(self) -> dict[str, np.ndarray]:
+        obs = {"state": self.state.astype(np.float32), "agent_pos": self.data.qpos[TASKS[self.task].agent_pos].astype(np.float32)}
+        obs.update({key: camera(self.data) for key, camera in self.cameras.items()})
+        return {key: obs[key] for key in self.obs_keys}
+
+    def close(self) -> None:
+        for camera in self.cameras.values():
+            camera.close()
+        self.cameras = {}
+        self.env.close()
+
+    def __enter__(self) -> "AdroitEnv":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
