@@ -6,13 +6,16 @@ import sys
 
 import imageio.v3 as iio
 import pytest
+import torch
 
 from densepolicy import aggregate
-from densepolicy.evaluate import evaluate_run, top_k_mean
+from densepolicy import Policy
+from densepolicy.envs import MetaWorldEnv
+from densepolicy.evaluate import evaluate_run, run_episode, top_k_mean
 from densepolicy.runs import Run
 from densepolicy.train import train
 
-from conftest import TASK, tiny_params
+from conftest import TASK, tiny_config, tiny_params
 
 
 def test_top5_is_the_mean_of_the_five_best_test_points():
@@ -88,3 +91,27 @@ def test_aggregate_names_the_first_missing_evaluation(workdir):
     write_eval(Run("dense-state", TASK, 0), [0.5])
     with pytest.raises(FileNotFoundError, match=r"seed1/eval\.json: missing; run `dvc repro evaluate@dense-state-reach-v3-1` \(1 of 2"):
         aggregate.load_evaluations(aggregate.grid(params))
+
+
+def test_a_sampling_policy_evaluates_the_same_on_every_rerun():
+    policy = Policy(tiny_config("diffusion", encoder={"state_dim": 39}, action_dim=4, proprio_dim=4)).eval()
+    policy.normalizer.fit({"action": torch.rand(10, 4) * 2 - 1, "agent_pos": torch.rand(10, 4), "state": torch.rand(10, 39)})
+    predicted, sample = [], policy.predict_action
+
+    def recording(obs):
+        out = sample(obs)
+        predicted.append(out["action"])
+        return out
+
+    policy.predict_action = recording
+
+    def actions_of_episode(k):
+        predicted.clear()
+        with MetaWorldEnv(TASK, obs_keys=("state", "agent_pos"), episode_length=8) as env:
+            run_episode(policy, env, k)
+        return torch.cat(predicted)
+
+    first = actions_of_episode(0)
+    torch.manual_seed(123)  # whatever ran before
+    assert torch.equal(first, actions_of_episode(0))
+    assert not torch.equal(first, actions_of_episode(1))

@@ -155,7 +155,7 @@ def test_every_figure_helper_explains_missing_results_instead_of_failing(tmp_pat
     # DexArt's columns say it cannot be reproduced here rather than that it was not run.
     sim = plots.sim_table(None)
     dexart = list(paper.SIM_BENCHMARKS["DexArt"])
-    assert sim[dexart].map(lambda cell: cell.startswith("ours: not reproducible here\n")).all().all()
+    assert sim[dexart].map(lambda cell: cell.startswith("ours: not reproducible\n")).all().all()
     for cells in (sim.drop(columns=dexart), plots.dense_ablation_table(None)):
         assert cells.map(lambda cell: cell.startswith(f"ours: {plots.NOT_RUN}\n")).all().all()
     assert {"Door", "Pen"} <= set(plots.dense_ablation_table(None).columns)

@@ -5,7 +5,8 @@
 
 Evaluation episodes come from the `eval` split of the task's starts, disjoint from the demos by
 construction. The policy sees the latest To observations (the first one repeated at the start)
-and executes Ta actions per inference. An episode's outcome is the environment's success test at
+and executes Ta actions per inference; torch's generator is seeded with the episode index, so
+sampling policies draw the same noise on every rerun. An episode's outcome is the environment's success test at
 its last step: MetaWorld episodes stop at the first success, Adroit episodes run their 200 steps
 (DP3's protocol; a dropped pen stops early, as a failure). The paper's metric is the mean of the
 top-5 test-point success rates.
@@ -50,6 +51,9 @@ def run_episode(policy: Policy, env, k: int, frames: list | None = None) -> tupl
     """Episode k of the eval split: (success, milliseconds per inference). Appends RGB frames if given."""
     cfg = policy.config
     cameras = cfg.encoder.cameras if cfg.modality == "image" else ()
+    # A sampling policy (diffusion noise) draws the same noise in episode k at every test point and in
+    # every process, so an evaluation is as reproducible as the training it follows.
+    torch.manual_seed(k)
     obs, _ = env.reset(k, split="eval")
     if frames is not None:
         frames.append(obs["image"])

@@ -138,7 +138,7 @@ def sim_table(table: pd.DataFrame | None) -> pd.DataFrame:
                 run.append((task, result))
             mine = _mean_std(result.top5_mean, result.top5_std) if result is not None else NOT_RUN
             if task in paper.SIM_BENCHMARKS[NOT_REPRODUCIBLE]:
-                mine = "not reproducible here"
+                mine = "not reproducible"
             theirs = _mean_std(*reported[task]) if task in reported else "not in the paper"
             cells[task] = f"ours: {mine}\npaper: {theirs}"
         cells["Avg"] = _average(run, reported)
