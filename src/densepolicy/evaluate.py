@@ -6,10 +6,10 @@
 Evaluation episodes come from the `eval` split of the task's starts, disjoint from the demos by
 construction. The policy sees the latest To observations (the first one repeated at the start)
 and executes Ta actions per inference; torch's generator is seeded with the episode index, so
-sampling policies draw the same noise on every rerun. An episode's outcome is the environment's success test at
-its last step: MetaWorld episodes stop at the first success, Adroit episodes run their 200 steps
-(DP3's protocol; a dropped pen stops early, as a failure). The paper's metric is the mean of the
-top-5 test-point success rates.
+sampling policies draw the same noise on every rerun. An episode's outcome is the environment's
+success test at its last step: MetaWorld episodes stop at the first success, Adroit episodes run
+their 200 steps (DP3's protocol; a dropped pen stops early, as a failure). The paper's metric is
+the mean of the top-5 test-point success rates.
 """
 
 from __future__ import annotations

@@ -1,9 +1,10 @@
 """Run the pending demos/train/evaluate stages of the pipeline in parallel, then the rest with `dvc repro`.
 
 `dvc repro` runs one stage at a time. The sweep finds the pending `demos@...`, `adroit_demos@...`,
-`train@...` and `evaluate@...` foreach/matrix stages, runs their commands on a backend (`local`: a pool of -j processes; `slurm`: a job
-array through submitit), records each finished one in dvc.lock with `dvc commit`, and finally runs
-`dvc repro`, which finds the runs up to date and reproduces what depends on them (aggregate, ...).
+`train@...` and `evaluate@...` foreach/matrix stages, runs their commands on a backend (`local`: a
+pool of -j processes; `slurm`: a job array through submitit), records each finished one in dvc.lock
+with `dvc commit`, and finally runs `dvc repro`, which finds the runs up to date and reproduces what
+depends on them (aggregate, ...).
 
 A run that fails stops neither the others nor the sweep: the sweep reports it with the end of its
 output, exits non-zero, and a rerun picks up only what is still pending (training resumes from
