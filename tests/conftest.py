@@ -7,21 +7,17 @@ import pytest
 import torch
 import yaml
 
-from densepolicy import Policy, PolicyConfig
+from densepolicy import Policy, PolicyConfig, runtime
+from densepolicy.config import METHOD_SPECS, MODALITY_SPECS
 from densepolicy.demos import write_zarr
+from densepolicy.runs import Layout
+from densepolicy.settings import Settings, parse_settings
 
-TINY_HEADS = {
-    "dense": dict(n_layers=2, n_heads=4, ffn_dim=64, dropout=0.0),
-    "next_token": dict(n_layers=2, n_heads=4, ffn_dim=64, dropout=0.0),
-    "next_chunk": dict(n_layers=2, n_heads=4, ffn_dim=64, dropout=0.0),
-    "act": dict(n_encoder_layers=2, n_vae_layers=2, n_heads=4, ffn_dim=64, dropout=0.0),
-    "diffusion": dict(down_dims=(32, 64), step_embed_dim=32),
-}
-TINY_ENCODERS = {
-    "image": dict(crop_size=14),
-    "pointcloud": dict(point_dims=(16, 32), out_dim=16),
-    "state": dict(state_dim=6, hidden=(32,)),
-}
+# What the package's entry points do first; the package itself changes nothing global on import.
+runtime.setup(gl=True, plots=True)
+
+TINY_HEADS = {method: dict(spec.tiny) for method, spec in METHOD_SPECS.items()}
+TINY_ENCODERS = {modality: dict(spec.tiny) for modality, spec in MODALITY_SPECS.items()}
 IMAGE_SIZE, N_POINTS = 16, 32
 REPO = Path(__file__).resolve().parents[1]
 TASK = "reach-v3"
@@ -86,16 +82,21 @@ def tiny_params(**train) -> dict:
         "dense-state": {"method": "dense", "modality": "state", "head": TINY_HEADS["dense"] | {"dropout": 0.1}, "encoder": {"hidden": [32]}, "optim": optim},
         "diffusion-state": {"method": "diffusion", "modality": "state", "head": TINY_HEADS["diffusion"], "encoder": {"hidden": [32]}, "optim": optim | {"ema": True}},
     }
-    params["train"] = {"epochs": 3, "eval_every": 1, "batch_size": 8} | train
+    params["train"] = {"variants": ["dense-state", "diffusion-state"], "tasks": [TASK], "seeds": [0, 1],
+                       "epochs": 3, "eval_every": 1, "batch_size": 8} | train
     params["evaluate"] = {"episodes": 1, "episode_length": 12}
     params["demos"]["episode_length"] = 12
     return params
 
 
+def tiny_settings(**train) -> Settings:
+    return parse_settings(tiny_params(**train))
+
+
 @pytest.fixture
-def workdir(tmp_path, monkeypatch):
-    """A scratch repository root holding one synthetic demo store for TASK (state, proprio, actions)."""
-    monkeypatch.chdir(tmp_path)
+def workdir(tmp_path) -> Layout:
+    """A scratch project root holding one synthetic demo store for TASK (state, proprio, actions)."""
+    layout = Layout(tmp_path)
     rng = np.random.default_rng(0)
-    write_zarr(Path("data/demos") / f"{TASK}.zarr", [synthetic_episode(rng, 20), synthetic_episode(rng, 15)], {"task": TASK})
-    return tmp_path
+    write_zarr(layout.demo_store(TASK), [synthetic_episode(rng, 20), synthetic_episode(rng, 15)], {"task": TASK})
+    return layout

@@ -6,23 +6,24 @@ import mujoco
 import numpy as np
 import pytest
 import yaml
-
-from densepolicy.demos import ENV_SETTINGS, adroit_start_stats, replay, rollout, task_settings
-from densepolicy.envs import make_env
-from densepolicy.envs.adroit import AdroitEnv, door_success, pen_orientation_similarity, pen_success, reset_seed
-from densepolicy.experts import make_expert
+from densepolicy.demos import replay, rollout, start_stats
+from densepolicy.envs import SUITES, make_env
+from densepolicy.envs.adroit import AdroitEnv, door_success, orientation_similarity, pen_success, reset_seed
 from densepolicy.experts.mppi import MPPI, MPPIConfig
+from densepolicy.settings import load_settings, parse_settings
 
-PARAMS = yaml.safe_load((Path(__file__).parents[1] / "params.yaml").read_text())
+PARAMS = Path(__file__).parents[1] / "params.yaml"
+SETTINGS = load_settings(PARAMS)
+make_expert = SUITES["adroit"].make_expert
 TINY_PLANNER = {"samples": 8, "horizon": 6, "knot_every": 3, "noise": 0.3, "temperature": 0.3, "threads": 1}
 
 
 def settings(task, **overrides):
-    return {**{key: task_settings(PARAMS, task)[key] for key in ENV_SETTINGS}, **overrides}
+    return {**SETTINGS.demo_settings(task).env_settings(), **overrides}
 
 
 def expert_settings(task):
-    return {**task_settings(PARAMS, task)["expert"], "planner": TINY_PLANNER}
+    return {**SETTINGS.demo_settings(task).expert, "planner": TINY_PLANNER}
 
 
 @pytest.mark.parametrize("task, camera, camera_pos, near", [
@@ -41,7 +42,7 @@ def test_dp3_camera_renders_a_world_frame_cloud_of_the_scene(task, camera, camer
         # World frame: the handle (Door) or the pen (Pen) is where the simulator puts it, to 3 cm.
         site = env.data.site_xpos[mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_SITE, near)]
         assert np.linalg.norm(cloud - site, axis=1).min() < 0.03
-        assert obs["image"].shape == (PARAMS["demos"]["image_size"],) * 2 + (3,) and obs["image"].std() > 10
+        assert obs["image"].shape == (SETTINGS.demos.image_size,) * 2 + (3,) and obs["image"].std() > 10
 
 
 @pytest.mark.parametrize("task, state_dim, action_dim", [("adroit-door", 39, 28), ("adroit-pen", 45, 24)])
@@ -93,7 +94,7 @@ def test_pen_success_is_orientation_only_and_a_dropped_pen_ends_the_episode():
 
 
 def test_orientation_similarity_is_the_cosine_of_the_axes():
-    assert pen_orientation_similarity([0, 0, 2], [0, 0, 0], [0, 1, 1], [0, 0, 0]) == pytest.approx(np.cos(np.pi / 4))
+    assert orientation_similarity([0, 0, 2], [0, 1, 1]) == pytest.approx(np.cos(np.pi / 4))
 
 
 def test_episode_starts_are_seeded_and_the_splits_are_disjoint():
@@ -173,7 +174,7 @@ def test_the_expert_is_deterministic_and_its_demo_replays_open_loop(task):
 
 
 def test_start_stats_compare_kept_failed_and_evaluation_starts():
-    stats = adroit_start_stats("adroit-pen", [0, 2], task_settings(PARAMS, "adroit-pen"), eval_episodes=5)
+    stats = start_stats("adroit-pen", [0, 2], SETTINGS.demo_settings("adroit-pen"), eval_episodes=5)
     assert "degrees" in stats["measure"]
     assert (stats["kept"]["n"], stats["failed"]["n"], stats["eval"]["n"]) == (2, 1, 5)
     assert 0 <= stats["eval"]["min"] <= stats["eval"]["mean"] <= stats["eval"]["max"] <= 180
@@ -183,18 +184,24 @@ def test_bad_settings_fail_with_a_message_naming_the_key():
     with pytest.raises(ValueError, match=r"^task: unknown task 'adroit-hammer'"):
         make_env("adroit-hammer")
     with AdroitEnv("adroit-pen", obs_keys=("state",)) as env:
-        with pytest.raises(ValueError, match=r"^adroit.adroit-pen.planner.horizn: unknown planner setting"):
+        with pytest.raises(ValueError, match=r"^adroit.adroit-pen.expert.planner.horizn: unknown key; expected one of samples, horizon"):
             make_expert(env, {"planner": {"horizn": 3}})
-        with pytest.raises(ValueError, match=r"^adroit.adroit-pen.expert.plan: unknown setting"):
+        with pytest.raises(ValueError, match=r"^adroit.adroit-pen.expert.plan: unknown key; expected one of planner"):
             make_expert(env, {"plan": {}})
-        with pytest.raises(ValueError, match=r"^adroit.adroit-pen.planner.samples: expected an integer >= 1"):
+        with pytest.raises(ValueError, match=r"^adroit.adroit-pen.expert.planner.samples: expected an integer >= 1"):
             make_expert(env, {"planner": {**TINY_PLANNER, "samples": 0}})
+        with pytest.raises(ValueError, match=r"^adroit.adroit-pen.expert.planner: missing; expected a mapping of samples"):
+            make_expert(env, None)
+    params = yaml.safe_load(PARAMS.read_text())
+    params["adroit"] = {"tasks": ["adroit-door"]}
     with pytest.raises(ValueError, match=r"^adroit.adroit-door: missing section"):
-        task_settings({"demos": PARAMS["demos"], "adroit": {"tasks": ["adroit-door"]}}, "adroit-door")
+        parse_settings(params)
 
 
 def test_adroit_settings_layer_over_the_demo_settings():
-    door = task_settings(PARAMS, "adroit-door")
-    assert door["camera"] == "top" and door["depth_size"] == 84 and door["episode_length"] == 200
-    assert door["n_points"] == PARAMS["demos"]["n_points"] and "tasks" not in door and "adroit-pen" not in door
-    assert task_settings(PARAMS, "reach-v3")["camera"] == PARAMS["demos"]["camera"]
+    door = SETTINGS.demo_settings("adroit-door")
+    assert door.camera == "top" and door.depth_size == 84 and door.episode_length == 200
+    assert door.n_points == SETTINGS.demos.n_points and door.expert["approach_steps"] == 35
+    assert SETTINGS.demo_settings("reach-v3") == SETTINGS.demos
+    assert SETTINGS.env_settings("adroit-door")["episode_length"] == 200, "scored at the last step: its own length"
+    assert SETTINGS.env_settings("reach-v3")["episode_length"] == SETTINGS.evaluate.episode_length

@@ -5,10 +5,13 @@ import pytest
 import torch
 
 from densepolicy import Policy
+from densepolicy.config import ObsKey
 from densepolicy.data import SequenceDataset
 from densepolicy.demos import write_zarr
 
 from conftest import tiny_config
+
+AGENT_POS, IMAGE, STATE = ObsKey("agent_pos", "vector", 4), ObsKey("image", "rgb"), ObsKey("state", "vector", 6)
 
 
 def episode(first_step: int, length: int) -> dict:
@@ -28,7 +31,7 @@ def store(tmp_path):
 
 
 def test_windows_pad_by_repeating_the_episode_edges(store):
-    dataset = SequenceDataset(store, ("agent_pos", "image"), horizon=4, n_obs_steps=2, n_action_steps=2)
+    dataset = SequenceDataset(store, (AGENT_POS, IMAGE), horizon=4, n_obs_steps=2, n_action_steps=2)
     # Per episode: starts -1 .. L - T + 1 (pad_before = To - 1, pad_after = Ta - 1), as in DP's SequenceSampler.
     assert len(dataset) == (6 - 4 + 3) + (5 - 4 + 3)
     first = dataset[0]
@@ -42,30 +45,30 @@ def test_windows_pad_by_repeating_the_episode_edges(store):
 
 
 def test_images_come_channels_first_as_uint8(store):
-    sample = SequenceDataset(store, ("image",), horizon=4, n_obs_steps=2, n_action_steps=2)[1]
+    sample = SequenceDataset(store, (IMAGE,), horizon=4, n_obs_steps=2, n_action_steps=2)[1]
     assert sample["obs"]["image"].shape == (2, 3, 8, 6) and sample["obs"]["image"].dtype == torch.uint8
     assert sample["obs"]["image"][:, 0, 0, 0].tolist() == [0, 1]
 
 
 def test_normalizer_data_is_every_stored_step(store):
-    data = SequenceDataset(store, ("agent_pos",), horizon=4, n_obs_steps=2, n_action_steps=2).normalizer_data(["action", "agent_pos"])
+    data = SequenceDataset(store, (AGENT_POS,), horizon=4, n_obs_steps=2, n_action_steps=2).normalizer_data(["action", "agent_pos"])
     assert data["action"].shape == (11, 4) and data["action"][:, 0].tolist() == [*range(6), *range(100, 105)]
     with pytest.raises(ValueError, match="'state' was not loaded"):
-        SequenceDataset(store, ("agent_pos",), 4, 2, 2).normalizer_data(["state"])
+        SequenceDataset(store, (AGENT_POS,), 4, 2, 2).normalizer_data(["state"])
 
 
 def test_missing_keys_and_stores_are_named(store, tmp_path):
     with pytest.raises(ValueError, match="no data/point_cloud; the store holds action, agent_pos, image, state"):
-        SequenceDataset(store, ("point_cloud",), 4, 2, 2)
+        SequenceDataset(store, (ObsKey("point_cloud", "points"),), 4, 2, 2)
     with pytest.raises(ValueError, match="not a demo store"):
-        SequenceDataset(tmp_path / "missing.zarr", ("state",), 4, 2, 2)
+        SequenceDataset(tmp_path / "missing.zarr", (STATE,), 4, 2, 2)
     with pytest.raises(ValueError, match="no episode is long enough for a window of horizon=16"):
-        SequenceDataset(store, ("state",), 16, 2, 2)
+        SequenceDataset(store, (STATE,), 16, 2, 2)
 
 
 def test_one_batch_goes_through_a_tiny_policy(store):
     config = tiny_config("dense", "state", action_dim=4, proprio_dim=4, horizon=4, n_action_steps=2)
-    dataset = SequenceDataset(store, ("state", "agent_pos"), config.horizon, config.n_obs_steps, config.n_action_steps)
+    dataset = SequenceDataset.for_policy(store, config)
     policy = Policy(config)
     policy.normalizer.fit(dataset.normalizer_data(policy.normalized_keys))
     batch = next(iter(torch.utils.data.DataLoader(dataset, batch_size=3)))

@@ -1,5 +1,6 @@
 """Expert demos: seeded and reproducible, only successes kept, bounded attempts, DP replay-buffer layout."""
 
+import dataclasses
 import hashlib
 import json
 from pathlib import Path
@@ -7,17 +8,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-import yaml
 import zarr
 
 from densepolicy import Policy
 from densepolicy.data import SequenceDataset
-from densepolicy.demos import ENV_SETTINGS, collect, generate
+from densepolicy.demos import collect, generate
+from densepolicy.runs import Layout
+from densepolicy.settings import load_settings
 
 from conftest import tiny_config
 
-SETTINGS = {**yaml.safe_load((Path(__file__).parents[1] / "params.yaml").read_text())["demos"], "n_demos": 2, "max_attempts": 4}
-ENV = {key: SETTINGS[key] for key in ENV_SETTINGS}
+SETTINGS = dataclasses.replace(load_settings(Path(__file__).parents[1] / "params.yaml").demos, n_demos=2, max_attempts=4)
 
 
 def digest(episodes) -> str:
@@ -31,36 +32,37 @@ def digest(episodes) -> str:
 @pytest.fixture(scope="module")
 def store(tmp_path_factory):
     root = tmp_path_factory.mktemp("demos")
-    summary = generate("reach-v3", SETTINGS, out_dir=root / "data", results_dir=root / "results", progress=False)
+    summary = generate("reach-v3", SETTINGS, Layout(root), progress=False)
     return root, summary
 
 
 def test_same_seed_gives_byte_identical_demos_and_another_seed_does_not():
-    first, _, _ = collect("reach-v3", 1, 2, progress=False, **ENV)
-    again, _, _ = collect("reach-v3", 1, 2, progress=False, **ENV)
-    other, _, _ = collect("reach-v3", 1, 2, progress=False, **{**ENV, "seed": ENV["seed"] + 1})
+    one = dataclasses.replace(SETTINGS, n_demos=1, max_attempts=2)
+    first, _, _ = collect("reach-v3", one, progress=False)
+    again, _, _ = collect("reach-v3", one, progress=False)
+    other, _, _ = collect("reach-v3", dataclasses.replace(one, seed=one.seed + 1), progress=False)
     assert digest(first) == digest(again) != digest(other)
 
 
 def test_store_has_the_replay_buffer_layout_and_records_its_provenance(store):
     root, summary = store
-    path = root / "data" / "reach-v3.zarr"
+    path = Layout(root).demo_store("reach-v3")
     group = zarr.open_group(path, mode="r")
     ends = group["meta/episode_ends"][:]
     assert len(ends) == 2 and ends[-1] == group["data/action"].shape[0]
     shapes = {key: group[f"data/{key}"].shape[1:] for key in group["data"].array_keys()}
     assert shapes == {"action": (4,), "state": (39,), "agent_pos": (4,), "point_cloud": (512, 3),
-                      "image": (SETTINGS["image_size"], SETTINGS["image_size"], 3)}
+                      "image": (SETTINGS.image_size, SETTINGS.image_size, 3)}
     assert group.attrs["task"] == "reach-v3" and group.attrs["camera"] == "corner2" and "mujoco" in group.attrs["versions"]
-    assert group.attrs["crop_box"] == SETTINGS["crop_box"]
+    assert group.attrs["crop_box"] == [list(corner) for corner in SETTINGS.crop_box]
     assert [p.name for p in path.parent.iterdir()] == ["reach-v3.zarr"]  # the temporary store was renamed away
-    assert json.loads((root / "results" / "reach-v3.json").read_text()) == summary
+    assert json.loads(Layout(root).demo_summary("reach-v3").read_text()) == summary
     assert summary["n_demos"] == 2 and summary["attempts"] >= 2 and summary["mean_length"] == ends[-1] / 2
 
 
 def test_kept_episodes_end_with_the_expert_reaching_the_goal(store):
     root, _ = store
-    group = zarr.open_group(root / "data" / "reach-v3.zarr", mode="r")
+    group = zarr.open_group(Layout(root).demo_store("reach-v3"), mode="r")
     state = group["data/state"][:]
     for end in group["meta/episode_ends"][:]:
         hand, goal = state[end - 1, :3], state[end - 1, -3:]
@@ -69,14 +71,15 @@ def test_kept_episodes_end_with_the_expert_reaching_the_goal(store):
 
 def test_generation_stops_after_max_attempts():
     with pytest.raises(ValueError, match=r"^demos.max_attempts: the reach-v3 expert succeeded in 0 of 3 episodes"):
-        collect("reach-v3", 2, 3, progress=False, **{**ENV, "episode_length": 3})
+        collect("reach-v3", dataclasses.replace(SETTINGS, n_demos=2, max_attempts=3, episode_length=3), progress=False)
 
 
 @pytest.mark.parametrize("modality, keys", [("pointcloud", ("point_cloud", "agent_pos")), ("image", ("image", "agent_pos"))])
 def test_a_batch_of_real_demos_trains_a_tiny_policy(store, modality, keys):
     root, _ = store
-    config = tiny_config("dense", modality, action_dim=4, proprio_dim=4, encoder={"crop_size": SETTINGS["image_size"] - 8} if modality == "image" else None)
-    dataset = SequenceDataset(root / "data" / "reach-v3.zarr", keys, config.horizon, config.n_obs_steps, config.n_action_steps)
+    config = tiny_config("dense", modality, action_dim=4, proprio_dim=4, encoder={"crop_size": SETTINGS.image_size - 8} if modality == "image" else None)
+    assert tuple(obs.key for obs in config.obs_spec()) == keys
+    dataset = SequenceDataset.for_policy(Layout(root).demo_store("reach-v3"), config)
     policy = Policy(config)
     policy.normalizer.fit(dataset.normalizer_data(policy.normalized_keys))
     batch = next(iter(torch.utils.data.DataLoader(dataset, batch_size=4, shuffle=True)))

@@ -6,8 +6,8 @@ import sys
 import numpy as np
 import pytest
 
-from densepolicy.envs import MetaWorldEnv
-from densepolicy.envs.metaworld import SPLITS, TASKS, episode_seed
+from densepolicy.envs import METAWORLD_TASKS
+from densepolicy.envs.metaworld import SPLITS, TASKS, MetaWorldEnv, episode_seed
 from densepolicy.envs.observations import pixel_rays, sample, unproject
 
 
@@ -17,8 +17,11 @@ def env():
         yield env
 
 
-def test_all_fifty_tasks_are_available_by_name():
+def test_all_fifty_tasks_are_available_by_name_and_the_static_list_is_metaworlds():
+    import metaworld
+
     assert len(TASKS) == 50 and "peg-insert-side-v3" in TASKS
+    assert METAWORLD_TASKS == TASKS == tuple(metaworld.env_dict.ALL_V3_ENVIRONMENTS)
 
 
 def test_unknown_task_is_a_one_line_error_listing_the_valid_names():
@@ -117,7 +120,9 @@ def test_unknown_camera_lists_the_model_cameras():
 def test_torch_compiler_stack_can_load_after_the_first_rendered_frame():
     """torchvision and diffusers import torch._dynamo -> triton lazily; after a GL context that used to segfault."""
     script = (
-        "from densepolicy.envs import MetaWorldEnv\n"
+        "from densepolicy import runtime\n"
+        "runtime.setup(gl=True)\n"
+        "from densepolicy.envs.metaworld import MetaWorldEnv\n"
         "with MetaWorldEnv('reach-v3', obs_keys=('image',), image_size=16) as env:\n"
         "    env.reset(0)\n"
         "import torchvision, diffusers  # noqa\n"

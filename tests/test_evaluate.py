@@ -10,12 +10,13 @@ import torch
 
 from densepolicy import aggregate
 from densepolicy import Policy
-from densepolicy.envs import MetaWorldEnv
-from densepolicy.evaluate import evaluate_run, run_episode, top_k_mean
-from densepolicy.runs import Run
+from densepolicy.envs.metaworld import MetaWorldEnv
+from densepolicy.evaluate import evaluate_run, run_episode
+from densepolicy.metrics import top_k_mean
+from densepolicy.runs import Run, grid
 from densepolicy.train import train
 
-from conftest import TASK, tiny_config, tiny_params
+from conftest import TASK, tiny_config, tiny_params, tiny_settings
 
 
 def test_top5_is_the_mean_of_the_five_best_test_points():
@@ -25,8 +26,8 @@ def test_top5_is_the_mean_of_the_five_best_test_points():
 
 @pytest.fixture
 def trained(workdir):
-    params = tiny_params(epochs=2)
-    run = Run("dense-state", TASK, 0)
+    params = tiny_settings(epochs=2)
+    run = Run("dense-state", TASK, 0, workdir)
     train(run, params, progress=False)
     return run, params
 
@@ -34,32 +35,32 @@ def trained(workdir):
 def test_a_run_is_evaluated_at_every_test_point_with_a_video(trained):
     run, params = trained
     metrics = evaluate_run(run, params, progress=False)
-    saved = json.loads((run.result_dir / "eval.json").read_text())
+    saved = json.loads(run.evaluation.read_text())
     assert saved == metrics
     assert [p["epoch"] for p in saved["test_points"]] == [1, 2]
     assert {"top5_success", "final_success", "inference_ms", "episodes", "scale", "video_success"} <= saved.keys()
     assert saved["final_success"] == saved["test_points"][-1]["success_rate"]
     assert saved["top5_success"] == pytest.approx(top_k_mean([p["success_rate"] for p in saved["test_points"]]))
-    assert all(len(p["successes"]) == params["evaluate"]["episodes"] for p in saved["test_points"])
-    frames = iio.imread(f"runs/{run.name}/rollout.mp4")
+    assert all(len(p["successes"]) == params.evaluate.episodes for p in saved["test_points"])
+    frames = iio.imread(run.video)
     # An unsuccessful 12-step episode: the first observation and one frame per step.
-    assert frames.shape[0] == 1 + params["evaluate"]["episode_length"] or saved["video_success"]
+    assert frames.shape[0] == 1 + params.evaluate.episode_length or saved["video_success"]
     assert frames.shape[-1] == 3 and frames.std() > 0
 
 
 def test_any_saved_policy_can_be_evaluated_from_the_command_line(trained, tmp_path):
-    run, params = trained
-    (tmp_path / "params.yaml").write_text(json.dumps(params))  # JSON is YAML
+    run, _ = trained
+    (tmp_path / "params.yaml").write_text(json.dumps(tiny_params(epochs=2)))  # JSON is YAML
     checkpoint = sorted(run.checkpoint_dir.iterdir())[-1]
     out = subprocess.run([sys.executable, "-m", "densepolicy.evaluate", "--checkpoint", str(checkpoint), "--task", TASK, "--episodes", "2"],
-                         capture_output=True, text=True, check=True)
+                         capture_output=True, text=True, check=True, cwd=tmp_path)
     result = json.loads(out.stdout)
     assert result["episodes"] == 2 and len(result["successes"]) == 2 and result["inference_ms"] > 0
 
 
 def test_evaluating_an_untrained_run_names_the_stage_to_run(workdir):
     with pytest.raises(FileNotFoundError, match=r"no checkpoints; train the run first \(`dvc repro train@dense-state-reach-v3-0`\)"):
-        evaluate_run(Run("dense-state", TASK, 0), tiny_params(), progress=False)
+        evaluate_run(Run("dense-state", TASK, 0, workdir), tiny_settings(), progress=False)
 
 
 def write_eval(run: Run, rates: list[float]) -> None:
@@ -67,15 +68,14 @@ def write_eval(run: Run, rates: list[float]) -> None:
     points = [{"epoch": 10 * (i + 1), "success_rate": r, "successes": [], "inference_ms": 1.0} for i, r in enumerate(rates)]
     metrics = {"variant": run.variant, "task": run.task, "seed": run.seed, "top5_success": top_k_mean(rates),
                "final_success": rates[-1], "inference_ms": 1.0, "test_points": points}
-    (run.result_dir / "eval.json").write_text(json.dumps(metrics))
+    run.evaluation.write_text(json.dumps(metrics))
 
 
 def test_aggregate_writes_mean_and_std_over_seeds_and_running_top5_curves(workdir):
-    params = tiny_params()
-    params["train"] |= {"variants": ["dense-state"], "tasks": [TASK], "seeds": [0, 1]}
-    write_eval(Run("dense-state", TASK, 0), [0.0, 0.5, 1.0, 0.5, 0.5, 0.0])
-    write_eval(Run("dense-state", TASK, 1), [0.0, 0.0, 0.0, 0.0, 0.0, 0.5])
-    evaluations = aggregate.load_evaluations(aggregate.grid(params))
+    params = tiny_settings(variants=["dense-state"], seeds=[0, 1])
+    write_eval(Run("dense-state", TASK, 0, workdir), [0.0, 0.5, 1.0, 0.5, 0.5, 0.0])
+    write_eval(Run("dense-state", TASK, 1, workdir), [0.0, 0.0, 0.0, 0.0, 0.0, 0.5])
+    evaluations = aggregate.load_evaluations(grid(params, workdir))
     row = aggregate.table(evaluations, params).iloc[0]
     assert (row["seeds"], row["top5_mean"], row["top5_std"]) == (2, 30.0, 20.0)  # 50 and 10, ddof=0
     assert (row["final_mean"], row["method"], row["modality"]) == (25.0, "dense", "state")
@@ -86,11 +86,10 @@ def test_aggregate_writes_mean_and_std_over_seeds_and_running_top5_curves(workdi
 
 
 def test_aggregate_names_the_first_missing_evaluation(workdir):
-    params = tiny_params()
-    params["train"] |= {"variants": ["dense-state"], "tasks": [TASK], "seeds": [0, 1]}
-    write_eval(Run("dense-state", TASK, 0), [0.5])
+    params = tiny_settings(variants=["dense-state"], seeds=[0, 1])
+    write_eval(Run("dense-state", TASK, 0, workdir), [0.5])
     with pytest.raises(FileNotFoundError, match=r"seed1/eval\.json: missing; run `dvc repro evaluate@dense-state-reach-v3-1` \(1 of 2"):
-        aggregate.load_evaluations(aggregate.grid(params))
+        aggregate.load_evaluations(grid(params, workdir))
 
 
 def test_a_sampling_policy_evaluates_the_same_on_every_rerun():

@@ -16,7 +16,8 @@ from densepolicy.aggregate import curves, table, write_csv
 from densepolicy.demos import write_zarr
 from densepolicy.evaluate import write_video
 from densepolicy.profile import HEADS, profile, write_json
-from densepolicy.runs import load_params
+from densepolicy.schema import build
+from densepolicy.settings import ProfileSettings, load_settings
 
 from conftest import synthetic_episode
 
@@ -51,13 +52,13 @@ def fixture_results(tmp_path_factory) -> Path:
     """A repository root with every results file the notebooks read, made by the pipeline's own writers."""
     root = tmp_path_factory.mktemp("repo")
     results, rng = root / "results", np.random.default_rng(0)
-    params = load_params(REPO / "params.yaml")
-    grid = [(v, t, s) for v in params["train"]["variants"] for t in TASKS for s in SEEDS] + [("dense-state", "reach-v3", 0)]
+    params = load_settings(REPO / "params.yaml")
+    grid = [(v, t, s) for v in params.train.variants for t in TASKS for s in SEEDS] + [("dense-state", "reach-v3", 0)]
     evaluations = [fake_evaluation(*run, rng) for run in grid]
     write_csv(table(evaluations, params), results / "table_sim.csv")
     write_csv(curves(evaluations, params), results / "curves.csv")
     torch.manual_seed(0)
-    write_json(results / "profile" / "fixture-smoke.json", profile(PROFILE_SETTINGS, torch.device("cpu"), smoke=True))
+    write_json(results / "profile" / "fixture-smoke.json", profile(build(ProfileSettings, PROFILE_SETTINGS), torch.device("cpu"), smoke=True))
     for task in TASKS:
         summary = {"task": task, "n_demos": 2, "attempts": 2, "expert_success_rate": 1.0, "mean_length": 17.5, "seconds": 1.0}
         (results / "demos").mkdir(parents=True, exist_ok=True)

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from densepolicy.runs import policy_config, train_settings, variant_settings
+from densepolicy.settings import load_settings
 
 REPO = Path(__file__).resolve().parents[1]
 METAWORLD_SHAPES = {"action": (4,), "agent_pos": (4,), "state": (39,)}
@@ -17,13 +17,11 @@ def load(name):
 
 @pytest.mark.parametrize("name", ["params.yaml", "params-paper.yaml"])
 def test_every_variant_builds_a_valid_policy_and_the_grid_is_runnable(name):
-    params = load(name)
-    for variant in params["variants"]:
-        policy_config(params, variant, METAWORLD_SHAPES)
-    train = train_settings(params)
-    assert set(train["variants"]) <= set(params["variants"])
-    demo_tasks = {*params["demos"]["tasks"], *params["adroit"]["tasks"]}
-    assert set(train["tasks"]) <= demo_tasks, "every trained task needs its demos stage"
+    settings = load_settings(REPO / name)
+    for variant in settings.variants:
+        settings.policy_config(variant, METAWORLD_SHAPES)
+    assert set(settings.train.variants) <= set(settings.variants)
+    assert set(settings.train.tasks) <= set(settings.tasks_with_demos()), "every trained task needs its demos stage"
 
 
 def test_both_profiles_have_the_same_keys():
@@ -34,14 +32,15 @@ def test_both_profiles_have_the_same_keys():
 
 
 def test_the_paper_profile_is_the_papers_protocol():
-    params = load("params-paper.yaml")
-    assert params["scale"] == "paper" and load("params.yaml")["scale"] == "cpu"
-    assert params["policy"] == {"horizon": 16, "n_obs_steps": 2, "n_action_steps": 8, "d_model": 512}
-    assert (params["train"]["epochs"], params["train"]["eval_every"], params["train"]["seeds"]) == (3000, 200, [0, 1, 2])
-    assert (params["evaluate"]["episodes"], params["evaluate"]["episode_length"], params["demos"]["n_demos"]) == (20, 200, 10)
-    assert len(params["train"]["tasks"]) == 9 and params["demos"]["image_size"] == 84
-    assert params["adroit"]["episode_length"] == 200 and params["adroit"]["depth_size"] == 84
-    dense = variant_settings(params, "dense-pointcloud")
-    assert (dense["head"]["n_layers"], dense["head"]["n_heads"], dense["optim"]["lr"]) == (4, 8, 3e-4)
-    assert variant_settings(params, "diffusion-pointcloud")["head"]["down_dims"] == [512, 1024, 2048]
-    assert variant_settings(params, "act-image")["optim"]["lr"] == 1e-5
+    settings = load_settings(REPO / "params-paper.yaml")
+    assert settings.scale == "paper" and load_settings(REPO / "params.yaml").scale == "cpu"
+    assert settings.policy == {"horizon": 16, "n_obs_steps": 2, "n_action_steps": 8, "d_model": 512}
+    assert (settings.train.epochs, settings.train.eval_every, settings.train.seeds) == (3000, 200, (0, 1, 2))
+    assert (settings.evaluate.episodes, settings.evaluate.episode_length, settings.demos.n_demos) == (20, 200, 10)
+    assert len(settings.train.tasks) == 9 and settings.demos.image_size == 84
+    door = settings.demo_settings("adroit-door")
+    assert door.episode_length == 200 and door.depth_size == 84
+    dense = settings.variant("dense-pointcloud")
+    assert (dense.head["n_layers"], dense.head["n_heads"], dense.optim.lr) == (4, 8, 3e-4)
+    assert settings.variant("diffusion-pointcloud").head["down_dims"] == [512, 1024, 2048]
+    assert settings.variant("act-image").optim.lr == 1e-5

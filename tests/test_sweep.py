@@ -1,5 +1,6 @@
 """The sweep on a tiny generated DVC pipeline: two train@ runs, an evaluate@ per run, an aggregate."""
 
+import json
 import os
 import subprocess
 import sys
@@ -8,6 +9,8 @@ import pytest
 from dvc.repo import Repo
 
 from densepolicy import sweep
+
+from conftest import tiny_params
 
 # Each run appends its name to calls.txt (not an output), so a test can tell which stages ran.
 STEP = """\
@@ -47,7 +50,7 @@ stages:
 """
 ALL_RUNS = {"train@a", "train@b", "evaluate@a", "evaluate@b"}
 # submitit's local executor stands in for SLURM; its job settings come from params.yaml, then the flags.
-PARAMS = "sweep: {timeout_min: 5, cpus_per_task: 3}\n"
+PARAMS = json.dumps(tiny_params() | {"sweep": {"timeout_min": 5, "cpus_per_task": 3}})  # JSON is YAML
 BACKENDS = {"local-pool": ["--backend", "local", "-j", "2"],
             "submitit-local": ["--backend", "slurm", "--cluster", "local", "--cpus-per-task", "1"]}
 # Torch threads per run: the local pool splits the cores; the flag overrides params.yaml's 3.

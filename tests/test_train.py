@@ -10,9 +10,10 @@ from safetensors.torch import load_file
 
 from densepolicy import Policy
 from densepolicy.runs import Run
+from densepolicy.settings import parse_settings
 from densepolicy.train import _save_policy, checkpoint_epochs, train
 
-from conftest import TASK, tiny_config, tiny_params
+from conftest import TASK, tiny_config, tiny_params, tiny_settings
 
 
 def checkpoint_tensors(run: Run) -> dict[str, dict]:
@@ -24,13 +25,13 @@ def same_tensors(a: dict, b: dict) -> bool:
 
 
 def losses(run: Run) -> list[float]:
-    return [json.loads(line)["loss"] for line in (run.result_dir / "train_log.jsonl").read_text().splitlines()]
+    return [json.loads(line)["loss"] for line in run.train_log.read_text().splitlines()]
 
 
 @pytest.mark.parametrize("variant", ["dense-state", "diffusion-state"])
 def test_resuming_a_killed_run_gives_the_same_weights_as_an_uninterrupted_one(workdir, variant):
-    params = tiny_params()
-    killed = Run(variant, TASK, 0)
+    params = tiny_settings()
+    killed = Run(variant, TASK, 0, workdir)
     train(killed, params, progress=False)
     reference, reference_losses = checkpoint_tensors(killed), losses(killed)
     for path in list(killed.checkpoint_dir.iterdir()):
@@ -44,8 +45,8 @@ def test_resuming_a_killed_run_gives_the_same_weights_as_an_uninterrupted_one(wo
 
 
 def test_same_seed_same_results_and_another_seed_differs(workdir):
-    params = tiny_params(epochs=2)
-    a, b = Run("dense-state", TASK, 0), Run("dense-state", TASK, 1)
+    params = tiny_settings(epochs=2)
+    a, b = Run("dense-state", TASK, 0, workdir), Run("dense-state", TASK, 1, workdir)
     train(a, params, progress=False)
     first = (checkpoint_tensors(a), losses(a))
     train(a, params, progress=False)
@@ -56,10 +57,10 @@ def test_same_seed_same_results_and_another_seed_differs(workdir):
 
 def test_a_checkpoint_is_saved_at_every_test_point_and_at_the_end(workdir):
     assert checkpoint_epochs(6, 2) == [2, 4, 6] and checkpoint_epochs(5, 2) == [2, 4, 5]
-    run = Run("dense-state", TASK, 0)
-    train(run, tiny_params(epochs=3, eval_every=2), progress=False)
+    run = Run("dense-state", TASK, 0, workdir)
+    train(run, tiny_settings(epochs=3, eval_every=2), progress=False)
     assert sorted(p.name for p in run.checkpoint_dir.iterdir()) == ["epoch_00002.safetensors", "epoch_00003.safetensors"]
-    log = [json.loads(line) for line in (run.result_dir / "train_log.jsonl").read_text().splitlines()]
+    log = [json.loads(line) for line in run.train_log.read_text().splitlines()]
     assert [r["epoch"] for r in log] == [1, 2, 3] and {"loss", "lr", "step", "seconds"} <= log[0].keys()
 
 
@@ -84,25 +85,25 @@ def test_ema_weights_are_the_ones_saved_and_training_weights_are_restored(tmp_pa
 @pytest.mark.parametrize(
     "change, message",
     [
-        (lambda p, run: (p, Run("transformer-state", TASK, 0)), r"^variant: unknown value 'transformer-state'; expected one of dense-state, diffusion-state$"),
-        (lambda p, run: (p, Run("dense-state", "reach-v9", 0)), r"^task: unknown task 'reach-v9'; expected a MetaWorld v3 task"),
+        (lambda p, run: (p, Run("transformer-state", TASK, 0, run.layout)), r"^variant: unknown value 'transformer-state'; expected one of dense-state, diffusion-state$"),
+        (lambda p, run: (p, Run("dense-state", "reach-v9", 0, run.layout)), r"^task: unknown task 'reach-v9'; expected a task of one of the suites"),
         (lambda p, run: (p | {"train": p["train"] | {"epochs": 0}}, run), r"^train\.epochs: expected an integer >= 1, got 0$"),
         (lambda p, run: (p | {"train": p["train"] | {"eval_every": 5}}, run), r"^train\.eval_every: 5 is larger than train\.epochs=3"),
-        (lambda p, run: (p | {"policy": p["policy"] | {"horizon": 4, "n_action_steps": 6}}, run), r"^n_action_steps: 6 exceeds horizon - n_obs_steps \+ 1 = 3$"),
+        (lambda p, run: (p | {"policy": p["policy"] | {"horizon": 4, "n_action_steps": 6}}, run), r"^policy\.n_action_steps: 6 exceeds horizon - n_obs_steps \+ 1 = 3$"),
         (lambda p, run: ({**p, "variants": {"dense-state": {**p["variants"]["dense-state"], "modality": "lidar"}}}, run), r"^variants\.dense-state\.modality: unknown value 'lidar'; expected one of image, pointcloud, state$"),
     ],
 )
 def test_bad_input_stops_before_compute_and_keeps_existing_outputs(workdir, change, message):
-    run = Run("dense-state", TASK, 0)
+    run = Run("dense-state", TASK, 0, workdir)
     run.checkpoint_dir.mkdir(parents=True)
     (run.checkpoint_dir / "epoch_00001.safetensors").write_text("an earlier result")
     params, bad_run = change(tiny_params(), run)
     with pytest.raises(ValueError, match=message):
-        train(bad_run, params, progress=False)
+        train(bad_run, parse_settings(params), progress=False)
     assert (run.checkpoint_dir / "epoch_00001.safetensors").read_text() == "an earlier result"
-    assert not Path(".scratch").exists()
+    assert not (workdir.root / ".scratch").exists()
 
 
 def test_missing_demo_store_names_the_stage_to_run(workdir):
     with pytest.raises(FileNotFoundError, match=r"data/demos/hammer-v3\.zarr: no demo store; make it with `dvc repro demos@hammer-v3`"):
-        train(Run("dense-state", "hammer-v3", 0), tiny_params(), progress=False)
+        train(Run("dense-state", "hammer-v3", 0, workdir), tiny_settings(), progress=False)

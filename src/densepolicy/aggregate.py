@@ -17,50 +17,45 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from . import runtime
 from .atomic import replacing
-from .evaluate import top_k_mean
-from .runs import Run, load_params, variant_settings
-
-TABLE, CURVES = Path("results/table_sim.csv"), Path("results/curves.csv")
-
-
-def grid(params: dict) -> list[Run]:
-    train = params["train"]
-    return [Run(v, t, s) for v in train["variants"] for t in train["tasks"] for s in train["seeds"]]
+from .metrics import top_k_mean
+from .runs import Layout, Run, grid
+from .settings import Settings, load_settings
 
 
 def load_evaluations(runs: list[Run]) -> list[dict]:
-    missing = [run for run in runs if not (run.result_dir / "eval.json").is_file()]
+    missing = [run for run in runs if not run.evaluation.is_file()]
     if missing:
         run = missing[0]
-        raise FileNotFoundError(f"{run.result_dir / 'eval.json'}: missing; run `dvc repro evaluate@{run.variant}-{run.task}-{run.seed}`"
+        raise FileNotFoundError(f"{run.evaluation}: missing; run `dvc repro evaluate@{run.stage}`"
                                 f" ({len(missing)} of {len(runs)} evaluations missing)")
-    return [json.loads((run.result_dir / "eval.json").read_text()) for run in runs]
+    return [json.loads(run.evaluation.read_text()) for run in runs]
 
 
-def curves(evaluations: list[dict], params: dict) -> pd.DataFrame:
+def curves(evaluations: list[dict], settings: Settings) -> pd.DataFrame:
     rows = []
     for ev in evaluations:
-        settings = variant_settings(params, ev["variant"])
+        variant = settings.variant(ev["variant"])
         rates = [point["success_rate"] for point in ev["test_points"]]
         for i, point in enumerate(ev["test_points"]):
-            rows.append({"variant": ev["variant"], "method": settings["method"], "modality": settings["modality"],
+            rows.append({"variant": ev["variant"], "method": variant.method, "modality": variant.modality,
                          "task": ev["task"], "seed": ev["seed"], "test_point": i + 1, "epoch": point["epoch"],
                          "success": 100 * point["success_rate"], "running_top5": 100 * top_k_mean(rates[: i + 1])})
     return pd.DataFrame(rows)
 
 
-def table(evaluations: list[dict], params: dict) -> pd.DataFrame:
+def table(evaluations: list[dict], settings: Settings) -> pd.DataFrame:
     runs = pd.DataFrame([{"variant": ev["variant"], "task": ev["task"], "seed": ev["seed"], "top5": 100 * ev["top5_success"],
                           "final": 100 * ev["final_success"], "inference_ms": ev["inference_ms"]} for ev in evaluations])
     out = runs.groupby(["variant", "task"], sort=False).agg(
         seeds=("seed", "count"), top5_mean=("top5", "mean"), top5_std=("top5", lambda x: np.std(x)),
         final_mean=("final", "mean"), final_std=("final", lambda x: np.std(x)), inference_ms=("inference_ms", "mean"),
     ).reset_index()
-    out.insert(1, "method", [variant_settings(params, v)["method"] for v in out["variant"]])
-    out.insert(2, "modality", [variant_settings(params, v)["modality"] for v in out["variant"]])
-    out["scale"] = params.get("scale")
-    out["episodes"] = params["evaluate"]["episodes"]
+    out.insert(1, "method", [settings.variant(v).method for v in out["variant"]])
+    out.insert(2, "modality", [settings.variant(v).modality for v in out["variant"]])
+    out["scale"] = settings.scale
+    out["episodes"] = settings.evaluate.episodes
     return out.round(2)
 
 
@@ -73,14 +68,16 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--params", default="params.yaml")
     args = parser.parse_args(argv)
-    params = load_params(args.params)
+    runtime.setup()
+    layout = Layout()
     try:
-        evaluations = load_evaluations(grid(params))
-    except FileNotFoundError as error:
+        settings = load_settings(args.params)
+        evaluations = load_evaluations(grid(settings, layout))
+    except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None
-    write_csv(table(evaluations, params), TABLE)
-    write_csv(curves(evaluations, params), CURVES)
-    print(pd.read_csv(TABLE).to_string(index=False))
+    write_csv(table(evaluations, settings), layout.table_sim)
+    write_csv(curves(evaluations, settings), layout.curves)
+    print(pd.read_csv(layout.table_sim).to_string(index=False))
 
 
 if __name__ == "__main__":

@@ -13,15 +13,16 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
-import yaml
 
-from .demos import ENV_SETTINGS
-from .envs import MetaWorldEnv
-from .envs.observations import sample
+from . import runtime
+from .settings import load_settings
 
 
 def bench_obs(task: str, steps: int, env_settings: dict) -> dict[str, float]:
     """Median milliseconds per step of the simulation, each observation part, and the whole step."""
+    from .envs.metaworld import MetaWorldEnv
+    from .envs.observations import sample
+
     times = defaultdict(list)
 
     def timed(name, fn, *args):
@@ -60,8 +61,8 @@ def main(argv=None) -> None:
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
     args = parser.parse_args(argv)
-    settings = yaml.safe_load(args.params.read_text())["demos"]
-    medians = bench_obs(args.task, args.steps, {key: settings[key] for key in ENV_SETTINGS})
+    runtime.setup(gl=True)
+    medians = bench_obs(args.task, args.steps, load_settings(args.params).demo_settings(args.task).env_settings())
     print(f"{args.task}: median ms per step over {args.steps} steps")
     for name, ms in medians.items():
         print(f"  {name:<16} {ms:6.2f}")

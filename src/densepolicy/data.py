@@ -13,11 +13,15 @@ import numpy as np
 import torch
 import zarr
 
+from .config import ObsKey, PolicyConfig
+from .encoders import policy_layout
+
+
 class SequenceDataset(torch.utils.data.Dataset):
     """sample i -> {"obs": {key: (To, ...)}, "action": (T, Da)}; images are uint8 (To, 3, H, W)."""
 
-    def __init__(self, path: str | Path, obs_keys, horizon: int, n_obs_steps: int, n_action_steps: int):
-        path = Path(path)
+    def __init__(self, path: str | Path, spec: tuple[ObsKey, ...], horizon: int, n_obs_steps: int, n_action_steps: int):
+        path, obs_keys = Path(path), tuple(obs.key for obs in spec)
         if not (path / "meta").is_dir():
             raise ValueError(f"{path}: not a demo store (expected data/ and meta/episode_ends, written by densepolicy.demos)")
         root = zarr.open_group(path, mode="r")
@@ -25,11 +29,9 @@ class SequenceDataset(torch.utils.data.Dataset):
         missing = [key for key in ("action", *obs_keys) if key not in stored]
         if missing:
             raise ValueError(f"{path}: no data/{missing[0]}; the store holds {', '.join(sorted(stored))}")
-        self.path, self.obs_keys, self.horizon, self.n_obs_steps = path, tuple(obs_keys), horizon, n_obs_steps
+        self.path, self.spec, self.horizon, self.n_obs_steps = path, tuple(spec), horizon, n_obs_steps
         # Demo stores are tens of MB: hold them in memory rather than decompress per sample.
-        self.data = {key: root[f"data/{key}"][:] for key in ("action", *self.obs_keys)}
-        # Camera frames are stored (N, H, W, 3); the policy takes them channels first.
-        self.image_keys = [key for key in self.obs_keys if self.data[key].ndim == 4]
+        self.data = {key: root[f"data/{key}"][:] for key in ("action", *obs_keys)}
         ends = root["meta/episode_ends"][:]
         starts = np.concatenate([[0], ends[:-1]])
         pad_before, pad_after = n_obs_steps - 1, n_action_steps - 1
@@ -38,15 +40,18 @@ class SequenceDataset(torch.utils.data.Dataset):
         if not len(self.windows):
             raise ValueError(f"{path}: no episode is long enough for a window of horizon={horizon}")
 
+    @classmethod
+    def for_policy(cls, path: str | Path, config: PolicyConfig) -> "SequenceDataset":
+        """The windows a policy with this config trains on."""
+        return cls(path, config.obs_spec(), config.horizon, config.n_obs_steps, config.n_action_steps)
+
     def __len__(self) -> int:
         return len(self.windows)
 
     def __getitem__(self, i: int) -> dict:
         t, start, end = self.windows[i]
         steps = np.clip(np.arange(t, t + self.horizon), start, end - 1)
-        obs = {key: torch.from_numpy(self.data[key][steps[: self.n_obs_steps]]) for key in self.obs_keys}
-        for key in self.image_keys:
-            obs[key] = obs[key].permute(0, 3, 1, 2).contiguous()
+        obs = policy_layout(self.spec, {obs.key: self.data[obs.key][steps[: self.n_obs_steps]] for obs in self.spec})
         return {"obs": obs, "action": torch.from_numpy(self.data["action"][steps])}
 
     def normalizer_data(self, keys) -> dict[str, torch.Tensor]:

@@ -1,14 +1,15 @@
 """Stages `demos` and `adroit_demos`: roll out a task's expert, keep the successful episodes, store them as zarr.
 
     python -m densepolicy.demos --task bin-picking-v3            settings from params.yaml's `demos`
-    python -m densepolicy.demos --task adroit-door               `demos` with `adroit`'s keys on top
+    python -m densepolicy.demos --task adroit-door               `demos` with its suite section's keys on top
     python -m densepolicy.demos --task bin-picking-v3 --figure   RGB frame next to its point cloud
 
 The store follows Diffusion Policy's replay buffer: data/{action, state, agent_pos, point_cloud,
 image} concatenate all steps of all episodes, meta/episode_ends holds each episode's end index.
-Experts: MetaWorld's scripted policies, whose episodes end at the first success, and the Adroit
-planning experts (densepolicy.experts), whose episodes run their full length and count if they
-succeed at the last step (DP3's Adroit protocol). Only successful episodes are kept.
+Each suite brings its expert (`envs.SUITES`): MetaWorld's scripted policies, whose episodes end at
+the first success, and the Adroit planning experts (densepolicy.experts), whose episodes run their
+full length and count if they succeed at the last step (DP3's Adroit protocol). Only successful
+episodes are kept.
 """
 
 from __future__ import annotations
@@ -20,31 +21,14 @@ from importlib.metadata import version
 from pathlib import Path
 
 import numpy as np
-import yaml
 import zarr
 from tqdm import tqdm
 
+from . import runtime
 from .atomic import replacing, write_text
-from .envs import adroit, check_task, make_env
-from .experts import make_expert
-
-DEMO_DIR, RESULTS_DIR, FIGURE_DIR = Path("data/demos"), Path("results/demos"), Path("results/figures")
-ENV_SETTINGS = ("seed", "episode_length", "camera", "image_size", "depth_size", "crop_box", "n_points")
-
-
-def task_settings(params: dict, task: str) -> dict:
-    """The demo settings of `task`: params.yaml `demos`, and for an Adroit task `adroit`'s shared keys
-    and then its own section (`adroit.<task>`) on top."""
-    if not isinstance(params.get("demos"), dict):
-        raise ValueError("demos: missing section in params.yaml")
-    settings = {key: value for key, value in params["demos"].items() if key != "tasks"}
-    if check_task(task) in adroit.TASKS:
-        section = params.get("adroit")
-        if not isinstance(section, dict) or not isinstance(section.get(task), dict):
-            raise ValueError(f"adroit.{task}: missing section in params.yaml (camera, crop_box and expert of the task)")
-        settings.update({key: value for key, value in section.items() if key != "tasks" and key not in adroit.TASKS})
-        settings.update(section[task])
-    return settings
+from .envs import make_env, suite_of
+from .runs import Layout
+from .settings import DemoSettings, load_settings
 
 
 def rollout(env, expert, k: int) -> tuple[dict[str, np.ndarray], bool]:
@@ -71,12 +55,12 @@ def replay(env, k: int, actions: np.ndarray) -> bool:
     return bool(info["success"])
 
 
-def collect(task: str, n_demos: int, max_attempts: int, progress: bool = True, expert: dict | None = None,
-            **env_settings) -> tuple[list[dict], list[int], dict]:
+def collect(task: str, settings: DemoSettings, progress: bool = True) -> tuple[list[dict], list[int], dict]:
     """The first n_demos successful demo episodes of `task`, their indices and a summary; fails after max_attempts episodes."""
+    n_demos, max_attempts, suite = settings.n_demos, settings.max_attempts, suite_of(task)
     episodes, kept, replayed, start = [], [], 0, time.perf_counter()
-    with make_env(task, **env_settings) as env, tqdm(total=n_demos, desc=task, disable=not progress) as bar:
-        demonstrator = make_expert(env, expert)
+    with make_env(task, **settings.env_settings()) as env, tqdm(total=n_demos, desc=task, disable=not progress) as bar:
+        demonstrator = suite.make_expert(env, settings.expert)
         for k in range(max_attempts):
             episode, success = rollout(env, demonstrator, k)
             bar.set_postfix(attempts=k + 1)
@@ -89,8 +73,7 @@ def collect(task: str, n_demos: int, max_attempts: int, progress: bool = True, e
                     break
     attempts = kept[-1] + 1 if len(episodes) == n_demos else max_attempts
     if len(episodes) < n_demos:
-        section = "adroit" if task in adroit.TASKS else "demos"
-        raise ValueError(f"{section}.max_attempts: the {task} expert succeeded in {len(episodes)} of {max_attempts} episodes, "
+        raise ValueError(f"{suite.section}.max_attempts: the {task} expert succeeded in {len(episodes)} of {max_attempts} episodes, "
                          f"fewer than n_demos={n_demos}; raise max_attempts or lower n_demos")
     summary = {
         "task": task,
@@ -105,14 +88,14 @@ def collect(task: str, n_demos: int, max_attempts: int, progress: bool = True, e
     return episodes, kept, summary
 
 
-def adroit_start_stats(task: str, kept: list[int], settings: dict, eval_episodes: int = 100) -> dict:
+def start_stats(task: str, kept: list[int], settings: DemoSettings, eval_episodes: int = 100) -> dict:
     """How hard the kept demos' starts are against the failed attempts' and the evaluation split's.
 
     Keeping only the expert's successes biases the demos towards easy starts (for Pen: smaller
     rotations to the target); this puts a number on it. Resets only, no rollouts.
     """
     attempts = range(kept[-1] + 1)
-    with make_env(task, **{**{key: settings[key] for key in ENV_SETTINGS}, "obs_keys": ("state",)}) as env:
+    with make_env(task, **settings.env_settings(), obs_keys=("state",)) as env:
         def measure(split, episodes):
             values = []
             for k in episodes:
@@ -130,7 +113,7 @@ def adroit_start_stats(task: str, kept: list[int], settings: dict, eval_episodes
                 "min": round(float(values.min()), 4), "max": round(float(values.max()), 4)}
 
     return {
-        "measure": adroit.START_DIFFICULTY[task],
+        "measure": suite_of(task).start_difficulty[task],
         "kept": stats([demo[k] for k in kept]),
         "failed": stats([demo[k] for k in attempts if k not in kept]),
         "eval": stats(evaluation),
@@ -151,25 +134,25 @@ def write_zarr(path: Path, episodes: list[dict], attrs: dict) -> Path:
     return Path(path)
 
 
-def generate(task: str, settings: dict, out_dir: Path = DEMO_DIR, results_dir: Path = RESULTS_DIR, progress: bool = True) -> dict:
-    """settings: `task_settings(params, task)`."""
-    env_settings = {key: settings[key] for key in ENV_SETTINGS}
-    episodes, kept, summary = collect(task, settings["n_demos"], settings["max_attempts"], progress, settings.get("expert"), **env_settings)
-    if task in adroit.TASKS:
-        summary["start_stats"] = adroit_start_stats(task, kept, settings)
+def generate(task: str, settings: DemoSettings, layout: Layout = Layout(), progress: bool = True) -> dict:
+    """settings: `Settings.demo_settings(task)`."""
+    episodes, kept, summary = collect(task, settings, progress)
+    if task in suite_of(task).start_difficulty:
+        summary["start_stats"] = start_stats(task, kept, settings)
     packages = ("metaworld", "gymnasium-robotics", "mujoco", "fpsample", "numpy", "zarr")
-    attrs = {"task": task, **env_settings, "expert": settings.get("expert"), "split": "demo", "episodes": kept,
+    env_settings = {**settings.env_settings(), "crop_box": [list(corner) for corner in settings.crop_box]}
+    attrs = {"task": task, **env_settings, "expert": settings.expert, "split": "demo", "episodes": kept,
              "versions": {name: version(name) for name in packages}}
-    write_zarr(Path(out_dir) / f"{task}.zarr", episodes, attrs)
-    write_text(Path(results_dir) / f"{task}.json", json.dumps(summary, indent=2) + "\n")
+    write_zarr(layout.demo_store(task), episodes, attrs)
+    write_text(layout.demo_summary(task), json.dumps(summary, indent=2) + "\n")
     return summary
 
 
-def figure(task: str, out_dir: Path = DEMO_DIR, step: int = 0) -> Path:
+def figure(task: str, layout: Layout = Layout(), step: int = 0) -> Path:
     from .plots import rgb_and_point_cloud
 
-    root = zarr.open_group(out_dir / f"{task}.zarr", mode="r")
-    path = FIGURE_DIR / f"{task}_rgb_pointcloud.png"
+    root = zarr.open_group(layout.demo_store(task), mode="r")
+    path = layout.figures / f"{task}_rgb_pointcloud.png"
     return rgb_and_point_cloud(root["data/image"][step], root["data/point_cloud"][step], path, title=f"{task}, demo 0, step {step}")
 
 
@@ -180,12 +163,14 @@ def main(argv=None) -> None:
     parser.add_argument("--figure", action="store_true", help="plot the stored demos instead of generating them")
     args = parser.parse_args(argv)
     if args.figure:
+        runtime.setup(plots=True)
         print(figure(args.task))
         return
+    runtime.setup(gl=True)
     try:
-        settings = task_settings(yaml.safe_load(args.params.read_text()), args.task)
+        settings = load_settings(args.params).demo_settings(args.task)
         print(json.dumps(generate(args.task, settings)))
-    except ValueError as error:
+    except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None
 
 

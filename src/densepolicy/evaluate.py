@@ -25,32 +25,25 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from . import runtime
 from .atomic import replacing, write_text
-from .demos import ENV_SETTINGS, task_settings
-from .envs import adroit, make_env
+from .encoders import policy_layout
+from .envs import make_env
+from .metrics import top_k_mean
 from .policy import Policy, load_policy
-from .runs import Run, check_run, load_params
-
-TOP_K = 5
-
-
-def top_k_mean(rates: list[float], k: int = TOP_K) -> float:
-    """DP3's SR_test_L5: the mean of the k best test-point success rates (all of them if fewer)."""
-    return float(np.mean(sorted(rates, reverse=True)[:k]))
+from .runs import Run, check_run
+from .settings import Settings, load_settings
 
 
-def policy_input(history, keys, cameras) -> dict[str, torch.Tensor]:
-    """The last To env observations -> the policy's obs dict (1, To, ...), images channels-first."""
-    obs = {key: torch.from_numpy(np.stack([step[key] for step in history]))[None] for key in keys}
-    for key in cameras:
-        obs[key] = obs[key].permute(0, 1, 4, 2, 3)
-    return obs
+def policy_input(history, policy: Policy) -> dict[str, torch.Tensor]:
+    """The last To env observations -> the policy's obs dict (1, To, ...), in the policy's layout."""
+    spec = policy.config.obs_spec()
+    return policy_layout(spec, {obs.key: np.stack([step[obs.key] for step in history])[None] for obs in spec})
 
 
 def run_episode(policy: Policy, env, k: int, frames: list | None = None) -> tuple[bool, list[float]]:
     """Episode k of the eval split: (success, milliseconds per inference). Appends RGB frames if given."""
     cfg = policy.config
-    cameras = cfg.encoder.cameras if cfg.modality == "image" else ()
     # A sampling policy (diffusion noise) draws the same noise in episode k at every test point and in
     # every process, so an evaluation is as reproducible as the training it follows.
     torch.manual_seed(k)
@@ -61,7 +54,7 @@ def run_episode(policy: Policy, env, k: int, frames: list | None = None) -> tupl
     timings = []
     while True:
         started = time.perf_counter()
-        actions = policy.predict_action(policy_input(history, policy.obs_keys, cameras))["action"][0].cpu().numpy()
+        actions = policy.predict_action(policy_input(history, policy))["action"][0].cpu().numpy()
         timings.append(1e3 * (time.perf_counter() - started))
         for i, action in enumerate(actions):
             # Only the observations the next inference will read are rendered.
@@ -93,41 +86,28 @@ def write_video(frames: list, path: Path, fps: int = 20) -> None:
         iio.imwrite(tmp, np.stack(frames), fps=fps, codec="libx264", macro_block_size=4)
 
 
-def env_settings(params: dict, task: str) -> dict:
-    """The task's demo camera and point-cloud settings; MetaWorld episodes get the evaluation's own
-    length, Adroit ones keep theirs (they are scored at their last step)."""
-    settings = {key: task_settings(params, task)[key] for key in ENV_SETTINGS}
-    if task not in adroit.TASKS:
-        settings["episode_length"] = params["evaluate"]["episode_length"]
-    return settings
-
-
-def evaluate_run(run: Run, params: dict, progress: bool = True) -> dict:
-    check_run(params, run)
-    for key in ("episodes", "episode_length"):
-        value = params["evaluate"].get(key)
-        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-            raise ValueError(f"evaluate.{key}: expected an integer >= 1, got {value!r}")
-    episodes = params["evaluate"]["episodes"]
+def evaluate_run(run: Run, settings: Settings, progress: bool = True) -> dict:
+    check_run(settings, run)
+    episodes = settings.evaluate.episodes
     checkpoints = sorted(run.checkpoint_dir.glob("epoch_*.safetensors"))
     if not checkpoints:
-        raise FileNotFoundError(f"{run.checkpoint_dir}: no checkpoints; train the run first (`dvc repro train@{run.variant}-{run.task}-{run.seed}`)")
-    settings, points, frames = env_settings(params, run.task), [], []
+        raise FileNotFoundError(f"{run.checkpoint_dir}: no checkpoints; train the run first (`dvc repro train@{run.stage}`)")
+    env_settings, points, frames = settings.env_settings(run.task), [], []
     for path in tqdm(checkpoints, desc=run.name, disable=not progress):
         # The video is the final test point's first episode, recorded while it is evaluated.
         record = frames if path == checkpoints[-1] else None
-        result = evaluate_policy(load_policy(path), run.task, episodes, settings, record, progress)
+        result = evaluate_policy(load_policy(path), run.task, episodes, env_settings, record, progress)
         points.append({"epoch": int(path.stem.split("_")[1]), **result})
-    write_video(frames, Path("runs") / run.name / "rollout.mp4")
+    write_video(frames, run.video)
     rates = [point["success_rate"] for point in points]
     metrics = {
-        "variant": run.variant, "task": run.task, "seed": run.seed, "scale": params.get("scale"),
+        "variant": run.variant, "task": run.task, "seed": run.seed, "scale": settings.scale,
         "episodes": episodes, "top5_success": top_k_mean(rates), "final_success": rates[-1],
         "inference_ms": float(np.mean([point["inference_ms"] for point in points])),
         "video_success": points[-1]["successes"][0],
         "test_points": points,
     }  # fmt: skip
-    write_text(run.result_dir / "eval.json", json.dumps(metrics, indent=1))
+    write_text(run.evaluation, json.dumps(metrics, indent=1))
     return metrics
 
 
@@ -137,22 +117,24 @@ def main(argv=None) -> None:
     parser.add_argument("--seed", type=int)
     parser.add_argument("--task", required=True)
     parser.add_argument("--checkpoint", type=Path, help="evaluate one saved policy instead of a pipeline run")
-    parser.add_argument("--episodes", type=int, help="with --checkpoint: number of evaluation episodes")
+    parser.add_argument("--episodes", type=int, help="with --checkpoint: number of evaluation episodes (default: evaluate.episodes)")
     parser.add_argument("--params", default="params.yaml")
     args = parser.parse_args(argv)
     # Batch-1 inference gains nothing from a second thread, and on a busy machine OpenMP's hand-off
     # between two threads was measured here to cost 40x (23 ms -> 1 s per call).
-    torch.set_num_threads(1)
+    runtime.setup(gl=True, threads=1)
     try:
-        params = load_params(args.params)
+        settings = load_settings(args.params)
         if args.checkpoint:
-            episodes = args.episodes or params["evaluate"]["episodes"]
-            result = evaluate_policy(load_policy(args.checkpoint), args.task, episodes, env_settings(params, args.task))
+            if args.episodes is not None and args.episodes < 1:
+                raise ValueError(f"--episodes: expected an integer >= 1, got {args.episodes}")
+            episodes = args.episodes or settings.evaluate.episodes
+            result = evaluate_policy(load_policy(args.checkpoint), args.task, episodes, settings.env_settings(args.task))
             print(json.dumps({"checkpoint": str(args.checkpoint), "task": args.task, "episodes": episodes, **result}, indent=1))
         elif args.variant is None or args.seed is None:
             parser.error("give --variant and --seed (a pipeline run) or --checkpoint")
         else:
-            metrics = evaluate_run(Run(args.variant, args.task, args.seed), params)
+            metrics = evaluate_run(Run(args.variant, args.task, args.seed), settings)
             print(f"{args.variant}/{args.task}/seed{args.seed}: top-5 success {metrics['top5_success']:.2f}, final {metrics['final_success']:.2f}")
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None

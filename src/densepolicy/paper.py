@@ -8,10 +8,11 @@ A value the paper leaves out ("-" in its tables) is None.
 from __future__ import annotations
 
 # Table 1 ("simtask"): success (%), mean of the top-5 test points, mean ± std over seeds 0, 1, 2.
+# Its header spells one column "Shelfplace"; the paper's text and figures say "Shelf Place", as we do.
 SIM_BENCHMARKS = {
     "Adroit": ("Door", "Pen"),
     "DexArt": ("Laptop", "Toilet"),
-    "MetaWorld": ("Bin Picking", "Box Close", "Hammer", "Peg Insert Side", "Disassemble", "Shelfplace", "Reach"),
+    "MetaWorld": ("Bin Picking", "Box Close", "Hammer", "Peg Insert Side", "Disassemble", "Shelf Place", "Reach"),
 }
 SIM_TASKS = tuple(task for tasks in SIM_BENCHMARKS.values() for task in tasks)
 # Our MetaWorld v3 environment names -> the paper's column names (the paper used MetaWorld v2).
@@ -21,7 +22,7 @@ METAWORLD_TASKS = {
     "hammer-v3": "Hammer",
     "peg-insert-side-v3": "Peg Insert Side",
     "disassemble-v3": "Disassemble",
-    "shelf-place-v3": "Shelfplace",
+    "shelf-place-v3": "Shelf Place",
     "reach-v3": "Reach",
 }
 # Our Adroit environment names -> the paper's columns (gymnasium-robotics' AdroitHandDoor/Pen-v1).
@@ -76,17 +77,3 @@ INFERENCE = {
     "Dense": {"parameters_millions": 28.77, "latency_ms": 9.65},
     "DP": {"parameters_millions": 19.58, "latency_ms": 95.98},
 }
-
-# Figure 2b ("relat"): sequential network evaluations to produce T actions, as the paper states them.
-COMPLEXITY = {
-    "Dense": "O(log T)",
-    "next-token": "O(T)",
-    "next-chunk": "O(T / chunk)",
-    "DP": "O(diffusion steps)",
-    "ACT": "O(1)",
-}
-
-# Figure "simablation": running top-5 success per test point for next-token, next-chunk and Dense
-# on these four tasks; the paper gives the curves as a plot only, without numbers.
-ABLATION_TASKS = ("Door", "Bin Picking", "Shelf Place", "Box Close")
-ABLATION_CHUNK_SIZE = 2

@@ -1,4 +1,8 @@
-"""Figure helpers shared by the pipeline and the notebooks."""
+"""Figure helpers shared by the pipeline and the notebooks.
+
+The plotting backend is the caller's: Jupyter's inline one in the notebooks, Agg where an entry
+point asks for it (`runtime.setup(plots=True)`).
+"""
 
 from __future__ import annotations
 
@@ -6,16 +10,13 @@ import json
 import textwrap
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+import zarr
+from matplotlib.ticker import MaxNLocator
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.ticker import MaxNLocator  # noqa: E402
-import pandas as pd  # noqa: E402
-import zarr  # noqa: E402
-
-from . import paper  # noqa: E402
+from . import paper
 
 
 def rgb_and_point_cloud(image: np.ndarray, points: np.ndarray, path: str | Path, title: str = "") -> Path:

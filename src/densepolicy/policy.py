@@ -22,8 +22,8 @@ from torch import nn
 
 from .atomic import replacing
 from .config import PolicyConfig
-from .encoders import ObservationEncoder, observation_keys
-from .heads import HEADS
+from .encoders import ObservationEncoder
+from .heads import build_head
 from .normalizer import Normalizer
 
 _FORMAT = "densepolicy/1"
@@ -35,17 +35,16 @@ class Policy(nn.Module):
         self.config = config
         self.normalizer = Normalizer()
         self.encoder = ObservationEncoder(config)
-        self.head = HEADS[config.method](config)
+        self.head = build_head(config)
 
     @property
     def obs_keys(self) -> tuple[str, ...]:
-        return observation_keys(self.config)
+        return tuple(obs.key for obs in self.config.obs_spec())
 
     @property
     def normalized_keys(self) -> tuple[str, ...]:
         """Keys whose min-max statistics must be fitted (images are only rescaled to [0, 1])."""
-        cameras = self.config.encoder.cameras if self.config.modality == "image" else ()
-        return ("action", *(key for key in self.obs_keys if key not in cameras))
+        return ("action", *(obs.key for obs in self.config.obs_spec() if obs.normalized))
 
     def compute_loss(self, batch: dict) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """batch = {"obs": {key: (B, To, ...)}, "action": (B, T, Da)} -> (scalar loss, logs)."""
@@ -70,34 +69,22 @@ class Policy(nn.Module):
     def _normalize_obs(self, obs: dict) -> dict[str, torch.Tensor]:
         self._check_obs(obs)
         out = {}
-        for key in self.obs_keys:
-            x = torch.as_tensor(obs[key], device=self.device)
-            out[key] = self.normalizer.normalize(key, x.float()) if key in self.normalized_keys else x
+        for spec in self.config.obs_spec():
+            x = torch.as_tensor(obs[spec.key], device=self.device)
+            out[spec.key] = self.normalizer.normalize(spec.key, x.float()) if spec.normalized else x
         return out
 
     def _check_obs(self, obs: dict) -> None:
         steps, batch = self.config.n_obs_steps, None
-        for key in self.obs_keys:
-            if key not in obs:
-                raise ValueError(f"obs: missing key '{key}'; a {self.config.modality} policy reads {', '.join(self.obs_keys)}")
-            shape = tuple(obs[key].shape)
-            text, ok = self._trailing_shape(key)
-            if len(shape) < 2 or shape[1] != steps or not ok(shape[2:]):
-                raise ValueError(f"obs['{key}']: expected shape (B, {steps}, {text}), got {shape}")
+        for spec in self.config.obs_spec():
+            if spec.key not in obs:
+                raise ValueError(f"obs: missing key '{spec.key}'; a {self.config.modality} policy reads {', '.join(self.obs_keys)}")
+            shape = tuple(obs[spec.key].shape)
+            if len(shape) < 2 or shape[1] != steps or not spec.accepts(shape[2:]):
+                raise ValueError(f"obs['{spec.key}']: expected shape (B, {steps}, {spec.shape_text}), got {shape}")
             if batch is not None and shape[0] != batch:
-                raise ValueError(f"obs['{key}']: batch size {shape[0]} differs from the other keys' {batch}")
+                raise ValueError(f"obs['{spec.key}']: batch size {shape[0]} differs from the other keys' {batch}")
             batch = shape[0]
-
-    def _trailing_shape(self, key: str):
-        """(readable shape after (B, To), its check) for obs[key]."""
-        cfg = self.config
-        if key == "agent_pos":
-            return str(cfg.proprio_dim), lambda s: s == (cfg.proprio_dim,)
-        if key == "state":
-            return str(cfg.encoder.state_dim), lambda s: s == (cfg.encoder.state_dim,)
-        if key == "point_cloud":
-            return "N, 3", lambda s: len(s) == 2 and s[1] >= 3
-        return "3, H, W", lambda s: len(s) == 3 and s[0] == 3
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write weights, normalizer and config to one safetensors file, atomically."""

@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import os
 import re
 import time
@@ -24,13 +23,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import yaml
 
-from . import paper
+from . import paper, runtime
 from .atomic import write_text
-from .config import PolicyConfig
+from .config import METHOD_SPECS
 from .paramcount import bert_equivalent, head_parameters, profiling_config
 from .policy import Policy
+from .settings import ProfileSettings, load_settings
 
 PAPER_HORIZON = 16
 
@@ -58,20 +57,10 @@ HEADS = (
 # The heads the paper's ratios compare; every profile run includes them.
 RATIO_HEADS = ("dense", "dp_small_20", "act", "next_token")
 
-# Each call of this submodule is one sequential network evaluation of the head.
-SEQUENTIAL_MODULE = {"dense": "encoder", "next_token": "layers", "next_chunk": "layers", "diffusion": "unet", "act": "decoder"}
-
 # The paper's figure, hardware not stated (the authors' robot workstation had an RTX 2080 Ti).
 REPORTED = paper.INFERENCE  # the paper's figure, labelled as reported in the output
 
 SMOKE_WIDTH = 16
-SMOKE_HEADS = {
-    "dense": dict(n_layers=1, n_heads=2, ffn_dim=32),
-    "next_token": dict(n_layers=1, n_heads=2, ffn_dim=32),
-    "next_chunk": dict(n_layers=1, n_heads=2, ffn_dim=32),
-    "act": dict(n_encoder_layers=1, n_vae_layers=1, n_heads=2, ffn_dim=32),
-    "diffusion": dict(step_embed_dim=16),
-}
 SMOKE_SETTINGS = dict(repeats=3, warmup=1, sweep_repeats=1, sweep_warmup=1, train_batch=4, train_steps=1)
 
 EXPLANATION = (
@@ -86,24 +75,14 @@ EXPLANATION = (
 def build(spec: ProfiledHead, horizon: int, smoke: bool) -> Policy:
     head = dict(spec.head)
     if smoke:
-        head.update(SMOKE_HEADS[spec.method])
-        if "down_dims" in head:  # keep the number of UNet levels, hence the horizon constraint
-            head["down_dims"] = tuple(width // 32 for width in head["down_dims"])
+        down_dims = head.get("down_dims")
+        head.update(METHOD_SPECS[spec.method].tiny)
+        if down_dims:  # keep the number of UNet levels, hence the horizon constraint
+            head["down_dims"] = tuple(width // 32 for width in down_dims)
     config = profiling_config(spec.method, head, spec.uses_proprio, horizon)
     if smoke:
         config = dataclasses.replace(config, d_model=SMOKE_WIDTH, encoder={"state_dim": SMOKE_WIDTH, "hidden": ()})
     return Policy(config)
-
-
-def formula_passes(config: PolicyConfig) -> int:
-    """Figure 2b's sequential network evaluations per inference."""
-    if config.method == "dense":
-        return math.ceil(math.log2(config.horizon))
-    if config.method in ("next_token", "next_chunk"):
-        return config.horizon // config.head.chunk_size
-    if config.method == "diffusion":
-        return config.head.inference_steps
-    return 1  # ACT decodes all T queries in one pass
 
 
 def count_evaluations(head: torch.nn.Module, method: str, cond: torch.Tensor) -> tuple[int, int]:
@@ -119,7 +98,7 @@ def count_evaluations(head: torch.nn.Module, method: str, cond: torch.Tensor) ->
     def on_call(module, *_):
         counts["weights_read"] += sum(p.numel() for p in module.parameters(recurse=False))
 
-    hooks = [head.get_submodule(SEQUENTIAL_MODULE[method]).register_forward_hook(on_pass)]
+    hooks = [head.get_submodule(METHOD_SPECS[method].sequential_module).register_forward_hook(on_pass)]
     hooks += [m.register_forward_hook(on_call) for m in head.modules() if next(m.parameters(recurse=False), None) is not None]
     try:
         head.sample(cond)
@@ -159,7 +138,7 @@ def measure_inference(policy: Policy, repeats: int, warmup: int, device: torch.d
         "p90_ms": float(np.percentile(ms, 90)),
         "repeats": repeats,
         "passes_counted": passes,
-        "passes_formula": formula_passes(config),
+        "passes_formula": config.spec.passes(config),
         "weights_read": weights_read,
     }
 
@@ -205,35 +184,41 @@ def device_name(device: torch.device) -> str:
     return models[0].strip() if models else os.uname().machine
 
 
-def selected_heads(names: list[str]) -> list[ProfiledHead]:
-    known = [spec.name for spec in HEADS]
+def profiled_heads() -> dict[str, ProfiledHead]:
+    """The paper's figure's entries, then every other registered method at its defaults."""
+    entries = {spec.name: spec for spec in HEADS}
+    return entries | {method: ProfiledHead(method, method, {}) for method in METHOD_SPECS if method not in entries}
+
+
+def selected_heads(names) -> list[ProfiledHead]:
+    known = profiled_heads()
     unknown = [name for name in names if name not in known]
     if unknown:
         raise ValueError(f"profile.heads: unknown head {unknown[0]!r}; expected some of {', '.join(known)}")
     missing = [name for name in RATIO_HEADS if name not in names]
     if missing:
         raise ValueError(f"profile.heads: {missing[0]!r} is needed for the paper's ratios; keep {', '.join(RATIO_HEADS)}")
-    return [spec for spec in HEADS if spec.name in names]
+    return [spec for name, spec in known.items() if name in names]
 
 
-def profile(settings: dict, device: torch.device, smoke: bool = False) -> dict:
+def profile(settings: ProfileSettings, device: torch.device, smoke: bool = False) -> dict:
     torch.manual_seed(0)
     load_before = os.getloadavg()
     heads = {}
-    for spec in selected_heads(settings["heads"]):
+    for spec in selected_heads(settings.heads):
         policy = build(spec, PAPER_HORIZON, smoke).to(device)
         heads[spec.name] = {
             "method": spec.method,
             "config": dataclasses.asdict(policy.config.head) | {"d_model": policy.config.d_model},
             "parameters": parameter_counts(policy),
-            "latency": measure_inference(policy, settings["repeats"], settings["warmup"], device),
+            "latency": measure_inference(policy, settings.repeats, settings.warmup, device),
             "sweep": [
-                measure_inference(build(spec, horizon, smoke).to(device), settings["sweep_repeats"], settings["sweep_warmup"], device)
-                for horizon in settings["horizons"]
+                measure_inference(build(spec, horizon, smoke).to(device), settings.sweep_repeats, settings.sweep_warmup, device)
+                for horizon in settings.horizons
             ],
         }
         if spec.times_training:
-            heads[spec.name]["training"] = measure_training(policy, settings["train_batch"], settings["train_steps"], device)
+            heads[spec.name]["training"] = measure_training(policy, settings.train_batch, settings.train_steps, device)
         print(f"  {spec.name}: {heads[spec.name]['latency']['median_ms']:.2f} ms", flush=True)
     return {
         "device": device.type,
@@ -245,7 +230,7 @@ def profile(settings: dict, device: torch.device, smoke: bool = False) -> dict:
         "load_average_after": os.getloadavg(),
         "measured_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "smoke": smoke,
-        "settings": settings,
+        "settings": dataclasses.asdict(settings),
         "heads": heads,
         "ratios": ratios(heads),
         "explanation": explanation(heads),
@@ -330,12 +315,19 @@ def main(argv=None) -> Path | None:
     parser.add_argument("--out", type=Path, default=Path("results/profile"))
     parser.add_argument("--which-device", action="store_true", help="print the name of the device it would profile, and stop")
     args = parser.parse_args(argv)
+    runtime.setup()
     if args.which_device:
         print(device_name(torch.device(args.device)))
         return None
-    settings = yaml.safe_load(args.params.read_text())["profile"] | (SMOKE_SETTINGS if args.smoke else {})
-    if settings["threads"]:
-        torch.set_num_threads(settings["threads"])
+    try:
+        settings = load_settings(args.params).profile
+        selected_heads(settings.heads)
+    except (ValueError, FileNotFoundError) as error:
+        raise SystemExit(f"error: {error}") from None
+    if args.smoke:
+        settings = dataclasses.replace(settings, **SMOKE_SETTINGS)
+    if settings.threads:
+        torch.set_num_threads(settings.threads)
     device = torch.device(args.device)
     result = profile(settings, device, args.smoke)
     slug = re.sub(r"[^a-z0-9]+", "-", result["device_name"].lower()).strip("-")

@@ -18,6 +18,7 @@ at a time, so DVC's lock is never contended.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import queue
 import subprocess
@@ -30,20 +31,21 @@ from pathlib import Path
 
 import networkx as nx
 import submitit
-import yaml
 from dvc.exceptions import DvcException
 from dvc.parsing import JOIN
 from dvc.repo import Repo
 
+from . import runtime
+from .schema import build
+from .settings import SweepSettings, load_settings
+
 SWEPT_GROUPS = ("demos", "adroit_demos", "train", "evaluate")
 LOG_DIR = Path(".scratch") / "sweep"
 LOG_TAIL_LINES = 20
-# The job settings of the slurm backend: params.yaml `sweep:` keys, overridden by the flag of each.
-SUBMITIT_SETTINGS = [("partition", str, "SLURM partition"), ("timeout_min", int, "time limit per run"),
-                     ("cpus_per_task", int, "CPUs (and torch threads) per run"), ("gpus_per_node", int, "GPUs per run"),
-                     ("mem_gb", float, "memory per run"), ("array_parallelism", int, "runs at once at most")]
-# Children must find the venv's `python` and `dvc` first, as `make repro` arranges for `dvc repro`.
+# Children must find the venv's `python` and `dvc` first, as `make repro` arranges for `dvc repro`;
+# their OpenMP waits passively (runtime.setup), set before their torch loads.
 CHILD_PATH = os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])
+CHILD_ENV = {"PATH": CHILD_PATH, "OMP_WAIT_POLICY": "PASSIVE"}
 
 
 @dataclass(frozen=True)
@@ -96,7 +98,7 @@ def run_stage(cmd: str, cwd: Path, log: Path, env: dict[str, str]) -> None:
     """Run one stage's command with its output in `log`; a failure raises with the output's last lines."""
     log.parent.mkdir(parents=True, exist_ok=True)
     with log.open("w") as output:
-        code = subprocess.run(cmd, shell=True, cwd=cwd, env={**os.environ, "PATH": CHILD_PATH, **env},
+        code = subprocess.run(cmd, shell=True, cwd=cwd, env={**os.environ, **CHILD_ENV, **env},
                               stdout=output, stderr=subprocess.STDOUT).returncode
     if code:
         # Progress bars redraw with carriage returns: only the last state of each line is worth showing.
@@ -166,21 +168,21 @@ class StageJob(submitit.helpers.Checkpointable):
 class SubmititArray:
     """Each wave as one job array through submitit: SLURM, or submitit's local executor (`cluster="local"`)."""
 
-    def __init__(self, root: Path, cluster: str, settings: dict):
+    def __init__(self, root: Path, cluster: str, settings: SweepSettings):
         self.root, self.settings = root, settings
         self.executor = submitit.AutoExecutor(folder=root / LOG_DIR / "submitit", cluster=cluster)
         # None leaves a setting to the cluster's default.
         self.executor.update_parameters(
-            name="densepolicy-sweep", timeout_min=settings["timeout_min"], cpus_per_task=settings["cpus_per_task"],
-            gpus_per_node=settings["gpus_per_node"], mem_gb=settings["mem_gb"],
-            slurm_partition=settings["partition"], slurm_array_parallelism=settings["array_parallelism"])
+            name="densepolicy-sweep", timeout_min=settings.timeout_min, cpus_per_task=settings.cpus_per_task,
+            gpus_per_node=settings.gpus_per_node, mem_gb=settings.mem_gb,
+            slurm_partition=settings.partition, slurm_array_parallelism=settings.array_parallelism)
 
     def describe(self) -> str:
-        shown = ", ".join(f"{key} {value}" for key, value in self.settings.items() if value is not None)
+        shown = ", ".join(f"{key} {value}" for key, value in dataclasses.asdict(self.settings).items() if value is not None)
         return f"submitit ({self.executor.cluster}) job arrays: {shown}"
 
     def run(self, stages: list[PendingStage]) -> Iterator[tuple[PendingStage, BaseException | None]]:
-        threads = self.settings["cpus_per_task"]
+        threads = self.settings.cpus_per_task
         env = {"OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)} if threads else {}
         jobs = self.executor.map_array(StageJob(), [stage.cmd for stage in stages], [stage.wdir for stage in stages],
                                        [_log_path(self.root, stage) for stage in stages], [env] * len(stages))
@@ -229,7 +231,7 @@ def sweep(repo: Repo, waves: list[list[PendingStage]], backend: LocalPool | Subm
 
 
 def _dvc(*args: str) -> int:
-    return subprocess.run([sys.executable, "-m", "dvc", *args], env={**os.environ, "PATH": CHILD_PATH}).returncode
+    return subprocess.run([sys.executable, "-m", "dvc", *args], env={**os.environ, **CHILD_ENV}).returncode
 
 
 def main(argv=None) -> int:
@@ -239,11 +241,21 @@ def main(argv=None) -> int:
                         help="local: stages at once (default: one per core); the cores are split between them")
     parser.add_argument("--cluster", default="slurm",
                         help="slurm: submitit's executor; `local` runs the same job arrays on this machine")
-    for key, kind, meaning in SUBMITIT_SETTINGS:
-        parser.add_argument(f"--{key.replace('_', '-')}", dest=key, type=kind,
-                            help=f"slurm: {meaning} (default: params.yaml sweep.{key})")
+    for setting in dataclasses.fields(SweepSettings):
+        kind = {"partition": str, "mem_gb": float}.get(setting.name, int)
+        parser.add_argument(f"--{setting.name.replace('_', '-')}", dest=setting.name, type=kind,
+                            help=f"slurm: default params.yaml sweep.{setting.name}")
     parser.add_argument("--dry-run", action="store_true", help="list the pending stages and stop")
+    parser.add_argument("--params", default="params.yaml")
     args = parser.parse_args(argv)
+    runtime.setup()
+    try:
+        # Bad settings stop the sweep here, in one line, before any stage starts.
+        swept = load_settings(args.params).sweep
+        flags = {key: getattr(args, key) for key in dataclasses.asdict(swept) if getattr(args, key) is not None}
+        swept = build(SweepSettings, dataclasses.asdict(swept) | flags, "sweep (with the flags)")
+    except (ValueError, FileNotFoundError) as error:
+        raise SystemExit(f"error: {error}") from None
     with Repo() as repo:
         root = Path(repo.root_dir)
         plan = find_pending(repo)
@@ -256,11 +268,7 @@ def main(argv=None) -> int:
         if args.backend == "local":
             backend = LocalPool(root, args.jobs)
         else:
-            # The paper profile's params file may have no `sweep:` section: then the flags or the cluster decide.
-            params = yaml.safe_load((root / "params.yaml").read_text()).get("sweep") or {}
-            settings = {key: params.get(key) if getattr(args, key) is None else getattr(args, key)
-                        for key, _, _ in SUBMITIT_SETTINGS}
-            backend = SubmititArray(root, args.cluster, settings)
+            backend = SubmititArray(root, args.cluster, swept)
         if plan.upstream:
             print(f"sweep: `dvc repro` first for what the runs read: {' '.join(plan.upstream)}", flush=True)
             if code := _dvc("repro", *plan.upstream):

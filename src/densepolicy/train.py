@@ -13,6 +13,7 @@ only when it finishes.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import json
 import math
@@ -28,10 +29,12 @@ import torch
 import zarr
 from tqdm import tqdm
 
+from . import runtime
 from .atomic import replacing, write_text
 from .data import SequenceDataset
 from .policy import Policy
-from .runs import Run, check_run, load_params, policy_config, train_settings, variant_settings
+from .runs import Run, check_run
+from .settings import OptimizerSettings, Settings, TrainSettings, load_settings
 
 if TYPE_CHECKING:
     from diffusers.training_utils import EMAModel
@@ -84,56 +87,57 @@ def _atomic_torch_save(obj, path: Path) -> None:
         torch.save(obj, tmp)
 
 
-def _fingerprint(config: dict, train: dict, optim: dict, store: Path) -> str:
+def _fingerprint(config: dict, schedule: TrainSettings, optim: OptimizerSettings, store: Path) -> str:
+    """What a resumed run must share with the interrupted one: settings that change its trajectory, and the demos."""
     demo_attrs = dict(zarr.open_group(store, mode="r").attrs)
-    blob = json.dumps([config, train, optim, demo_attrs], sort_keys=True, default=str)
+    trajectory = {key: getattr(schedule, key) for key in ("epochs", "eval_every", "batch_size")}
+    blob = json.dumps([config, trajectory, dataclasses.asdict(optim), demo_attrs], sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
-def train(run: Run, params: dict, *, progress: bool = True, stop_after_epoch: int | None = None) -> Path | None:
+def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epoch: int | None = None) -> Path | None:
     """Train one run; returns its checkpoint directory. `stop_after_epoch` simulates a kill (tests)."""
-    check_run(params, run)
-    settings, cfg = variant_settings(params, run.variant), train_settings(params)
-    optim, shapes = settings["optim"], store_shapes(run.demo_store)
-    config = policy_config(params, run.variant, shapes)
+    check_run(settings, run)
+    schedule, optim = settings.train, settings.variant(run.variant).optim
+    config = settings.policy_config(run.variant, store_shapes(run.demo_store))
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
     seed_everything(run.seed)
     policy = Policy(config).to(device)
-    dataset = SequenceDataset(run.demo_store, policy.obs_keys, config.horizon, config.n_obs_steps, config.n_action_steps)
+    dataset = SequenceDataset.for_policy(run.demo_store, config)
     policy.normalizer.fit(dataset.normalizer_data(policy.normalized_keys))
     policy.to(device)  # again: the fitted statistics are new buffers
-    batches_per_epoch = -(-len(dataset) // cfg["batch_size"])
-    optimizer = torch.optim.AdamW(policy.parameters(), lr=optim["lr"], betas=tuple(optim["betas"]),
-                                  weight_decay=optim["weight_decay"], fused=True)
-    schedule = warmup_cosine(optimizer, optim["warmup_steps"], cfg["epochs"] * batches_per_epoch)
-    ema = make_ema(policy) if optim["ema"] else None
+    batch_size = schedule.batch_size
+    batches_per_epoch = -(-len(dataset) // batch_size)
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=optim.lr, betas=optim.betas, weight_decay=optim.weight_decay, fused=True)
+    lr_schedule = warmup_cosine(optimizer, optim.warmup_steps, schedule.epochs * batches_per_epoch)
+    ema = make_ema(policy) if optim.ema else None
 
     scratch, state_path = run.scratch_dir, run.scratch_dir / "state.pt"
-    fingerprint = _fingerprint(config.to_dict(), cfg, optim, run.demo_store)
-    trainable = {"policy": policy, "optimizer": optimizer, "schedule": schedule, "ema": ema}
+    fingerprint = _fingerprint(config.to_dict(), schedule, optim, run.demo_store)
+    trainable = {"policy": policy, "optimizer": optimizer, "schedule": lr_schedule, "ema": ema}
     start_epoch, log = _resume(run, state_path, fingerprint, trainable, device)
     (scratch / "checkpoints").mkdir(parents=True, exist_ok=True)
 
-    test_points = set(checkpoint_epochs(cfg["epochs"], cfg["eval_every"]))
-    bar = tqdm(range(start_epoch, cfg["epochs"]), desc=run.name, initial=start_epoch, total=cfg["epochs"], disable=not progress)
+    test_points = set(checkpoint_epochs(schedule.epochs, schedule.eval_every))
+    bar = tqdm(range(start_epoch, schedule.epochs), desc=run.name, initial=start_epoch, total=schedule.epochs, disable=not progress)
     for epoch in bar:
         policy.train()
         started, sums = time.perf_counter(), {}
         order = epoch_order(len(dataset), run.seed, epoch)
-        for i in range(0, len(order), cfg["batch_size"]):
-            batch = torch.utils.data.default_collate([dataset[j] for j in order[i : i + cfg["batch_size"]]])
+        for i in range(0, len(order), batch_size):
+            batch = torch.utils.data.default_collate([dataset[j] for j in order[i : i + batch_size]])
             batch = {"obs": {k: v.to(device) for k, v in batch["obs"].items()}, "action": batch["action"].to(device)}
             loss, logs = policy.compute_loss(batch)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
-            schedule.step()
+            lr_schedule.step()
             if ema is not None:
                 ema.step(policy.parameters())
             for key, value in {"loss": loss.detach(), **logs}.items():
                 sums[key] = sums.get(key, 0.0) + float(value)
-        record = {"epoch": epoch + 1, "step": (epoch + 1) * batches_per_epoch, "lr": schedule.get_last_lr()[0],
+        record = {"epoch": epoch + 1, "step": (epoch + 1) * batches_per_epoch, "lr": lr_schedule.get_last_lr()[0],
                   **{key: total / batches_per_epoch for key, total in sums.items()}, "seconds": time.perf_counter() - started}
         log.append(record)
         bar.set_postfix(loss=f"{record['loss']:.4f}")
@@ -181,7 +185,7 @@ def _publish(run: Run, scratch: Path, log: list[dict]) -> Path:
     target = run.checkpoint_dir
     with replacing(target) as staged:
         os.replace(scratch / "checkpoints", staged)
-    write_text(run.result_dir / "train_log.jsonl", "".join(json.dumps(record) + "\n" for record in log))
+    write_text(run.train_log, "".join(json.dumps(record) + "\n" for record in log))
     shutil.rmtree(scratch)
     return target
 
@@ -193,8 +197,9 @@ def main(argv=None) -> None:
     parser.add_argument("--seed", type=int, required=True)
     parser.add_argument("--params", default="params.yaml")
     args = parser.parse_args(argv)
+    runtime.setup()
     try:
-        train(Run(args.variant, args.task, args.seed), load_params(args.params))
+        train(Run(args.variant, args.task, args.seed), load_settings(args.params))
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None
 

@@ -1,22 +1,35 @@
-"""Observation encoders: every modality becomes d_model-wide condition tokens for the action head."""
+"""Observation encoders: every modality becomes d_model-wide condition tokens for the action head.
+
+Which class serves which modality is `config.MODALITY_SPECS[modality].module`; which observations it
+reads, and in which layout, is its config's `obs_spec()`.
+"""
 
 from __future__ import annotations
 
+import importlib
+
+import numpy as np
 import torch
 from torch import nn
 
-from ..config import PolicyConfig
-from .image import ImageEncoder
-from .pointcloud import PointCloudEncoder
-from .state import ProprioEncoder, StateEncoder
-
-VISUAL_ENCODERS = {"image": ImageEncoder, "pointcloud": PointCloudEncoder, "state": StateEncoder}
+from ..config import MODALITY_SPECS, ObsKey, PolicyConfig
+from .state import ProprioEncoder
 
 
-def observation_keys(config: PolicyConfig) -> tuple[str, ...]:
-    """The obs dict keys a policy with this config reads."""
-    visual = {"image": config.encoder.cameras if config.modality == "image" else (), "pointcloud": ("point_cloud",), "state": ("state",)}
-    return (*visual[config.modality], *(("agent_pos",) if config.proprio_dim else ()))
+def policy_layout(spec: tuple[ObsKey, ...], frames: dict) -> dict[str, torch.Tensor]:
+    """Observations as environments and demo stores hold them, (..., *per-step shape) arrays, -> the
+    policy's layout: the keys of `spec`, RGB frames moved channels-first. Training windows and
+    evaluation histories both pass through here."""
+    out = {}
+    for obs in spec:
+        values = torch.from_numpy(np.ascontiguousarray(frames[obs.key]))
+        out[obs.key] = values.movedim(-1, -3).contiguous() if obs.kind == "rgb" else values
+    return out
+
+
+def build_visual_encoder(config: PolicyConfig) -> nn.Module:
+    module, name = MODALITY_SPECS[config.modality].module.split(":")
+    return getattr(importlib.import_module(f"{__name__}.{module}"), name)(config.encoder, config.d_model)
 
 
 class ObservationEncoder(nn.Module):
@@ -24,7 +37,7 @@ class ObservationEncoder(nn.Module):
 
     def __init__(self, config: PolicyConfig):
         super().__init__()
-        self.visual = VISUAL_ENCODERS[config.modality](config.encoder, config.d_model)
+        self.visual = build_visual_encoder(config)
         self.proprio = (
             ProprioEncoder(config.proprio_dim, config.proprio_hidden, config.d_model, config.proprio_mask_prob)
             if config.proprio_dim

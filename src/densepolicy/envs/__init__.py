@@ -1,51 +1,104 @@
-"""Simulated environments. Importing this package picks a headless GL backend before MuJoCo loads."""
+"""Simulated environment suites behind one interface, each a `Suite` record in `SUITES`.
 
-import importlib.util
-import os
-import subprocess
-import sys
+Importing this package loads no simulator: a suite's environment and expert are `module:attribute`
+paths, imported on first use, so settings can be checked (task names included) before MuJoCo,
+MetaWorld or a GL context exist. Rendering needs `runtime.setup(gl=True)` first.
+
+Adding a suite: its environment (a `MujocoEnv` subclass, `envs/base.py`) and expert in one file,
+one `Suite` entry here, a params section with its tasks and demo settings, and a demos stage in
+dvc.yaml for it (README, "How to add a suite").
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+# MetaWorld v3's task names (metaworld 3.1.1's ALL_V3_ENVIRONMENTS, checked by tests/test_envs.py),
+# listed here so that a task can be validated without importing MetaWorld.
+METAWORLD_TASKS = (
+    "assembly-v3", "basketball-v3", "bin-picking-v3", "box-close-v3", "button-press-topdown-v3",
+    "button-press-topdown-wall-v3", "button-press-v3", "button-press-wall-v3", "coffee-button-v3",
+    "coffee-pull-v3", "coffee-push-v3", "dial-turn-v3", "disassemble-v3", "door-close-v3", "door-lock-v3",
+    "door-open-v3", "door-unlock-v3", "hand-insert-v3", "drawer-close-v3", "drawer-open-v3",
+    "faucet-open-v3", "faucet-close-v3", "hammer-v3", "handle-press-side-v3", "handle-press-v3",
+    "handle-pull-side-v3", "handle-pull-v3", "lever-pull-v3", "pick-place-wall-v3", "pick-out-of-hole-v3",
+    "pick-place-v3", "plate-slide-v3", "plate-slide-side-v3", "plate-slide-back-v3",
+    "plate-slide-back-side-v3", "peg-insert-side-v3", "peg-unplug-side-v3", "soccer-v3", "stick-push-v3",
+    "stick-pull-v3", "push-v3", "push-wall-v3", "push-back-v3", "reach-v3", "reach-wall-v3",
+    "shelf-place-v3", "sweep-into-v3", "sweep-v3", "window-open-v3", "window-close-v3",
+)  # fmt: skip
 
 
-def _select_gl_backend() -> None:
-    """Use EGL when it can open a context, else OSMesa; an explicit MUJOCO_GL always wins.
+@dataclass(frozen=True)
+class Suite:
+    """One environment suite: what the pipeline needs to know to make demos of its tasks and evaluate them."""
 
-    MuJoCo and PyOpenGL bind their backend at import time, so EGL is probed in a child process:
-    a failed probe in this one would leave it unable to switch.
-    """
-    if "MUJOCO_GL" in os.environ:
-        return
-    probe = "from mujoco.egl import GLContext; GLContext(1, 1).free()"
-    egl_works = subprocess.run([sys.executable, "-c", probe], env={**os.environ, "MUJOCO_GL": "egl"}, capture_output=True).returncode == 0
-    os.environ["MUJOCO_GL"] = "egl" if egl_works else "osmesa"
+    name: str
+    tasks: tuple[str, ...]
+    section: str
+    """params.yaml section of its demo settings: `demos` itself, or a section whose keys (shared, then
+    `<section>.<task>`) go on top of `demos` for its tasks."""
+    env: str
+    """`module:Class` of its environment, a `MujocoEnv` built as Class(task, **demo settings)."""
+    expert: str
+    """`module:function` making its demonstrator: function(env, expert settings or None) -> expert."""
+    scored_at_last_step: bool
+    """Episode semantics. True: an episode runs the suite's own `episode_length` and scores its last
+    step (DP3's Adroit protocol); False: it stops at the first success, within `evaluate.episode_length`."""
+    start_difficulty: Mapping[str, str] = field(default_factory=dict)
+    """task -> what the environment's `start_difficulty()` measures; the demos stage reports how the
+    kept demos' starts compare with the failed and the evaluation ones (empty: not measured)."""
+
+    def make_env(self, task: str, **settings):
+        return _resolve(self.env)(task, **settings)
+
+    def make_expert(self, env, settings: dict | None):
+        return _resolve(self.expert)(env, settings)
 
 
-def _load_triton_first() -> None:
-    """Mesa's software renderer (llvmpipe) and triton each carry their own LLVM; loading triton
-    after a GL context exists segfaults (seen here: torchvision or diffusers importing
-    torch._dynamo, which imports triton, after the first rendered frame). Loaded first, both work."""
-    if importlib.util.find_spec("triton") is not None:
-        import triton  # noqa: F401
+SUITES: dict[str, Suite] = {
+    "metaworld": Suite(
+        "metaworld", METAWORLD_TASKS, "demos", "densepolicy.envs.metaworld:MetaWorldEnv",
+        "densepolicy.experts:scripted_expert", scored_at_last_step=False,
+    ),
+    "adroit": Suite(
+        "adroit", ("adroit-door", "adroit-pen"), "adroit", "densepolicy.envs.adroit:AdroitEnv",
+        "densepolicy.experts.adroit:make_adroit_expert", scored_at_last_step=True,
+        start_difficulty={
+            "adroit-door": "distance from the palm to the handle at the start (m)",
+            "adroit-pen": "rotation from the pen's axis to the target's at the start (degrees)",
+        },
+    ),
+}  # fmt: skip
 
 
-_load_triton_first()
-_select_gl_backend()
+def all_tasks() -> tuple[str, ...]:
+    return tuple(task for suite in SUITES.values() for task in suite.tasks)
 
-from . import adroit, metaworld  # noqa: E402
-from .adroit import AdroitEnv  # noqa: E402
-from .metaworld import OBS_KEYS, MetaWorldEnv, episode_seed  # noqa: E402
 
-TASKS = (*metaworld.TASKS, *adroit.TASKS)
+def suite_of(task: str) -> Suite:
+    for suite in SUITES.values():
+        if task in suite.tasks:
+            return suite
+    examples = ", ".join(f"{suite.tasks[0]} ({name})" for name, suite in SUITES.items())
+    raise ValueError(f"task: unknown task {task!r}; expected a task of one of the suites, e.g. {examples}")
 
 
 def check_task(task: str) -> str:
-    if task not in TASKS:
-        raise ValueError(f"task: unknown task {task!r}; expected a MetaWorld v3 task (e.g. reach-v3) or one of {', '.join(adroit.TASKS)}")
+    suite_of(task)
     return task
 
 
-def make_env(task: str, **settings) -> MetaWorldEnv | AdroitEnv:
-    """The environment of any task; both kinds share reset/step/observe/close and the settings' names."""
-    return (AdroitEnv if check_task(task) in adroit.TASKS else MetaWorldEnv)(task, **settings)
+def make_env(task: str, **settings):
+    """The environment of any task; every suite shares reset/step/observe/close and the settings' names."""
+    return suite_of(task).make_env(task, **settings)
 
 
-__all__ = ["OBS_KEYS", "TASKS", "AdroitEnv", "MetaWorldEnv", "check_task", "episode_seed", "make_env"]
+def _resolve(path: str):
+    module, _, name = path.partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
+__all__ = ["METAWORLD_TASKS", "SUITES", "Suite", "all_tasks", "check_task", "make_env", "suite_of"]

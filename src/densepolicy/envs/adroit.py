@@ -11,12 +11,10 @@ resets); this wrapper changes what DP3 changed for its benchmark:
     score      an episode succeeds if it is successful at its last step (DP3's Adroit protocol),
                not at any step as MetaWorld's episodes do; so `terminated` is only the pen drop.
 
-Observations:
+Observations (see `envs.base`; images and point clouds from the task's camera):
     state        Door (39,) / Pen (45,) float32  gymnasium-robotics' observation vector
     agent_pos    (24,) float32  the hand's joint angles: Door qpos[4:-2] (no arm joints, door
                                 hinge or latch), Pen qpos[:-6] (no pen pose)
-    image        (H, W, 3) uint8  RGB from the task's camera
-    point_cloud  (N, 3) float32   world-frame xyz from the same camera's depth, same code as MetaWorld
 
 Actions are gymnasium-robotics' normalised controls in [-1, 1]: Door 28 (4 arm + 24 hand), Pen 24.
 Episode k of a split starts from `reset(seed=...)` with a seed drawn from (seed, split, k), so the
@@ -33,10 +31,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from .metaworld import SPLITS
-from .observations import PointCloudCamera, RGBCamera
+from .base import OBS_KEYS, SPLITS, MujocoEnv, check_episode
 
-OBS_KEYS = ("state", "agent_pos", "image", "point_cloud")
 DOOR_OPEN_RAD = 1.4
 PEN_ALIGNED_COS = 0.95
 PEN_DROP_Z = 0.075
@@ -57,25 +53,10 @@ TASKS = {
 }
 
 
-# What makes an episode start hard, as `AdroitEnv.start_difficulty` measures it.
-START_DIFFICULTY = {
-    "adroit-door": "distance from the palm to the handle at the start (m)",
-    "adroit-pen": "rotation from the pen's axis to the target's at the start (degrees)",
-}
-
-
-def check_task(task: str) -> str:
-    if task not in TASKS:
-        raise ValueError(f"task: unknown Adroit task {task!r}; expected one of {', '.join(TASKS)}")
-    return task
-
 
 def reset_seed(split: str, k: int, seed: int = 0) -> int:
     """The gymnasium reset seed of episode k of `split`; the splits never share a start."""
-    if split not in SPLITS:
-        raise ValueError(f"split: unknown value {split!r}; expected one of {', '.join(SPLITS)}")
-    if k < 0:
-        raise ValueError(f"episode: expected an index >= 0, got {k}")
+    check_episode(split, k)
     return int(np.random.SeedSequence([seed, SPLITS.index(split), k]).generate_state(1)[0])
 
 
@@ -83,8 +64,9 @@ def door_success(hinge: float) -> bool:
     return bool(hinge > DOOR_OPEN_RAD)
 
 
-def pen_orientation_similarity(pen_top, pen_bottom, target_top, target_bottom) -> float:
-    pen, target = np.subtract(pen_top, pen_bottom), np.subtract(target_top, target_bottom)
+def orientation_similarity(pen_axis, target_axis) -> float:
+    """cos of the angle between the pen's axis and the target's (DP3's and gymnasium-robotics' measure)."""
+    pen, target = np.asarray(pen_axis), np.asarray(target_axis)
     return float(pen @ target / (np.linalg.norm(pen) * np.linalg.norm(target)))
 
 
@@ -117,8 +99,8 @@ def _with_dp3_cameras_and_sensors(task: str, model_path: str) -> mujoco.MjModel:
     return spec.compile()
 
 
-class AdroitEnv:
-    """One Adroit task. reset(k, split) -> (obs, info); step(action) -> (obs, reward, terminated, truncated, info).
+class AdroitEnv(MujocoEnv):
+    """One Adroit task (the `MujocoEnv` interface).
 
     `info["success"]` is DP3's success test at this step, `terminated` a dropped pen, `truncated` true
     after `episode_length` steps; the episode's outcome is `info["success"]` at its last step. The
@@ -127,11 +109,10 @@ class AdroitEnv:
 
     def __init__(self, task: str, *, seed: int = 0, episode_length: int = 200, obs_keys=OBS_KEYS, camera: str | None = None,
                  image_size: int = 84, depth_size: int = 84, crop_box=((-1.0, -1.0, 0.0), (1.0, 1.0, 1.0)), n_points: int = 512):
-        self.task, self.seed, self.episode_length = check_task(task), seed, episode_length
-        unknown = sorted(set(obs_keys) - set(OBS_KEYS))
-        if unknown:
-            raise ValueError(f"obs_keys: unknown key {unknown[0]!r}; expected some of {', '.join(OBS_KEYS)}")
-        self.obs_keys, spec = tuple(obs_keys), TASKS[task]
+        super().__init__(obs_keys)
+        if task not in TASKS:
+            raise ValueError(f"task: unknown Adroit task {task!r}; expected one of {', '.join(TASKS)}")
+        self.task, self.seed, self.episode_length, spec = task, seed, episode_length, TASKS[task]
         self.env = _gymnasium_robotics_env(spec.env_class)
         # Same joints, bodies and actuators plus one camera and some sensors: the environment's
         # gain edits and state carry over, and its methods keep working on the new model.
@@ -141,12 +122,7 @@ class AdroitEnv:
         self.env.model, self.env.data = model, mujoco.MjData(model)
         self.sensor = {name: slice(model.sensor_adr[i], model.sensor_adr[i] + 3) for i, name in
                        ((mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, name), name) for name in spec.tracked_sites)}
-        camera = camera or spec.camera
-        self.cameras = {}
-        if "image" in self.obs_keys:
-            self.cameras["image"] = RGBCamera(model, camera, image_size)
-        if "point_cloud" in self.obs_keys:
-            self.cameras["point_cloud"] = PointCloudCamera(model, camera, depth_size, crop_box, n_points)
+        self._add_cameras(model, camera or spec.camera, image_size, depth_size, crop_box, n_points)
         self.steps, self.state, self.episode_seed = 0, None, None
 
     @property
@@ -187,32 +163,24 @@ class AdroitEnv:
         data, env = self.data, self.env
         if self.task == "adroit-door":
             return door_success(data.qpos[env.door_hinge_addrs]), False
-        sites = [data.site_xpos[i] for i in (env.obj_t_site_id, env.obj_b_site_id, env.tar_t_site_id, env.tar_b_site_id)]
         if pen_dropped(data.xpos[env.obj_body_id][2]):
             return False, True
-        return pen_success(pen_orientation_similarity(*sites)), False
+        return pen_success(orientation_similarity(*self.pen_axes())), False
+
+    def pen_axes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Pen: (the pen's axis, the target's), bottom-to-top site vectors in the world frame."""
+        xpos, env = self.data.site_xpos, self.env
+        return xpos[env.obj_t_site_id] - xpos[env.obj_b_site_id], xpos[env.tar_t_site_id] - xpos[env.tar_b_site_id]
 
     def start_difficulty(self) -> float:
-        """START_DIFFICULTY[task] for the current state (meant right after reset)."""
+        """`SUITES["adroit"].start_difficulty[task]` for the current state (meant right after reset)."""
         data, env = self.data, self.env
         if self.task == "adroit-door":
             return float(np.linalg.norm(data.site_xpos[env.grasp_site_id] - data.site_xpos[env.handle_site_id]))
-        sites = [data.site_xpos[i] for i in (env.obj_t_site_id, env.obj_b_site_id, env.tar_t_site_id, env.tar_b_site_id)]
-        return float(np.degrees(np.arccos(np.clip(pen_orientation_similarity(*sites), -1.0, 1.0))))
+        return float(np.degrees(np.arccos(np.clip(orientation_similarity(*self.pen_axes()), -1.0, 1.0))))
 
-    def observe(self) -> dict[str, np.ndarray]:
-        obs = {"state": self.state.astype(np.float32), "agent_pos": self.data.qpos[TASKS[self.task].agent_pos].astype(np.float32)}
-        obs.update({key: camera(self.data) for key, camera in self.cameras.items()})
-        return {key: obs[key] for key in self.obs_keys}
+    def low_dim_obs(self) -> dict[str, np.ndarray]:
+        return {"state": self.state.astype(np.float32), "agent_pos": self.data.qpos[TASKS[self.task].agent_pos].astype(np.float32)}
 
-    def close(self) -> None:
-        for camera in self.cameras.values():
-            camera.close()
-        self.cameras = {}
+    def _close_simulation(self) -> None:
         self.env.close()
-
-    def __enter__(self) -> "AdroitEnv":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()

@@ -1,18 +1,18 @@
 """Demonstrators: MetaWorld's scripted policies and the planning experts for Adroit.
 
-An expert is built for one environment; `reset()` after each `env.reset`, then `expert()` gives the
-action for the environment's current state.
+An expert is built for one environment by its suite's factory (`Suite.expert`); `reset()` after
+each `env.reset`, then `expert()` gives the action for the environment's current state.
 """
 
 from __future__ import annotations
 
-from ..envs import AdroitEnv, MetaWorldEnv
+from ..schema import fail
 
 
 class ScriptedExpert:
     """MetaWorld's own hand-written policy for the task."""
 
-    def __init__(self, env: MetaWorldEnv):
+    def __init__(self, env):
         self.env = env
 
     def reset(self) -> None:
@@ -22,15 +22,7 @@ class ScriptedExpert:
         return self.env.expert_action()
 
 
-def make_expert(env: MetaWorldEnv | AdroitEnv, settings: dict | None = None):
-    """settings: the Adroit expert's (params.yaml `adroit.<task>.expert`); MetaWorld's take none."""
-    if isinstance(env, AdroitEnv):
-        from .adroit import EXPERT_SETTINGS, AdroitExpert
-
-        settings = settings or {}
-        unknown = sorted(set(settings) - set(EXPERT_SETTINGS))
-        if unknown or "planner" not in settings:
-            raise ValueError(f"adroit.{env.task}.expert.{unknown[0] if unknown else 'planner'}: "
-                             f"{'unknown setting' if unknown else 'missing'}; expected keys {', '.join(EXPERT_SETTINGS)}")
-        return AdroitExpert(env, **settings)
+def scripted_expert(env, settings: dict | None) -> ScriptedExpert:
+    if settings:
+        fail("demos.expert", f"MetaWorld's scripted experts take no settings, got {settings!r}")
     return ScriptedExpert(env)

@@ -21,14 +21,16 @@ seeded per episode, and mujoco.rollout's results do not depend on how its thread
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import mujoco
 import numpy as np
 
 from ..envs.adroit import PEN_DROP_Z, AdroitEnv
+from ..schema import at_least, build
 from .mppi import MPPI, MPPIConfig
 
 DOOR_ARM_JOINTS = ("ARTz", "ARRx", "ARRy", "ARRz")
-EXPERT_SETTINGS = ("planner", "approach_steps", "palm_offset")
 # Beyond this distance from its target position the pen is leaving the palm: a drop, a few steps later.
 PEN_HOLD_RADIUS = 0.02
 
@@ -42,8 +44,8 @@ def hold_ctrl(model: mujoco.MjModel, qpos: np.ndarray) -> np.ndarray:
 
 def door_pregrasp_qpos(env: AdroitEnv, palm_offset: np.ndarray) -> np.ndarray:
     """Joint angles with the palm at handle + palm_offset (arm joints only), fingers straight."""
-    # dm_control loads a GL library of its own; importing it before densepolicy.envs (which must load
-    # triton first, see there) segfaults, so it is imported here, after the environment exists.
+    # dm_control loads a GL library of its own, which must come after triton (runtime.setup(gl=True)
+    # loads triton first, see there): imported here, once an environment, hence that set-up, exists.
     from dm_control.mujoco import Physics, wrapper
     from dm_control.utils.inverse_kinematics import qpos_from_site_pose
 
@@ -60,12 +62,29 @@ def door_pregrasp_qpos(env: AdroitEnv, palm_offset: np.ndarray) -> np.ndarray:
     return qpos
 
 
+@dataclass(frozen=True)
+class AdroitExpertSettings:
+    """params.yaml `adroit.<task>.expert`."""
+
+    planner: MPPIConfig
+    """MPPI's settings."""
+    approach_steps: int = field(default=35, metadata=at_least(1))
+    """Door: environment steps of servoing to the inverse-kinematics pre-grasp before MPPI takes over."""
+    palm_offset: tuple[float, float, float] = (0.0, -0.04, 0.0)
+    """Door: pre-grasp palm position relative to the handle (m)."""
+
+
+def make_adroit_expert(env: AdroitEnv, settings: dict | None) -> "AdroitExpert":
+    """The `Suite.expert` factory of Adroit: settings checked, then the expert."""
+    return AdroitExpert(env, build(AdroitExpertSettings, settings, f"adroit.{env.task}.expert"))
+
+
 class AdroitExpert:
     """expert.reset() after env.reset, then expert() -> the normalised action for the current state."""
 
-    def __init__(self, env: AdroitEnv, planner: dict, approach_steps: int = 35, palm_offset=(0.0, -0.04, 0.0)):
-        self.env, self.approach_steps, self.palm_offset = env, approach_steps, np.asarray(palm_offset, dtype=np.float64)
-        self.config = MPPIConfig.from_dict(planner, f"adroit.{env.task}.planner")
+    def __init__(self, env: AdroitEnv, settings: AdroitExpertSettings):
+        self.env, self.approach_steps = env, settings.approach_steps
+        self.palm_offset, self.config = np.asarray(settings.palm_offset, dtype=np.float64), settings.planner
         model, sensor = env.model, env.sensor
         if env.task == "adroit-door":
             hinge = env.env.door_hinge_addrs
@@ -98,7 +117,7 @@ class AdroitExpert:
         if env.task == "adroit-door":
             self.start, self.pregrasp = data.qpos.copy(), door_pregrasp_qpos(env, self.palm_offset)
         else:
-            target = data.site_xpos[env.env.tar_t_site_id] - data.site_xpos[env.env.tar_b_site_id]
+            target = env.pen_axes()[1]
             self.target_axis = target / np.linalg.norm(target)
             self.planner.reset(env.ctrl_to_action(hold_ctrl(env.model, data.qpos)))
 

@@ -10,45 +10,32 @@ the plan is executed and the plan shifts by one step (receding horizon).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import mujoco
 import numpy as np
 from mujoco import rollout
 
+from ..schema import at_least, positive
+
 STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
 
 @dataclass(frozen=True)
 class MPPIConfig:
-    samples: int = 40
+    samples: int = field(default=40, metadata=at_least(1))
     """Rollouts per planning step (the first one is always the unperturbed plan)."""
-    horizon: int = 30
+    horizon: int = field(default=30, metadata=at_least(1))
     """Plan length in environment steps."""
-    knot_every: int = 6
+    knot_every: int = field(default=6, metadata=at_least(1))
     """Environment steps between two noise knots."""
-    noise: float = 0.3
+    noise: float = field(default=0.3, metadata=positive())
     """Standard deviation of a knot's perturbation, in normalised action units."""
-    temperature: float = 0.1
+    temperature: float = field(default=0.1, metadata=positive())
     """Softmax temperature on costs rescaled so that the batch's best is 0 and its median 1."""
-    threads: int = 1
+    threads: int = field(default=1, metadata=at_least(1))
     """Threads mujoco.rollout spreads the samples over."""
-
-    @classmethod
-    def from_dict(cls, values: dict, where: str) -> "MPPIConfig":
-        fields = cls.__dataclass_fields__
-        unknown = sorted(set(values) - set(fields))
-        if unknown:
-            raise ValueError(f"{where}.{unknown[0]}: unknown planner setting; expected some of {', '.join(fields)}")
-        config = cls(**values)
-        for name in ("samples", "horizon", "knot_every", "threads"):
-            if not isinstance(getattr(config, name), int) or getattr(config, name) < 1:
-                raise ValueError(f"{where}.{name}: expected an integer >= 1, got {getattr(config, name)!r}")
-        for name in ("noise", "temperature"):
-            if not getattr(config, name) > 0:
-                raise ValueError(f"{where}.{name}: expected a number > 0, got {getattr(config, name)!r}")
-        return config
 
 
 # cost(sensordata (K, H, nsensordata), qpos (K, H, nq), actions (K, H, Da)) -> (K,) total cost per rollout,

@@ -1,0 +1,397 @@
+"""params.yaml, parsed once into typed, validated settings: one frozen dataclass per section.
+
+    settings = load_settings("params.yaml")        every entry point, before any compute
+    settings.train.epochs, settings.demo_settings("adroit-door"), settings.policy_config(variant, shapes)
+
+Every key has a type, a range and a docstring; the coercion is `schema.build`, the same that
+`PolicyConfig` uses. Unknown keys, missing sections, empty lists and out-of-range values fail with
+one line naming the key path:
+
+    train.seeds: expected a non-empty list of integers, got []
+
+Parsing imports no simulator and no torch: task names are checked against the static suite
+registry (`envs.SUITES`), head and encoder settings against the method and modality registries.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import yaml
+
+from .config import METHOD_SPECS, METHODS, MODALITIES, MODALITY_SPECS, PolicyConfig
+from .envs import SUITES, suite_of
+from .schema import SettingsError, at_least, build, choices, convert, fail, fraction, nonempty, positive, field_types
+
+PARAMS = Path("params.yaml")
+
+
+# ------------------------------------------------------------------------------------------ demos
+
+
+@dataclass(frozen=True)
+class DemoSettings:
+    """The demo and observation settings of one task: `demos`, with its suite's section on top."""
+
+    n_demos: int = field(metadata=at_least(1))
+    """Successful expert episodes kept per task (paper: 10)."""
+    max_attempts: int = field(metadata=at_least(1))
+    """Expert episodes tried at most before the stage fails."""
+    episode_length: int = field(metadata=at_least(1))
+    """Steps per demo episode at most (DP3: 200)."""
+    seed: int = field(metadata=at_least(0))
+    """Seed of the episode starts (demo and evaluation splits)."""
+    camera: str
+    """The camera of the RGB frames and point clouds."""
+    image_size: int = field(metadata=at_least(1))
+    """Side of the square RGB frames (DP3: 84)."""
+    depth_size: int = field(metadata=at_least(1))
+    """Side of the square depth frames the point clouds come from."""
+    n_points: int = field(metadata=at_least(1))
+    """Points per cloud after farthest-point sampling (DP3's MetaWorld tasks: 512)."""
+    crop_box: tuple[tuple[float, float, float], tuple[float, float, float]]
+    """((x, y, z) min, (x, y, z) max) of the kept points, world frame, metres."""
+    expert: dict | None = None
+    """The expert's own settings, checked by the suite's expert factory (MetaWorld's take none)."""
+
+    def __post_init__(self) -> None:
+        low, high = self.crop_box
+        if not all(a < b for a, b in zip(low, high)):
+            fail("demos.crop_box", f"expected (min xyz, max xyz) with min < max on every axis, got {[list(low), list(high)]}")
+
+    def env_settings(self) -> dict:
+        """The keyword arguments every suite's environment takes."""
+        return {key: getattr(self, key) for key in ENV_SETTINGS}
+
+
+# What an environment is built from; the rest of DemoSettings is the demos stage's own.
+ENV_SETTINGS = ("seed", "episode_length", "camera", "image_size", "depth_size", "crop_box", "n_points")
+_DEMO_KEYS = tuple(f.name for f in fields(DemoSettings))
+
+
+def _partial_demo_settings(data, path: str) -> dict:
+    """Some DemoSettings keys, each checked under its own path (a layer of `demos` + suite sections)."""
+    if not isinstance(data, dict):
+        fail(path, f"expected a mapping of some of {', '.join(_DEMO_KEYS)}, got {data!r}")
+    unknown = sorted(set(data) - set(_DEMO_KEYS), key=str)
+    if unknown:
+        fail(f"{path}.{unknown[0]}", f"unknown key; expected one of {', '.join(_DEMO_KEYS)}")
+    hints, meta = field_types(DemoSettings), {f.name: f.metadata for f in fields(DemoSettings)}
+    return {key: convert(hints[key], value, f"{path}.{key}", meta[key]) for key, value in data.items()}
+
+
+def _task_list(data, path: str) -> tuple[str, ...]:
+    tasks = convert(tuple[str, ...], data, path, nonempty())
+    for task in tasks:
+        try:
+            suite_of(task)
+        except ValueError as error:
+            fail(path, str(error).removeprefix("task: "))
+    return tasks
+
+
+@dataclass(frozen=True)
+class SuiteSection:
+    """A suite's params section (`adroit:`): its tasks, keys shared by them, and per-task keys."""
+
+    tasks: tuple[str, ...]
+    shared: dict
+    per_task: dict
+
+
+def _suite_section(data, name: str) -> SuiteSection:
+    if not isinstance(data, dict):
+        fail(name, "expected a mapping with `tasks`, shared demo settings and one mapping per task")
+    if "tasks" not in data:
+        fail(f"{name}.tasks", "missing; expected a non-empty list of the suite's tasks")
+    tasks = _task_list(data["tasks"], f"{name}.tasks")
+    outside = [task for task in tasks if task not in SUITES[name].tasks]
+    if outside:
+        fail(f"{name}.tasks", f"{outside[0]!r} is not a task of the {name} suite ({', '.join(SUITES[name].tasks)})")
+    rest = {key: value for key, value in data.items() if key != "tasks"}
+    per_task = {task: _partial_demo_settings(rest.pop(task), f"{name}.{task}") for task in SUITES[name].tasks if task in rest}
+    return SuiteSection(tasks, _partial_demo_settings(rest, name), per_task)
+
+
+# ----------------------------------------------------------------------------------------- others
+
+
+@dataclass(frozen=True)
+class OptimizerSettings:
+    """AdamW with a cosine schedule after linear warm-up."""
+
+    lr: float = field(metadata=positive())
+    """Peak learning rate."""
+    betas: tuple[float, float] = field(metadata=fraction())
+    """AdamW's (beta1, beta2)."""
+    weight_decay: float = field(metadata=at_least(0))
+    """AdamW's decoupled weight decay."""
+    warmup_steps: int = field(metadata=at_least(0))
+    """Optimizer steps of linear warm-up from 0 to `lr`."""
+    ema: bool
+    """Evaluate (and save) an exponential moving average of the weights (Diffusion Policy's warm-up EMA)."""
+
+
+@dataclass(frozen=True)
+class VariantSettings:
+    """A method x modality with its head, encoder and optimizer; runs are variant x task x seed."""
+
+    method: str = field(metadata=choices(*METHODS))
+    """The action head (`config.METHOD_SPECS`)."""
+    modality: str = field(metadata=choices(*MODALITIES))
+    """The observation encoder (`config.MODALITY_SPECS`)."""
+    optim: OptimizerSettings
+    """Its optimizer."""
+    head: dict = field(default_factory=dict)
+    """The method's config fields (DenseConfig, ...); missing ones take their defaults."""
+    encoder: dict = field(default_factory=dict)
+    """The modality's config fields (PointCloudEncoderConfig, ...); missing ones take their defaults."""
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    """The training grid (variants x tasks x seeds) and its schedule."""
+
+    variants: tuple[str, ...] = field(metadata=nonempty())
+    """Keys of `variants` to train."""
+    tasks: tuple[str, ...] = field(metadata=nonempty())
+    """Tasks to train on; each needs its demos stage (`demos.tasks` or its suite section's `tasks`)."""
+    seeds: tuple[int, ...] = field(metadata={"nonempty": True, "min": 0})
+    """Training seeds (paper: 0, 1, 2)."""
+    epochs: int = field(metadata=at_least(1))
+    """Passes over the demo windows."""
+    eval_every: int = field(metadata=at_least(1))
+    """Epochs between test points (a policy is saved at each, and at the last epoch)."""
+    batch_size: int = field(metadata=at_least(1))
+    """Windows per optimizer step."""
+
+    def __post_init__(self) -> None:
+        if self.eval_every > self.epochs:
+            fail("train.eval_every", f"{self.eval_every} is larger than train.epochs={self.epochs}; no test point would be saved")
+        for name in ("variants", "tasks", "seeds"):
+            values = getattr(self, name)
+            if len(set(values)) < len(values):
+                fail(f"train.{name}", f"lists {next(v for v in values if values.count(v) > 1)!r} twice")
+
+
+@dataclass(frozen=True)
+class EvaluateSettings:
+    """DP3's protocol: seeded episodes of the `eval` split at every test point."""
+
+    episodes: int = field(metadata=at_least(1))
+    """Episodes per test point (paper: 20)."""
+    episode_length: int = field(metadata=at_least(1))
+    """Steps per MetaWorld episode at most (DP3: 200); suites scored at their last step keep their own."""
+
+
+@dataclass(frozen=True)
+class ProfileSettings:
+    """The `profile` stage: inference latency, the horizon sweep and training cost per head."""
+
+    heads: tuple[str, ...] = field(metadata=nonempty())
+    """Profiled heads (`profile.HEADS` names)."""
+    repeats: int = field(metadata=at_least(1))
+    """Timed inference calls at T = 16."""
+    warmup: int = field(metadata=at_least(0))
+    """Untimed calls before them."""
+    sweep_repeats: int = field(metadata=at_least(1))
+    """Timed calls per horizon of the sweep."""
+    sweep_warmup: int = field(metadata=at_least(0))
+    """Untimed calls per horizon."""
+    horizons: tuple[int, ...] = field(metadata={"nonempty": True, "min": 1})
+    """Horizons of the sweep (paper Figure 2b)."""
+    train_batch: int = field(metadata=at_least(1))
+    """Batch size of the timed training steps."""
+    train_steps: int = field(metadata=at_least(1))
+    """Timed training steps per head."""
+    threads: int | None = field(default=None, metadata=at_least(1))
+    """torch intra-op threads; null: torch's default (one per core)."""
+
+
+@dataclass(frozen=True)
+class SweepSettings:
+    """The slurm backend's job resources; null leaves one to the cluster's default."""
+
+    partition: str | None = None
+    """SLURM partition."""
+    timeout_min: int | None = field(default=None, metadata=at_least(1))
+    """Time limit per run, minutes."""
+    cpus_per_task: int | None = field(default=None, metadata=at_least(1))
+    """CPUs (and torch threads) per run."""
+    gpus_per_node: int | None = field(default=None, metadata=at_least(0))
+    """GPUs per run."""
+    mem_gb: float | None = field(default=None, metadata=positive())
+    """Memory per run, GB."""
+    array_parallelism: int | None = field(default=None, metadata=at_least(1))
+    """Runs of an array on the cluster at once, at most."""
+
+
+# PolicyConfig fields a profile's `policy:` section may set; the others come from the variant or the store.
+POLICY_KEYS = ("horizon", "n_obs_steps", "n_action_steps", "d_model", "proprio_hidden", "proprio_mask_prob")
+# Sections that only hold YAML anchors the variants refer to (`*dense_head`); not read otherwise.
+ANCHOR_SECTIONS = ("heads", "encoders", "optimizers")
+
+
+@dataclass(frozen=True)
+class Settings:
+    """All of params.yaml."""
+
+    scale: str
+    """Which profile this is (`cpu`, `paper`, ...); every result records it."""
+    demos: DemoSettings
+    """Demo settings of every task (without `tasks`)."""
+    demo_tasks: tuple[str, ...]
+    """`demos.tasks`: the tasks of the `demos` stage."""
+    suites: dict[str, SuiteSection]
+    """Suite sections that overlay `demos` (`adroit`), by suite name."""
+    policy: dict
+    """PolicyConfig fields shared by every run (`POLICY_KEYS`)."""
+    variants: dict[str, VariantSettings]
+    train: TrainSettings
+    evaluate: EvaluateSettings
+    profile: ProfileSettings
+    sweep: SweepSettings
+
+    def tasks_with_demos(self) -> tuple[str, ...]:
+        return (*self.demo_tasks, *(task for section in self.suites.values() for task in section.tasks))
+
+    def demo_settings(self, task: str) -> DemoSettings:
+        """`demos`, and for a task of an overlaying suite its section's shared keys and then its own."""
+        suite = suite_of(task)
+        if suite.section == "demos":
+            return self.demos
+        if suite.name not in self.suites:
+            fail(suite.section, f"missing section in params.yaml (the demo settings of {task})")
+        section = self.suites[suite.name]
+        if task not in section.per_task:
+            fail(f"{suite.section}.{task}", "missing section in params.yaml (camera, crop_box and expert of the task)")
+        merged = {key: getattr(self.demos, key) for key in _DEMO_KEYS} | section.shared | section.per_task[task]
+        return DemoSettings(**merged)
+
+    def env_settings(self, task: str) -> dict:
+        """What evaluation builds the task's environment with: its demo settings, and, for suites that
+        stop at the first success, the evaluation's own episode length."""
+        settings = self.demo_settings(task).env_settings()
+        if not suite_of(task).scored_at_last_step:
+            settings["episode_length"] = self.evaluate.episode_length
+        return settings
+
+    def variant(self, name: str) -> VariantSettings:
+        if name not in self.variants:
+            fail("variant", f"unknown value {name!r}; expected one of {', '.join(self.variants)}")
+        return self.variants[name]
+
+    def policy_config(self, variant: str, store_shapes: dict[str, tuple]) -> PolicyConfig:
+        """PolicyConfig of a variant, sized from the demo store (action, proprio and store-sized encoder fields)."""
+        settings = self.variant(variant)
+        encoder = dict(settings.encoder)
+        for key, array in MODALITY_SPECS[settings.modality].sized_from_store.items():
+            encoder[key] = store_shapes[array][-1]
+        return PolicyConfig.from_dict({
+            **self.policy, "method": settings.method, "modality": settings.modality,
+            "action_dim": store_shapes["action"][-1], "proprio_dim": store_shapes["agent_pos"][-1],
+            "head": settings.head, "encoder": encoder,
+        })  # fmt: skip
+
+
+def parse_settings(params, where: str = "params.yaml") -> Settings:
+    """Settings from a parsed params mapping; one SettingsError line for the first thing wrong."""
+    if not isinstance(params, dict):
+        fail(where, "expected a mapping of sections (demos, policy, variants, train, evaluate, profile, ...)")
+    required = ("scale", "demos", "policy", "variants", "train", "evaluate", "profile")
+    optional = ("sweep", *ANCHOR_SECTIONS, *(suite.section for suite in SUITES.values() if suite.section != "demos"))
+    unknown = sorted(set(params) - set(required) - set(optional), key=str)
+    if unknown:
+        fail(unknown[0], f"unknown section in {where}; expected some of {', '.join((*required, *optional))}")
+    for name in required:
+        if name not in params:
+            fail(name, f"missing section in {where}; {_SECTION_CONTENT[name]}")
+    for name in ANCHOR_SECTIONS:
+        if name in params and not isinstance(params[name], dict):
+            fail(name, "expected a mapping of YAML anchors (`name: &name {...}`)")
+
+    demos = params["demos"]
+    if not isinstance(demos, dict) or "tasks" not in demos:
+        fail("demos.tasks", "missing; expected a non-empty list of tasks")
+    demo_tasks = _task_list(demos["tasks"], "demos.tasks")
+    base = [task for task in demo_tasks if suite_of(task).section != "demos"]
+    if base:
+        fail("demos.tasks", f"{base[0]!r} belongs in the `{suite_of(base[0]).section}` section's tasks")
+    demo_settings = build(DemoSettings, {key: value for key, value in demos.items() if key != "tasks"}, "demos")
+    suites = {
+        suite.name: _suite_section(params[suite.section], suite.name)
+        for suite in SUITES.values() if suite.section != "demos" and suite.section in params
+    }  # fmt: skip
+
+    policy = params["policy"]
+    if not isinstance(policy, dict):
+        fail("policy", f"expected a mapping of some of {', '.join(POLICY_KEYS)}")
+    unknown = sorted(set(policy) - set(POLICY_KEYS), key=str)
+    if unknown:
+        fail(f"policy.{unknown[0]}", f"unknown key; expected one of {', '.join(POLICY_KEYS)} (the rest comes from the variant and the demos)")
+
+    variants = params["variants"]
+    if not isinstance(variants, dict) or not variants:
+        fail("variants", "expected a non-empty mapping of variant name -> {method, modality, head, encoder, optim}")
+    variants = {str(name): build(VariantSettings, value, f"variants.{name}") for name, value in variants.items()}
+    for name, variant in variants.items():
+        build(METHOD_SPECS[variant.method].config, variant.head, f"variants.{name}.head")
+        build(MODALITY_SPECS[variant.modality].config, variant.encoder, f"variants.{name}.encoder")
+
+    settings = Settings(
+        scale=convert(str, params["scale"], "scale"), demos=demo_settings, demo_tasks=demo_tasks, suites=suites,
+        policy=dict(policy), variants=variants, train=build(TrainSettings, params["train"], "train"),
+        evaluate=build(EvaluateSettings, params["evaluate"], "evaluate"),
+        profile=build(ProfileSettings, params["profile"], "profile"), sweep=build(SweepSettings, params.get("sweep"), "sweep"),
+    )  # fmt: skip
+    _check_grid(settings)
+    return settings
+
+
+_SECTION_CONTENT = {
+    "scale": "expected the profile's name (cpu, paper, ...)",
+    "demos": "expected `tasks` and the demo settings (n_demos, max_attempts, episode_length, seed, camera, ...)",
+    "policy": f"expected the PolicyConfig fields every run shares ({', '.join(POLICY_KEYS)})",
+    "variants": "expected variant name -> {method, modality, head, encoder, optim}",
+    "train": "expected variants, tasks, seeds, epochs, eval_every and batch_size",
+    "evaluate": "expected episodes and episode_length",
+    "profile": "expected heads, repeats, warmup, sweep_repeats, sweep_warmup, horizons, train_batch, train_steps, threads",
+}
+
+
+def _check_grid(settings: Settings) -> None:
+    """The training grid refers to known variants and to tasks with demos; every variant builds."""
+    train = settings.train
+    for name in train.variants:
+        if name not in settings.variants:
+            fail("train.variants", f"unknown variant {name!r}; expected some of {', '.join(settings.variants)}")
+    with_demos = settings.tasks_with_demos()
+    for task in _task_list(train.tasks, "train.tasks"):
+        if task not in with_demos:
+            fail("train.tasks", f"{task!r} has no demos stage; add it to `{suite_of(task).section}.tasks`")
+        settings.demo_settings(task)
+    # Cross-field rules (heads divide d_model, the UNet's levels divide the horizon, ...) with
+    # placeholder dimensions: the store sets only action, proprio and state sizes.
+    for name in train.variants:
+        shapes = {"action": (1,), "agent_pos": (1,), "state": (1,)}
+        try:
+            settings.policy_config(name, shapes)
+        except SettingsError as error:
+            message = str(error)
+            prefix = f"variants.{name}." if message.startswith(("head.", "encoder.")) else "policy."
+            raise SettingsError(prefix + message) from None
+
+
+def load_settings(path: str | Path = PARAMS) -> Settings:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no params file (run from the repository root)")
+    try:
+        params = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark else ""
+        problem = getattr(error, "problem", None) or str(error).splitlines()[0]
+        raise SettingsError(f"{path}: not valid YAML{where}: {problem}") from None
+    return parse_settings(params, str(path))
