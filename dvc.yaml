@@ -6,10 +6,15 @@ stages:
       deps:
         - src/densepolicy/demos.py
         - src/densepolicy/atomic.py
+        - src/densepolicy/runs.py
+        - src/densepolicy/runtime.py
+        - src/densepolicy/schema.py
+        - src/densepolicy/settings.py
         - src/densepolicy/envs/__init__.py
+        - src/densepolicy/envs/base.py
         - src/densepolicy/envs/metaworld.py
-        - src/densepolicy/experts/__init__.py
         - src/densepolicy/envs/observations.py
+        - src/densepolicy/experts/__init__.py
       params:
         - demos.n_demos
         - demos.max_attempts
@@ -32,7 +37,12 @@ stages:
       deps:
         - src/densepolicy/demos.py
         - src/densepolicy/atomic.py
+        - src/densepolicy/runs.py
+        - src/densepolicy/runtime.py
+        - src/densepolicy/schema.py
+        - src/densepolicy/settings.py
         - src/densepolicy/envs/__init__.py
+        - src/densepolicy/envs/base.py
         - src/densepolicy/envs/adroit.py
         - src/densepolicy/envs/observations.py
         - src/densepolicy/experts
@@ -59,6 +69,9 @@ stages:
       - .machine
       - src/densepolicy/profile.py
       - src/densepolicy/atomic.py
+      - src/densepolicy/runtime.py
+      - src/densepolicy/schema.py
+      - src/densepolicy/settings.py
       - src/densepolicy/paramcount.py
       - src/densepolicy/config.py
       - src/densepolicy/policy.py
@@ -83,6 +96,9 @@ stages:
       - src/densepolicy/train.py
       - src/densepolicy/atomic.py
       - src/densepolicy/runs.py
+      - src/densepolicy/runtime.py
+      - src/densepolicy/schema.py
+      - src/densepolicy/settings.py
       - src/densepolicy/data.py
       - src/densepolicy/policy.py
       - src/densepolicy/config.py
@@ -113,9 +129,17 @@ stages:
     deps:
       - runs/${item.variant}/${item.task}/seed${item.seed}/checkpoints
       - src/densepolicy/evaluate.py
-      - src/densepolicy/demos.py
+      - src/densepolicy/metrics.py
       - src/densepolicy/atomic.py
       - src/densepolicy/runs.py
+      - src/densepolicy/runtime.py
+      - src/densepolicy/schema.py
+      - src/densepolicy/settings.py
+      - src/densepolicy/policy.py
+      - src/densepolicy/config.py
+      - src/densepolicy/normalizer.py
+      - src/densepolicy/heads
+      - src/densepolicy/encoders
       - src/densepolicy/envs
     params:
       - scale
@@ -139,7 +163,11 @@ stages:
     deps:
       - results/runs
       - src/densepolicy/aggregate.py
+      - src/densepolicy/metrics.py
       - src/densepolicy/atomic.py
+      - src/densepolicy/runs.py
+      - src/densepolicy/schema.py
+      - src/densepolicy/settings.py
     params:
       - scale
       - train.variants
