@@ -14,7 +14,7 @@ PROFILE  ?=
 # Prefer the venv's pinned uv so the lock does not depend on what is on PATH.
 UV       ?= $(firstword $(wildcard $(VENV)/bin/uv) $(shell command -v uv 2>/dev/null) uv)
 
-.PHONY: venv repro repro-serial profile-params machine test lock clean-venv
+.PHONY: venv repro repro-serial profile-params machine test lint format lock clean-venv
 
 venv: $(STAMP)
 
@@ -56,6 +56,15 @@ endif
 
 test: venv
 	MUJOCO_GL=$(MUJOCO_GL) $(VENV)/bin/python -m pytest -q
+
+# ruff's linter and formatter (settings in pyproject.toml); CI runs `make lint`, `make format` rewrites.
+lint: venv
+	$(VENV)/bin/ruff check src tests
+	$(VENV)/bin/ruff format --check src tests
+
+format: venv
+	$(VENV)/bin/ruff check --fix src tests
+	$(VENV)/bin/ruff format src tests
 
 # Universal + hashed so one lock serves every platform and pip can verify
 # each file; the test extra is included so CI has pytest and uv too.

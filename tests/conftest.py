@@ -24,13 +24,15 @@ TASK = "reach-v3"
 
 
 def tiny_config(method="dense", modality="state", head=None, encoder=None, **overrides) -> PolicyConfig:
-    fields = dict(action_dim=3, proprio_dim=2, horizon=8, n_obs_steps=2, n_action_steps=4, d_model=32, proprio_hidden=(16,))
+    fields = dict(
+        action_dim=3, proprio_dim=2, horizon=8, n_obs_steps=2, n_action_steps=4, d_model=32, proprio_hidden=(16,)
+    )
     fields.update(overrides)
     return PolicyConfig(
         method=method,
         modality=modality,
-        head={**TINY_HEADS[method], **(head or {})},
-        encoder={**TINY_ENCODERS[modality], **(encoder or {})},
+        head={**METHOD_SPECS[method].tiny, **(head or {})},
+        encoder={**MODALITY_SPECS[modality].tiny, **(encoder or {})},
         **fields,
     )
 
@@ -79,11 +81,29 @@ def tiny_params(**train) -> dict:
     optim = {"lr": 1e-3, "betas": [0.95, 0.999], "weight_decay": 1e-6, "warmup_steps": 2, "ema": False}
     params["policy"] = {"horizon": 8, "n_obs_steps": 2, "n_action_steps": 4, "d_model": 32}
     params["variants"] = {
-        "dense-state": {"method": "dense", "modality": "state", "head": TINY_HEADS["dense"] | {"dropout": 0.1}, "encoder": {"hidden": [32]}, "optim": optim},
-        "diffusion-state": {"method": "diffusion", "modality": "state", "head": TINY_HEADS["diffusion"], "encoder": {"hidden": [32]}, "optim": optim | {"ema": True}},
+        "dense-state": {
+            "method": "dense",
+            "modality": "state",
+            "head": TINY_HEADS["dense"] | {"dropout": 0.1},
+            "encoder": {"hidden": [32]},
+            "optim": optim,
+        },
+        "diffusion-state": {
+            "method": "diffusion",
+            "modality": "state",
+            "head": TINY_HEADS["diffusion"],
+            "encoder": {"hidden": [32]},
+            "optim": optim | {"ema": True},
+        },
     }
-    params["train"] = {"variants": ["dense-state", "diffusion-state"], "tasks": [TASK], "seeds": [0, 1],
-                       "epochs": 3, "eval_every": 1, "batch_size": 8} | train
+    params["train"] = {
+        "variants": ["dense-state", "diffusion-state"],
+        "tasks": [TASK],
+        "seeds": [0, 1],
+        "epochs": 3,
+        "eval_every": 1,
+        "batch_size": 8,
+    } | train
     params["evaluate"] = {"episodes": 1, "episode_length": 12}
     params["demos"]["episode_length"] = 12
     return params

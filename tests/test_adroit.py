@@ -6,6 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 import yaml
+
 from densepolicy.demos import replay, rollout, start_stats
 from densepolicy.envs import SUITES, make_env
 from densepolicy.envs.adroit import AdroitEnv, door_success, orientation_similarity, pen_success, reset_seed
@@ -26,10 +27,13 @@ def expert_settings(task):
     return {**SETTINGS.demo_settings(task).expert, "planner": TINY_PLANNER}
 
 
-@pytest.mark.parametrize("task, camera, camera_pos, near", [
-    ("adroit-door", "top", (0.0, 0.0, 1.5), "S_handle"),
-    ("adroit-pen", "vil_camera", (0.0, -0.8, 0.8), "object_top"),
-])
+@pytest.mark.parametrize(
+    "task, camera, camera_pos, near",
+    [
+        ("adroit-door", "top", (0.0, 0.0, 1.5), "S_handle"),
+        ("adroit-pen", "vil_camera", (0.0, -0.8, 0.8), "object_top"),
+    ],
+)
 def test_dp3_camera_renders_a_world_frame_cloud_of_the_scene(task, camera, camera_pos, near):
     with AdroitEnv(task, **settings(task)) as env:
         obs, _ = env.reset(0)
@@ -113,7 +117,14 @@ def test_rollout_predictions_equal_what_env_step_does(task):
         env.reset(1)
         for _ in range(3):  # a state with contacts and a warm-started solver
             env.step(np.zeros(env.model.nu), observe=False)
-        planner = MPPI(env.model, lambda *args: np.zeros(1), env.action_to_ctrl, env.frame_skip, MPPIConfig(), np.random.default_rng(0))
+        planner = MPPI(
+            env.model,
+            lambda *args: np.zeros(1),
+            env.action_to_ctrl,
+            env.frame_skip,
+            MPPIConfig(),
+            np.random.default_rng(0),
+        )
         actions = np.random.default_rng(1).uniform(-1, 1, (1, 5, env.model.nu))
         sensordata, qpos = planner.rollout(env.data, actions)
         for t, action in enumerate(actions[0]):
@@ -184,13 +195,17 @@ def test_bad_settings_fail_with_a_message_naming_the_key():
     with pytest.raises(ValueError, match=r"^task: unknown task 'adroit-hammer'"):
         make_env("adroit-hammer")
     with AdroitEnv("adroit-pen", obs_keys=("state",)) as env:
-        with pytest.raises(ValueError, match=r"^adroit.adroit-pen.expert.planner.horizn: unknown key; expected one of samples, horizon"):
+        with pytest.raises(
+            ValueError, match=r"^adroit.adroit-pen.expert.planner.horizn: unknown key; expected one of samples, horizon"
+        ):
             make_expert(env, {"planner": {"horizn": 3}})
         with pytest.raises(ValueError, match=r"^adroit.adroit-pen.expert.plan: unknown key; expected one of planner"):
             make_expert(env, {"plan": {}})
         with pytest.raises(ValueError, match=r"^adroit.adroit-pen.expert.planner.samples: expected an integer >= 1"):
             make_expert(env, {"planner": {**TINY_PLANNER, "samples": 0}})
-        with pytest.raises(ValueError, match=r"^adroit.adroit-pen.expert.planner: missing; expected a mapping of samples"):
+        with pytest.raises(
+            ValueError, match=r"^adroit.adroit-pen.expert.planner: missing; expected a mapping of samples"
+        ):
             make_expert(env, None)
     params = yaml.safe_load(PARAMS.read_text())
     params["adroit"] = {"tasks": ["adroit-door"]}

@@ -51,7 +51,9 @@ def test_images_come_channels_first_as_uint8(store):
 
 
 def test_normalizer_data_is_every_stored_step(store):
-    data = SequenceDataset(store, (AGENT_POS,), horizon=4, n_obs_steps=2, n_action_steps=2).normalizer_data(["action", "agent_pos"])
+    data = SequenceDataset(store, (AGENT_POS,), horizon=4, n_obs_steps=2, n_action_steps=2).normalizer_data(
+        ["action", "agent_pos"]
+    )
     assert data["action"].shape == (11, 4) and data["action"][:, 0].tolist() == [*range(6), *range(100, 105)]
     with pytest.raises(ValueError, match="'state' was not loaded"):
         SequenceDataset(store, (AGENT_POS,), 4, 2, 2).normalizer_data(["state"])

@@ -18,7 +18,9 @@ from densepolicy.settings import load_settings
 
 from conftest import tiny_config
 
-SETTINGS = dataclasses.replace(load_settings(Path(__file__).parents[1] / "params.yaml").demos, n_demos=2, max_attempts=4)
+SETTINGS = dataclasses.replace(
+    load_settings(Path(__file__).parents[1] / "params.yaml").demos, n_demos=2, max_attempts=4
+)
 
 
 def digest(episodes) -> str:
@@ -51,9 +53,16 @@ def test_store_has_the_replay_buffer_layout_and_records_its_provenance(store):
     ends = group["meta/episode_ends"][:]
     assert len(ends) == 2 and ends[-1] == group["data/action"].shape[0]
     shapes = {key: group[f"data/{key}"].shape[1:] for key in group["data"].array_keys()}
-    assert shapes == {"action": (4,), "state": (39,), "agent_pos": (4,), "point_cloud": (512, 3),
-                      "image": (SETTINGS.image_size, SETTINGS.image_size, 3)}
-    assert group.attrs["task"] == "reach-v3" and group.attrs["camera"] == "corner2" and "mujoco" in group.attrs["versions"]
+    assert shapes == {
+        "action": (4,),
+        "state": (39,),
+        "agent_pos": (4,),
+        "point_cloud": (512, 3),
+        "image": (SETTINGS.image_size, SETTINGS.image_size, 3),
+    }
+    assert (
+        group.attrs["task"] == "reach-v3" and group.attrs["camera"] == "corner2" and "mujoco" in group.attrs["versions"]
+    )
     assert group.attrs["crop_box"] == [list(corner) for corner in SETTINGS.crop_box]
     assert [p.name for p in path.parent.iterdir()] == ["reach-v3.zarr"]  # the temporary store was renamed away
     assert json.loads(Layout(root).demo_summary("reach-v3").read_text()) == summary
@@ -74,10 +83,18 @@ def test_generation_stops_after_max_attempts():
         collect("reach-v3", dataclasses.replace(SETTINGS, n_demos=2, max_attempts=3, episode_length=3), progress=False)
 
 
-@pytest.mark.parametrize("modality, keys", [("pointcloud", ("point_cloud", "agent_pos")), ("image", ("image", "agent_pos"))])
+@pytest.mark.parametrize(
+    "modality, keys", [("pointcloud", ("point_cloud", "agent_pos")), ("image", ("image", "agent_pos"))]
+)
 def test_a_batch_of_real_demos_trains_a_tiny_policy(store, modality, keys):
     root, _ = store
-    config = tiny_config("dense", modality, action_dim=4, proprio_dim=4, encoder={"crop_size": SETTINGS.image_size - 8} if modality == "image" else None)
+    config = tiny_config(
+        "dense",
+        modality,
+        action_dim=4,
+        proprio_dim=4,
+        encoder={"crop_size": SETTINGS.image_size - 8} if modality == "image" else None,
+    )
     assert tuple(obs.key for obs in config.obs_spec()) == keys
     dataset = SequenceDataset.for_policy(Layout(root).demo_store("reach-v3"), config)
     policy = Policy(config)

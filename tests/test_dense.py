@@ -66,7 +66,9 @@ def test_generation_starts_from_a_zero_token():
     config = tiny_config(horizon=4, n_action_steps=1)
     policy = fitted_policy(config, tiny_batch(config)).eval()
     first_inputs = []
-    policy.head.encoder.register_forward_hook(lambda module, args, out: first_inputs.append(args[0]) if not first_inputs else None)
+    policy.head.encoder.register_forward_hook(
+        lambda module, args, out: first_inputs.append(args[0]) if not first_inputs else None
+    )
     policy.predict_action(tiny_batch(config)["obs"])
     assert torch.equal(first_inputs[0], torch.zeros_like(first_inputs[0]))
 

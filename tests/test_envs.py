@@ -95,7 +95,10 @@ def test_sampling_gives_a_fixed_size_spread_out_subset():
     picked = sample(points, 64)
     assert picked.shape == (64, 3) and picked.dtype == np.float32
     assert len(np.unique(picked, axis=0)) == 64
-    spacing = lambda p: np.sort(np.linalg.norm(p[:, None] - p[None], axis=-1), 1)[:, 1].min()
+
+    def spacing(p):
+        return np.sort(np.linalg.norm(p[:, None] - p[None], axis=-1), 1)[:, 1].min()
+
     assert spacing(picked) > 2 * spacing(points[:64].astype(np.float32))
     assert sample(points[:10], 64).shape == (64, 3)
 
@@ -107,9 +110,12 @@ def test_a_degenerate_crop_box_is_rejected(crop_box):
 
 
 def test_a_crop_box_that_holds_no_point_is_an_error():
-    with MetaWorldEnv("reach-v3", obs_keys=("point_cloud",), crop_box=((5, 5, 5), (6, 6, 6))) as env:
-        with pytest.raises(ValueError, match="^crop_box: no depth point"):
-            env.reset(0)
+    box = ((5, 5, 5), (6, 6, 6))
+    with (
+        MetaWorldEnv("reach-v3", obs_keys=("point_cloud",), crop_box=box) as env,
+        pytest.raises(ValueError, match="^crop_box: no depth point"),
+    ):
+        env.reset(0)
 
 
 def test_unknown_camera_lists_the_model_cameras():

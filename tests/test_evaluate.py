@@ -8,8 +8,7 @@ import imageio.v3 as iio
 import pytest
 import torch
 
-from densepolicy import aggregate
-from densepolicy import Policy
+from densepolicy import Policy, aggregate
 from densepolicy.envs.metaworld import MetaWorldEnv
 from densepolicy.evaluate import evaluate_run, run_episode
 from densepolicy.metrics import top_k_mean
@@ -52,22 +51,48 @@ def test_any_saved_policy_can_be_evaluated_from_the_command_line(trained, tmp_pa
     run, _ = trained
     (tmp_path / "params.yaml").write_text(json.dumps(tiny_params(epochs=2)))  # JSON is YAML
     checkpoint = sorted(run.checkpoint_dir.iterdir())[-1]
-    out = subprocess.run([sys.executable, "-m", "densepolicy.evaluate", "--checkpoint", str(checkpoint), "--task", TASK, "--episodes", "2"],
-                         capture_output=True, text=True, check=True, cwd=tmp_path)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "densepolicy.evaluate",
+            "--checkpoint",
+            str(checkpoint),
+            "--task",
+            TASK,
+            "--episodes",
+            "2",
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=tmp_path,
+    )
     result = json.loads(out.stdout)
     assert result["episodes"] == 2 and len(result["successes"]) == 2 and result["inference_ms"] > 0
 
 
 def test_evaluating_an_untrained_run_names_the_stage_to_run(workdir):
-    with pytest.raises(FileNotFoundError, match=r"no checkpoints; train the run first \(`dvc repro train@dense-state-reach-v3-0`\)"):
+    with pytest.raises(
+        FileNotFoundError, match=r"no checkpoints; train the run first \(`dvc repro train@dense-state-reach-v3-0`\)"
+    ):
         evaluate_run(Run("dense-state", TASK, 0, workdir), tiny_settings(), progress=False)
 
 
 def write_eval(run: Run, rates: list[float]) -> None:
     run.result_dir.mkdir(parents=True, exist_ok=True)
-    points = [{"epoch": 10 * (i + 1), "success_rate": r, "successes": [], "inference_ms": 1.0} for i, r in enumerate(rates)]
-    metrics = {"variant": run.variant, "task": run.task, "seed": run.seed, "top5_success": top_k_mean(rates),
-               "final_success": rates[-1], "inference_ms": 1.0, "test_points": points}
+    points = [
+        {"epoch": 10 * (i + 1), "success_rate": r, "successes": [], "inference_ms": 1.0} for i, r in enumerate(rates)
+    ]
+    metrics = {
+        "variant": run.variant,
+        "task": run.task,
+        "seed": run.seed,
+        "top5_success": top_k_mean(rates),
+        "final_success": rates[-1],
+        "inference_ms": 1.0,
+        "test_points": points,
+    }
     run.evaluation.write_text(json.dumps(metrics))
 
 
@@ -88,13 +113,17 @@ def test_aggregate_writes_mean_and_std_over_seeds_and_running_top5_curves(workdi
 def test_aggregate_names_the_first_missing_evaluation(workdir):
     params = tiny_settings(variants=["dense-state"], seeds=[0, 1])
     write_eval(Run("dense-state", TASK, 0, workdir), [0.5])
-    with pytest.raises(FileNotFoundError, match=r"seed1/eval\.json: missing; run `dvc repro evaluate@dense-state-reach-v3-1` \(1 of 2"):
+    with pytest.raises(
+        FileNotFoundError, match=r"seed1/eval\.json: missing; run `dvc repro evaluate@dense-state-reach-v3-1` \(1 of 2"
+    ):
         aggregate.load_evaluations(grid(params, workdir))
 
 
 def test_a_sampling_policy_evaluates_the_same_on_every_rerun():
     policy = Policy(tiny_config("diffusion", encoder={"state_dim": 39}, action_dim=4, proprio_dim=4)).eval()
-    policy.normalizer.fit({"action": torch.rand(10, 4) * 2 - 1, "agent_pos": torch.rand(10, 4), "state": torch.rand(10, 39)})
+    policy.normalizer.fit(
+        {"action": torch.rand(10, 4) * 2 - 1, "agent_pos": torch.rand(10, 4), "state": torch.rand(10, 39)}
+    )
     predicted, sample = [], policy.predict_action
 
     def recording(obs):

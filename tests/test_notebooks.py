@@ -36,14 +36,25 @@ FIGURES = {
 MISSING = ("table_sim", "fig_inference", "demos")
 TASKS, SEEDS = ("reach-v3", "hammer-v3"), (0, 1)
 VIDEO_RUN = ("dense-pointcloud", "reach-v3", 0)
-PROFILE_SETTINGS = dict(heads=[spec.name for spec in HEADS], repeats=1, warmup=0, sweep_repeats=1, sweep_warmup=0, horizons=[4, 16, 128], train_batch=2, train_steps=1, threads=1)
+PROFILE_SETTINGS = dict(
+    heads=[spec.name for spec in HEADS],
+    repeats=1,
+    warmup=0,
+    sweep_repeats=1,
+    sweep_warmup=0,
+    horizons=[4, 16, 128],
+    train_batch=2,
+    train_steps=1,
+    threads=1,
+)
 
 
 def fake_evaluation(variant: str, task: str, seed: int, rng) -> dict:
     rates = rng.choice([0.0, 1 / 3, 2 / 3, 1.0], size=3).tolist()
+    points = [{"epoch": epoch, "success_rate": rate} for epoch, rate in enumerate(rates, 1)]
     return {
-        "variant": variant, "task": task, "seed": seed, "top5_success": float(np.mean(rates)), "final_success": rates[-1],
-        "inference_ms": 5.0, "test_points": [{"epoch": epoch, "success_rate": rate} for epoch, rate in enumerate(rates, 1)],
+        "variant": variant, "task": task, "seed": seed, "top5_success": float(np.mean(rates)),
+        "final_success": rates[-1], "inference_ms": 5.0, "test_points": points,
     }  # fmt: skip
 
 
@@ -58,17 +69,38 @@ def fixture_results(tmp_path_factory) -> Path:
     write_csv(table(evaluations, params), results / "table_sim.csv")
     write_csv(curves(evaluations, params), results / "curves.csv")
     torch.manual_seed(0)
-    write_json(results / "profile" / "fixture-smoke.json", profile(build(ProfileSettings, PROFILE_SETTINGS), torch.device("cpu"), smoke=True))
+    write_json(
+        results / "profile" / "fixture-smoke.json",
+        profile(build(ProfileSettings, PROFILE_SETTINGS), torch.device("cpu"), smoke=True),
+    )
     for task in TASKS:
-        summary = {"task": task, "n_demos": 2, "attempts": 2, "expert_success_rate": 1.0, "mean_length": 17.5, "seconds": 1.0}
+        summary = {
+            "task": task,
+            "n_demos": 2,
+            "attempts": 2,
+            "expert_success_rate": 1.0,
+            "mean_length": 17.5,
+            "seconds": 1.0,
+        }
         (results / "demos").mkdir(parents=True, exist_ok=True)
         (results / "demos" / f"{task}.json").write_text(json.dumps(summary))
     # One task with its store, figure and video, the other without: both branches of the demos notebook.
-    write_zarr(root / "data/demos" / f"{TASKS[0]}.zarr", [synthetic_episode(rng, 20), synthetic_episode(rng, 15)], {"task": TASKS[0]})
+    write_zarr(
+        root / "data/demos" / f"{TASKS[0]}.zarr",
+        [synthetic_episode(rng, 20), synthetic_episode(rng, 15)],
+        {"task": TASKS[0]},
+    )
     (results / "figures").mkdir()
-    plots.rgb_and_point_cloud(rng.integers(0, 255, (8, 8, 3), dtype=np.uint8), rng.normal(size=(16, 3)), results / "figures" / f"{TASKS[0]}_rgb_pointcloud.png")
+    plots.rgb_and_point_cloud(
+        rng.integers(0, 255, (8, 8, 3), dtype=np.uint8),
+        rng.normal(size=(16, 3)),
+        results / "figures" / f"{TASKS[0]}_rgb_pointcloud.png",
+    )
     variant, task, seed = VIDEO_RUN
-    write_video([rng.integers(0, 255, (16, 16, 3), dtype=np.uint8) for _ in range(4)], root / "runs" / variant / task / f"seed{seed}" / "rollout.mp4")
+    write_video(
+        [rng.integers(0, 255, (16, 16, 3), dtype=np.uint8) for _ in range(4)],
+        root / "runs" / variant / task / f"seed{seed}" / "rollout.mp4",
+    )
     (results / "runs" / variant / task / f"seed{seed}").mkdir(parents=True)
     (results / "runs" / variant / task / f"seed{seed}" / "eval.json").write_text(json.dumps({"video_success": True}))
     return root
@@ -101,7 +133,9 @@ def test_committed_without_outputs_and_with_parameters(name):
     notebook = nbformat.read(NOTEBOOKS / f"{name}.ipynb", as_version=4)
     nbformat.validate(notebook)
     code = [cell for cell in notebook.cells if cell.cell_type == "code"]
-    assert all(not cell.outputs and cell.execution_count is None for cell in code), f"{name}: clear outputs before committing"
+    assert all(not cell.outputs and cell.execution_count is None for cell in code), (
+        f"{name}: clear outputs before committing"
+    )
     assert sum("parameters" in cell.metadata.get("tags", []) for cell in code) == 1
 
 
@@ -147,11 +181,15 @@ def test_missing_results_give_a_message_not_a_traceback(name, executed):
 
 
 def test_every_figure_helper_explains_missing_results_instead_of_failing(tmp_path):
-    for figure in (plots.ablation_figure(None, tmp_path / "a.png", ""), plots.inference_figure(None, tmp_path / "i.png"),
-                   plots.complexity_figure(None, tmp_path / "c.png"), plots.demos_figure(None, tmp_path / "d.png")):
+    for figure in (
+        plots.ablation_figure(None, tmp_path / "a.png", ""),
+        plots.inference_figure(None, tmp_path / "i.png"),
+        plots.complexity_figure(None, tmp_path / "c.png"),
+        plots.demos_figure(None, tmp_path / "d.png"),
+    ):
         assert "not found" in figure.data
     assert not list(tmp_path.iterdir()), "no figure is drawn from nothing"
-    # The learning-efficiency figure still shows the paper's panel; Table 1 and the ablation table stay full of "not run".
+    # The learning-efficiency figure still shows the paper's panel; Table 1 and the ablation table stay "not run".
     assert plots.efficiency_figure(None, tmp_path / "e.png", "").filename == str(tmp_path / "e.png")
     # DexArt's columns say it cannot be reproduced here rather than that it was not run.
     sim = plots.sim_table(None)
@@ -165,10 +203,16 @@ def test_every_figure_helper_explains_missing_results_instead_of_failing(tmp_pat
 def test_start_bias_table_compares_kept_failed_and_evaluation_starts():
     group = {"n": 3, "mean": 40.0, "std": 5.0, "min": 30.0, "max": 50.0}
     stats = {"measure": "rotation (degrees)", "kept": group, "failed": {"n": 0}, "eval": {**group, "mean": 60.0}}
-    demos = pd.DataFrame([{"task": "adroit-pen", "attempts": 3, "start_stats": stats},
-                          {"task": "reach-v3", "attempts": 10, "start_stats": None}]).set_index("task")
+    demos = pd.DataFrame(
+        [
+            {"task": "adroit-pen", "attempts": 3, "start_stats": stats},
+            {"task": "reach-v3", "attempts": 10, "start_stats": None},
+        ]
+    ).set_index("task")
     table = plots.start_bias_table(demos)
     assert list(table.index) == ["adroit-pen"]
-    assert table.loc["adroit-pen", "kept demos"] == "40 ± 5 (n=3)" and table.loc["adroit-pen", "failed attempts"] == "none"
+    assert (
+        table.loc["adroit-pen", "kept demos"] == "40 ± 5 (n=3)" and table.loc["adroit-pen", "failed attempts"] == "none"
+    )
     assert table.loc["adroit-pen", "evaluation starts"].startswith("60 ±") and table.loc["adroit-pen", "attempts"] == 3
     assert plots.start_bias_table(demos.drop(columns="start_stats")) is None

@@ -26,7 +26,9 @@ def table_rows(tex: str, label: str) -> dict[str, list[str]]:
     body = tabular.split("\\hline", 2)[2]  # after the header, which sits between the first two rules
     rows = {}
     for line in body.split("\\\\"):
-        line = re.sub(r"\\cellcolor\[HTML\]\{\w+\}|\\mathbf|\\cite\{\w+\}|[${}~]|\\hline", "", line).replace("\\pm", "±")
+        line = re.sub(r"\\cellcolor\[HTML\]\{\w+\}|\\mathbf|\\cite\{\w+\}|[${}~]|\\hline", "", line).replace(
+            "\\pm", "±"
+        )
         cells = [cell.strip() for cell in line.split("&")]
         if len(cells) > 2:
             rows[cells[0].replace("\\model", "Dense").strip()] = cells[1:]
@@ -37,7 +39,9 @@ def test_table_sim_matches_the_tex_cell_by_cell(tex):
     rows = table_rows(tex, "simtask")
     assert list(rows) == list(paper.TABLE_SIM)
     for method, cells in rows.items():
-        assert [f"{mean}±{std}" for mean, std in paper.TABLE_SIM[method].values()] == [c.replace(" ", "") for c in cells], method
+        assert [f"{mean}±{std}" for mean, std in paper.TABLE_SIM[method].values()] == [
+            c.replace(" ", "") for c in cells
+        ], method
 
 
 def test_table_real_spot_values_match_the_tex(tex):

@@ -29,4 +29,6 @@ def test_the_dense_head_is_smaller_than_act():
 def test_readme_table_is_the_generated_one():
     block = re.search(r"<!-- paramcount:begin -->\n(.*?)\n<!-- paramcount:end -->", README.read_text(), re.S)
     assert block, "README.md lacks the paramcount block; paste `python -m densepolicy.paramcount` between the markers"
-    assert block.group(1).strip() == markdown().strip(), "README parameter table is stale: regenerate it with `python -m densepolicy.paramcount`"
+    assert block.group(1).strip() == markdown().strip(), (
+        "README parameter table is stale: regenerate it with `python -m densepolicy.paramcount`"
+    )

@@ -26,7 +26,12 @@ def test_every_variant_builds_a_valid_policy_and_the_grid_is_runnable(name):
 
 def test_both_profiles_have_the_same_keys():
     def keys(tree, prefix=""):
-        return {f"{prefix}{k}" for k, v in tree.items()} | {key for k, v in tree.items() if isinstance(v, dict) and k not in ("heads", "variants") for key in keys(v, f"{prefix}{k}.")}
+        return {f"{prefix}{k}" for k, v in tree.items()} | {
+            key
+            for k, v in tree.items()
+            if isinstance(v, dict) and k not in ("heads", "variants")
+            for key in keys(v, f"{prefix}{k}.")
+        }
 
     assert keys(load("params.yaml")) == keys(load("params-paper.yaml"))
 

@@ -63,7 +63,9 @@ def test_normalizer_maps_the_data_range_to_minus_one_one_and_back():
 def test_unfitted_normalizer_names_the_missing_key():
     config = tiny_config()
     policy = Policy(config)
-    with pytest.raises(ValueError, match=r"^normalizer: no statistics for 'state' \(fitted: none\); call policy.normalizer.fit first$"):
+    with pytest.raises(
+        ValueError, match=r"^normalizer: no statistics for 'state' \(fitted: none\); call policy.normalizer.fit first$"
+    ):
         policy.compute_loss(tiny_batch(config))
 
 
@@ -73,22 +75,40 @@ def test_normalizer_statistics_are_saved_with_the_policy(tmp_path):
     policy = fitted_policy(config, batch)
     loaded = load_policy(policy.save(tmp_path / "p.safetensors"))
     assert loaded.normalizer.keys == ["action", "agent_pos", "state"]
-    assert torch.equal(loaded.normalizer.normalize("action", batch["action"]), policy.normalizer.normalize("action", batch["action"]))
+    assert torch.equal(
+        loaded.normalizer.normalize("action", batch["action"]), policy.normalizer.normalize("action", batch["action"])
+    )
 
 
 @pytest.mark.parametrize(
     "fields, message",
     [
-        (dict(method="dense_policy"), r"^method: unknown value 'dense_policy'; expected one of dense, diffusion, act, next_token, next_chunk$"),
+        (
+            dict(method="dense_policy"),
+            r"^method: unknown value 'dense_policy'; expected one of dense, diffusion, act, next_token, next_chunk$",
+        ),
         (dict(modality="depth"), r"^modality: unknown value 'depth'; expected one of image, pointcloud, state$"),
         (dict(method="dense", horizon=1, n_obs_steps=1, n_action_steps=1), r"^horizon: Dense Policy needs T >= 2"),
-        (dict(method="next_chunk", horizon=6, head={"chunk_size": 4}, n_action_steps=1), r"^head\.chunk_size: chunk_size=4 does not divide horizon=6$"),
+        (
+            dict(method="next_chunk", horizon=6, head={"chunk_size": 4}, n_action_steps=1),
+            r"^head\.chunk_size: chunk_size=4 does not divide horizon=6$",
+        ),
         (dict(d_model=100), r"^head\.n_heads: d_model=100 is not divisible by n_heads=8$"),
         (dict(method="act", d_model=100), r"^head\.n_heads: d_model=100 is not divisible by n_heads=8$"),
-        (dict(head={"n_layer": 4}), r"^head\.n_layer: unknown key; expected one of n_layers, n_heads, ffn_dim, dropout, expansion, conditioning$"),
+        (
+            dict(head={"n_layer": 4}),
+            r"^head\.n_layer: unknown key; expected one of n_layers, n_heads, ffn_dim, dropout, expansion, "
+            r"conditioning$",
+        ),
         (dict(head={"expansion": "cubic"}), r"^head\.expansion: unknown value 'cubic'; expected one of paper, linear$"),
-        (dict(horizon=16, n_obs_steps=2, n_action_steps=16), r"^n_action_steps: 16 exceeds horizon - n_obs_steps \+ 1 = 15$"),
-        (dict(method="diffusion", horizon=6, head={"down_dims": [32, 64, 128]}, n_action_steps=1), r"^horizon: the UNet with 3 levels needs a horizon divisible by 4, got 6$"),
+        (
+            dict(horizon=16, n_obs_steps=2, n_action_steps=16),
+            r"^n_action_steps: 16 exceeds horizon - n_obs_steps \+ 1 = 15$",
+        ),
+        (
+            dict(method="diffusion", horizon=6, head={"down_dims": [32, 64, 128]}, n_action_steps=1),
+            r"^horizon: the UNet with 3 levels needs a horizon divisible by 4, got 6$",
+        ),
         (dict(proprio_mask_prob=1.5), r"^proprio_mask_prob: expected a probability in \[0, 1\), got 1.5$"),
     ],
 )
@@ -111,10 +131,22 @@ def test_config_survives_a_json_round_trip():
 @pytest.mark.parametrize(
     "mutate, message",
     [
-        (lambda obs: obs.pop("agent_pos"), r"^obs: missing key 'agent_pos'; a pointcloud policy reads point_cloud, agent_pos$"),
-        (lambda obs: obs.update(point_cloud=obs["point_cloud"][:, :1]), r"^obs\['point_cloud'\]: expected shape \(B, 2, N, 3\), got \(4, 1, 32, 3\)$"),
-        (lambda obs: obs.update(agent_pos=obs["agent_pos"][..., :1]), r"^obs\['agent_pos'\]: expected shape \(B, 2, 2\), got \(4, 2, 1\)$"),
-        (lambda obs: obs.update(agent_pos=obs["agent_pos"][:3]), r"^obs\['agent_pos'\]: batch size 3 differs from the other keys' 4$"),
+        (
+            lambda obs: obs.pop("agent_pos"),
+            r"^obs: missing key 'agent_pos'; a pointcloud policy reads point_cloud, agent_pos$",
+        ),
+        (
+            lambda obs: obs.update(point_cloud=obs["point_cloud"][:, :1]),
+            r"^obs\['point_cloud'\]: expected shape \(B, 2, N, 3\), got \(4, 1, 32, 3\)$",
+        ),
+        (
+            lambda obs: obs.update(agent_pos=obs["agent_pos"][..., :1]),
+            r"^obs\['agent_pos'\]: expected shape \(B, 2, 2\), got \(4, 2, 1\)$",
+        ),
+        (
+            lambda obs: obs.update(agent_pos=obs["agent_pos"][:3]),
+            r"^obs\['agent_pos'\]: batch size 3 differs from the other keys' 4$",
+        ),
     ],
 )
 def test_bad_observations_raise_one_line_errors_naming_the_key(mutate, message):
@@ -141,7 +173,13 @@ def test_same_seed_same_training_on_the_cpu(method):
         batch = tiny_batch(config)
         torch.manual_seed(seed)
         policy = Policy(config)
-        policy.normalizer.fit({"action": batch["action"], "agent_pos": batch["obs"]["agent_pos"], "point_cloud": batch["obs"]["point_cloud"]})
+        policy.normalizer.fit(
+            {
+                "action": batch["action"],
+                "agent_pos": batch["obs"]["agent_pos"],
+                "point_cloud": batch["obs"]["point_cloud"],
+            }
+        )
         opt = torch.optim.AdamW(policy.parameters(), lr=1e-3)
         for _ in range(3):
             loss, _ = policy.compute_loss(batch)

@@ -8,12 +8,29 @@ import torch
 import yaml
 
 from densepolicy.paramcount import n_params
-from densepolicy.profile import HEADS, SMOKE_WIDTH, build, count_evaluations, device_name, main, selected_heads, write_json
+from densepolicy.profile import (
+    HEADS,
+    SMOKE_WIDTH,
+    build,
+    count_evaluations,
+    device_name,
+    main,
+    selected_heads,
+    write_json,
+)
 
 PARAMS = Path(__file__).resolve().parents[1] / "params.yaml"
 
 # Figure 2b at T = 128, written out here so that the test does not share the formula it checks.
-PASSES_AT_128 = {"dense": 7, "dp_small_10": 10, "dp_small_20": 20, "dp3_10": 10, "act": 1, "next_token": 128, "next_chunk": 64}
+PASSES_AT_128 = {
+    "dense": 7,
+    "dp_small_10": 10,
+    "dp_small_20": 20,
+    "dp3_10": 10,
+    "act": 1,
+    "next_token": 128,
+    "next_chunk": 64,
+}
 
 
 @pytest.fixture(scope="module")
@@ -43,9 +60,14 @@ def test_schema(written):
         for table in ("ms_per_million_parameters_per_pass", "ms_per_million_weights_read"):
             assert result["explanation"][table][spec.name] > 0
     bert = result["heads"]["dense"]["parameters"]["as_huggingface_bert_model"]
-    assert bert["total"] == bert["ours"] + bert["word_embeddings (unused)"] + bert["pooler (unused)"] + bert[
-        "position rows beyond those used"
-    ] + bert["second token type (unused)"]
+    assert (
+        bert["total"]
+        == bert["ours"]
+        + bert["word_embeddings (unused)"]
+        + bert["pooler (unused)"]
+        + bert["position rows beyond those used"]
+        + bert["second token type (unused)"]
+    )
     assert all(ratio["measured"] > 0 for ratio in result["ratios"].values())
     assert result["explanation"]["reported"]["Dense"] == {"parameters_millions": 28.77, "latency_ms": 9.65}
 
@@ -78,7 +100,12 @@ def test_writes_atomically(written, tmp_path):
 
 
 def test_head_selection_names_unknown_heads_and_keeps_the_ratios_heads():
-    assert [spec.name for spec in selected_heads(["act", "dense", "dp_small_20", "next_token"])] == ["dense", "dp_small_20", "act", "next_token"]
+    assert [spec.name for spec in selected_heads(["act", "dense", "dp_small_20", "next_token"])] == [
+        "dense",
+        "dp_small_20",
+        "act",
+        "next_token",
+    ]
     with pytest.raises(ValueError, match=r"^profile\.heads: unknown head 'dp4'; expected some of dense, "):
         selected_heads(["dense", "dp4"])
     with pytest.raises(ValueError, match=r"^profile\.heads: 'dp_small_20' is needed for the paper's ratios"):

@@ -51,8 +51,10 @@ stages:
 ALL_RUNS = {"train@a", "train@b", "evaluate@a", "evaluate@b"}
 # submitit's local executor stands in for SLURM; its job settings come from params.yaml, then the flags.
 PARAMS = json.dumps(tiny_params() | {"sweep": {"timeout_min": 5, "cpus_per_task": 3}})  # JSON is YAML
-BACKENDS = {"local-pool": ["--backend", "local", "-j", "2"],
-            "submitit-local": ["--backend", "slurm", "--cluster", "local", "--cpus-per-task", "1"]}
+BACKENDS = {
+    "local-pool": ["--backend", "local", "-j", "2"],
+    "submitit-local": ["--backend", "slurm", "--cluster", "local", "--cpus-per-task", "1"],
+}
 # Torch threads per run: the local pool splits the cores; the flag overrides params.yaml's 3.
 THREADS = {"local-pool": max(1, len(os.sched_getaffinity(0)) // 2), "submitit-local": 1}
 
@@ -87,12 +89,17 @@ def test_discovery_orders_the_runs_and_includes_what_waits_on_a_changed_run(pipe
     with Repo(pipeline) as repo:
         plan = sweep.find_pending(repo)
     assert plan.upstream == []
-    assert [[stage.name for stage in wave] for wave in plan.waves] == [["train@a", "train@b"], ["evaluate@a", "evaluate@b"]]
+    assert [[stage.name for stage in wave] for wave in plan.waves] == [
+        ["train@a", "train@b"],
+        ["evaluate@a", "evaluate@b"],
+    ]
     evaluate_a = plan.waves[1][0]
     assert evaluate_a.cmd == "python step.py evaluate a" and evaluate_a.wdir == pipeline
     assert evaluate_a.needs == {"train@a"}
 
-    subprocess.run([sys.executable, "-m", "dvc", "repro", "-q"], env={**os.environ, "PATH": sweep.CHILD_PATH}, check=True)
+    subprocess.run(
+        [sys.executable, "-m", "dvc", "repro", "-q"], env={**os.environ, "PATH": sweep.CHILD_PATH}, check=True
+    )
     (pipeline / "inputs" / "a.txt").write_text("new input a\n")
     # `dvc status` names only train@a; evaluate@a reads its output, so it is pending as well.
     assert pending_status(pipeline) == {"train@a"}
@@ -118,8 +125,13 @@ def test_runs_are_committed_and_the_downstream_stage_reproduced(pipeline):
     assert sorted(calls(pipeline)) == sorted(ALL_RUNS)
     threads = THREADS["local-pool"]
     assert (pipeline / "total.txt").read_text().splitlines() == [
-        "input a", f"train threads={threads}", f"evaluate threads={threads}",
-        "input b", f"train threads={threads}", f"evaluate threads={threads}"]
+        "input a",
+        f"train threads={threads}",
+        f"evaluate threads={threads}",
+        "input b",
+        f"train threads={threads}",
+        f"evaluate threads={threads}",
+    ]
 
 
 # With submitit, the rerun is also the run of two stages through its executor, checked by `dvc status`.

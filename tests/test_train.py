@@ -1,7 +1,6 @@
 """Training runs: resume after a kill equals an uninterrupted run, seeds are reproducible, bad input stops early."""
 
 import json
-from pathlib import Path
 
 import pytest
 import torch
@@ -21,7 +20,9 @@ def checkpoint_tensors(run: Run) -> dict[str, dict]:
 
 
 def same_tensors(a: dict, b: dict) -> bool:
-    return a.keys() == b.keys() and all(x.keys() == y.keys() and all(torch.equal(x[k], y[k]) for k in x) for x, y in zip(a.values(), b.values()))
+    return a.keys() == b.keys() and all(
+        x.keys() == y.keys() and all(torch.equal(x[k], y[k]) for k in x) for x, y in zip(a.values(), b.values())
+    )
 
 
 def losses(run: Run) -> list[float]:
@@ -59,7 +60,10 @@ def test_a_checkpoint_is_saved_at_every_test_point_and_at_the_end(workdir):
     assert checkpoint_epochs(6, 2) == [2, 4, 6] and checkpoint_epochs(5, 2) == [2, 4, 5]
     run = Run("dense-state", TASK, 0, workdir)
     train(run, tiny_settings(epochs=3, eval_every=2), progress=False)
-    assert sorted(p.name for p in run.checkpoint_dir.iterdir()) == ["epoch_00002.safetensors", "epoch_00003.safetensors"]
+    assert sorted(p.name for p in run.checkpoint_dir.iterdir()) == [
+        "epoch_00002.safetensors",
+        "epoch_00003.safetensors",
+    ]
     log = [json.loads(line) for line in run.train_log.read_text().splitlines()]
     assert [r["epoch"] for r in log] == [1, 2, 3] and {"loss", "lr", "step", "seconds"} <= log[0].keys()
 
@@ -85,12 +89,33 @@ def test_ema_weights_are_the_ones_saved_and_training_weights_are_restored(tmp_pa
 @pytest.mark.parametrize(
     "change, message",
     [
-        (lambda p, run: (p, Run("transformer-state", TASK, 0, run.layout)), r"^variant: unknown value 'transformer-state'; expected one of dense-state, diffusion-state$"),
-        (lambda p, run: (p, Run("dense-state", "reach-v9", 0, run.layout)), r"^task: unknown task 'reach-v9'; expected a task of one of the suites"),
-        (lambda p, run: (p | {"train": p["train"] | {"epochs": 0}}, run), r"^train\.epochs: expected an integer >= 1, got 0$"),
-        (lambda p, run: (p | {"train": p["train"] | {"eval_every": 5}}, run), r"^train\.eval_every: 5 is larger than train\.epochs=3"),
-        (lambda p, run: (p | {"policy": p["policy"] | {"horizon": 4, "n_action_steps": 6}}, run), r"^policy\.n_action_steps: 6 exceeds horizon - n_obs_steps \+ 1 = 3$"),
-        (lambda p, run: ({**p, "variants": {"dense-state": {**p["variants"]["dense-state"], "modality": "lidar"}}}, run), r"^variants\.dense-state\.modality: unknown value 'lidar'; expected one of image, pointcloud, state$"),
+        (
+            lambda p, run: (p, Run("transformer-state", TASK, 0, run.layout)),
+            r"^variant: unknown value 'transformer-state'; expected one of dense-state, diffusion-state$",
+        ),
+        (
+            lambda p, run: (p, Run("dense-state", "reach-v9", 0, run.layout)),
+            r"^task: unknown task 'reach-v9'; expected a task of one of the suites",
+        ),
+        (
+            lambda p, run: (p | {"train": p["train"] | {"epochs": 0}}, run),
+            r"^train\.epochs: expected an integer >= 1, got 0$",
+        ),
+        (
+            lambda p, run: (p | {"train": p["train"] | {"eval_every": 5}}, run),
+            r"^train\.eval_every: 5 is larger than train\.epochs=3",
+        ),
+        (
+            lambda p, run: (p | {"policy": p["policy"] | {"horizon": 4, "n_action_steps": 6}}, run),
+            r"^policy\.n_action_steps: 6 exceeds horizon - n_obs_steps \+ 1 = 3$",
+        ),
+        (
+            lambda p, run: (
+                {**p, "variants": {"dense-state": {**p["variants"]["dense-state"], "modality": "lidar"}}},
+                run,
+            ),
+            r"^variants\.dense-state\.modality: unknown value 'lidar'; expected one of image, pointcloud, state$",
+        ),
     ],
 )
 def test_bad_input_stops_before_compute_and_keeps_existing_outputs(workdir, change, message):
@@ -105,5 +130,7 @@ def test_bad_input_stops_before_compute_and_keeps_existing_outputs(workdir, chan
 
 
 def test_missing_demo_store_names_the_stage_to_run(workdir):
-    with pytest.raises(FileNotFoundError, match=r"data/demos/hammer-v3\.zarr: no demo store; make it with `dvc repro demos@hammer-v3`"):
+    with pytest.raises(
+        FileNotFoundError, match=r"data/demos/hammer-v3\.zarr: no demo store; make it with `dvc repro demos@hammer-v3`"
+    ):
         train(Run("dense-state", "hammer-v3", 0, workdir), tiny_settings(), progress=False)

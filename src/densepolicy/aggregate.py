@@ -28,8 +28,10 @@ def load_evaluations(runs: list[Run]) -> list[dict]:
     missing = [run for run in runs if not run.evaluation.is_file()]
     if missing:
         run = missing[0]
-        raise FileNotFoundError(f"{run.evaluation}: missing; run `dvc repro evaluate@{run.stage}`"
-                                f" ({len(missing)} of {len(runs)} evaluations missing)")
+        raise FileNotFoundError(
+            f"{run.evaluation}: missing; run `dvc repro evaluate@{run.stage}`"
+            f" ({len(missing)} of {len(runs)} evaluations missing)"
+        )
     return [json.loads(run.evaluation.read_text()) for run in runs]
 
 
@@ -39,19 +41,48 @@ def curves(evaluations: list[dict], settings: Settings) -> pd.DataFrame:
         variant = settings.variant(ev["variant"])
         rates = [point["success_rate"] for point in ev["test_points"]]
         for i, point in enumerate(ev["test_points"]):
-            rows.append({"variant": ev["variant"], "method": variant.method, "modality": variant.modality,
-                         "task": ev["task"], "seed": ev["seed"], "test_point": i + 1, "epoch": point["epoch"],
-                         "success": 100 * point["success_rate"], "running_top5": 100 * top_k_mean(rates[: i + 1])})
+            rows.append(
+                {
+                    "variant": ev["variant"],
+                    "method": variant.method,
+                    "modality": variant.modality,
+                    "task": ev["task"],
+                    "seed": ev["seed"],
+                    "test_point": i + 1,
+                    "epoch": point["epoch"],
+                    "success": 100 * point["success_rate"],
+                    "running_top5": 100 * top_k_mean(rates[: i + 1]),
+                }
+            )
     return pd.DataFrame(rows)
 
 
 def table(evaluations: list[dict], settings: Settings) -> pd.DataFrame:
-    runs = pd.DataFrame([{"variant": ev["variant"], "task": ev["task"], "seed": ev["seed"], "top5": 100 * ev["top5_success"],
-                          "final": 100 * ev["final_success"], "inference_ms": ev["inference_ms"]} for ev in evaluations])
-    out = runs.groupby(["variant", "task"], sort=False).agg(
-        seeds=("seed", "count"), top5_mean=("top5", "mean"), top5_std=("top5", lambda x: np.std(x)),
-        final_mean=("final", "mean"), final_std=("final", lambda x: np.std(x)), inference_ms=("inference_ms", "mean"),
-    ).reset_index()
+    runs = pd.DataFrame(
+        [
+            {
+                "variant": ev["variant"],
+                "task": ev["task"],
+                "seed": ev["seed"],
+                "top5": 100 * ev["top5_success"],
+                "final": 100 * ev["final_success"],
+                "inference_ms": ev["inference_ms"],
+            }
+            for ev in evaluations
+        ]
+    )
+    out = (
+        runs.groupby(["variant", "task"], sort=False)
+        .agg(
+            seeds=("seed", "count"),
+            top5_mean=("top5", "mean"),
+            top5_std=("top5", lambda x: np.std(x)),
+            final_mean=("final", "mean"),
+            final_std=("final", lambda x: np.std(x)),
+            inference_ms=("inference_ms", "mean"),
+        )
+        .reset_index()
+    )
     out.insert(1, "method", [settings.variant(v).method for v in out["variant"]])
     out.insert(2, "modality", [settings.variant(v).modality for v in out["variant"]])
     out["scale"] = settings.scale

@@ -53,7 +53,11 @@ class DenseConfig(TransformerConfig):
     def validate(self, d_model: int, horizon: int) -> None:
         super().validate(d_model, horizon)
         if horizon < 2:
-            fail("horizon", f"Dense Policy needs T >= 2 (with T=1 no level runs and the head never sees the observation), got {horizon}")
+            fail(
+                "horizon",
+                "Dense Policy needs T >= 2 (with T=1 no level runs and the head never sees the observation), "
+                f"got {horizon}",
+            )
 
 
 @dataclass
@@ -96,7 +100,9 @@ class DiffusionConfig:
     """DDIM steps at inference (DP3: 10)."""
     prediction_type: str = field(default="epsilon", metadata=choices("epsilon", "sample"))
     """What the UNet predicts: `epsilon` (Diffusion Policy) or `sample` (DP3)."""
-    beta_schedule: str = field(default="squaredcos_cap_v2", metadata=choices("squaredcos_cap_v2", "linear", "scaled_linear"))
+    beta_schedule: str = field(
+        default="squaredcos_cap_v2", metadata=choices("squaredcos_cap_v2", "linear", "scaled_linear")
+    )
     """Noise schedule name understood by diffusers."""
 
     def validate(self, d_model: int, horizon: int) -> None:
@@ -108,7 +114,10 @@ class DiffusionConfig:
             fail("head.inference_steps", f"{self.inference_steps} exceeds train_steps={self.train_steps}")
         stride = 2 ** (len(self.down_dims) - 1)
         if horizon % stride:
-            fail("horizon", f"the UNet with {len(self.down_dims)} levels needs a horizon divisible by {stride}, got {horizon}")
+            fail(
+                "horizon",
+                f"the UNet with {len(self.down_dims)} levels needs a horizon divisible by {stride}, got {horizon}",
+            )
 
 
 @dataclass
@@ -239,7 +248,7 @@ class MethodSpec:
     config: type
     """Its config dataclass (the `head:` settings of a variant)."""
     module: str
-    """`module:Class` of its nn.Module under densepolicy.heads, imported when a policy is built."""
+    """`module:Class` of its nn.Module (`Class(policy_config)`), imported when a policy is built."""
     masks_proprio: bool
     """Whether training masks proprioception (paper section 3.2; the Dense family) by default."""
     sequential_module: str
@@ -257,7 +266,7 @@ class ModalitySpec:
     config: type
     """Its config dataclass (the `encoder:` settings of a variant), with `obs_spec()`."""
     module: str
-    """`module:Class` of its encoder under densepolicy.encoders."""
+    """`module:Class` of its encoder (`Class(encoder_config, d_model)` -> one token per key and step)."""
     sized_from_store: Mapping[str, str]
     """Encoder fields the pipeline sets from the demo store: field -> array whose last dimension it is."""
     tiny: Mapping[str, typing.Any]
@@ -267,23 +276,30 @@ class ModalitySpec:
 _TINY_TRANSFORMER = {"n_layers": 2, "n_heads": 4, "ffn_dim": 64, "dropout": 0.0}
 
 METHOD_SPECS: dict[str, MethodSpec] = {
-    "dense": MethodSpec(DenseConfig, "dense:DenseHead", True, "encoder", lambda c: math.ceil(math.log2(c.horizon)), _TINY_TRANSFORMER),
-    "diffusion": MethodSpec(DiffusionConfig, "diffusion:DiffusionHead", False, "unet", lambda c: c.head.inference_steps,
-                            {"down_dims": (32, 64), "step_embed_dim": 32}),
+    # Dense: ceil(log2 T) levels of the shared encoder.
+    "dense": MethodSpec(DenseConfig, "densepolicy.heads.dense:DenseHead", True, "encoder",
+                        lambda c: math.ceil(math.log2(c.horizon)), _TINY_TRANSFORMER),
+    "diffusion": MethodSpec(DiffusionConfig, "densepolicy.heads.diffusion:DiffusionHead", False, "unet",
+                            lambda c: c.head.inference_steps, {"down_dims": (32, 64), "step_embed_dim": 32}),
     # ACT decodes all T queries in one pass.
-    "act": MethodSpec(ACTConfig, "act:ACTHead", False, "decoder", lambda c: 1,
+    "act": MethodSpec(ACTConfig, "densepolicy.heads.act:ACTHead", False, "decoder", lambda c: 1,
                       {"n_encoder_layers": 2, "n_vae_layers": 2, "n_heads": 4, "ffn_dim": 64, "dropout": 0.0}),
-    "next_token": MethodSpec(NextTokenConfig, "autoregressive:AutoregressiveHead", True, "layers", lambda c: c.horizon, _TINY_TRANSFORMER),
-    "next_chunk": MethodSpec(NextChunkConfig, "autoregressive:AutoregressiveHead", True, "layers",
+    "next_token": MethodSpec(NextTokenConfig, "densepolicy.heads.autoregressive:AutoregressiveHead", True, "layers",
+                             lambda c: c.horizon, _TINY_TRANSFORMER),
+    "next_chunk": MethodSpec(NextChunkConfig, "densepolicy.heads.autoregressive:AutoregressiveHead", True, "layers",
                              lambda c: c.horizon // c.head.chunk_size, _TINY_TRANSFORMER),
 }  # fmt: skip
 
 MODALITY_SPECS: dict[str, ModalitySpec] = {
-    "image": ModalitySpec(ImageEncoderConfig, "image:ImageEncoder", {}, {"crop_size": 14}),
-    "pointcloud": ModalitySpec(PointCloudEncoderConfig, "pointcloud:PointCloudEncoder", {}, {"point_dims": (16, 32), "out_dim": 16}),
-    "state": ModalitySpec(StateEncoderConfig, "state:StateEncoder", {"state_dim": "state"}, {"state_dim": 6, "hidden": (32,)}),
-}
+    "image": ModalitySpec(ImageEncoderConfig, "densepolicy.encoders.image:ImageEncoder", {}, {"crop_size": 14}),
+    "pointcloud": ModalitySpec(PointCloudEncoderConfig, "densepolicy.encoders.pointcloud:PointCloudEncoder", {},
+                               {"point_dims": (16, 32), "out_dim": 16}),
+    "state": ModalitySpec(StateEncoderConfig, "densepolicy.encoders.state:StateEncoder", {"state_dim": "state"},
+                          {"state_dim": 6, "hidden": (32,)}),
+}  # fmt: skip
 
+# The registered names at import; the checks below read the registries themselves, so an entry added
+# later (a plug-in, a test's toy head) is accepted too.
 METHODS = tuple(METHOD_SPECS)
 MODALITIES = tuple(MODALITY_SPECS)
 
@@ -292,9 +308,9 @@ MODALITIES = tuple(MODALITY_SPECS)
 class PolicyConfig:
     """A policy = normalizer + observation encoder + action head. Shapes: obs (B, To, ...) -> action (B, Ta, Da)."""
 
-    method: str = field(default="dense", metadata=choices(*METHODS))
+    method: str = field(default="dense", metadata=choices(METHOD_SPECS))
     """Action head: one of `METHOD_SPECS` (dense, diffusion, act, next_token, next_chunk)."""
-    modality: str = field(default="pointcloud", metadata=choices(*MODALITIES))
+    modality: str = field(default="pointcloud", metadata=choices(MODALITY_SPECS))
     """Observation encoder: image (ResNet18-GN), pointcloud (DP3), or state (MLP, beyond the paper)."""
     action_dim: int = field(default=4, metadata=at_least(1))
     """Da: size of one action (MetaWorld: 4)."""

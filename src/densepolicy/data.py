@@ -23,7 +23,9 @@ class SequenceDataset(torch.utils.data.Dataset):
     def __init__(self, path: str | Path, spec: tuple[ObsKey, ...], horizon: int, n_obs_steps: int, n_action_steps: int):
         path, obs_keys = Path(path), tuple(obs.key for obs in spec)
         if not (path / "meta").is_dir():
-            raise ValueError(f"{path}: not a demo store (expected data/ and meta/episode_ends, written by densepolicy.demos)")
+            raise ValueError(
+                f"{path}: not a demo store (expected data/ and meta/episode_ends, written by densepolicy.demos)"
+            )
         root = zarr.open_group(path, mode="r")
         stored = set(root["data"].array_keys())
         missing = [key for key in ("action", *obs_keys) if key not in stored]
@@ -35,13 +37,19 @@ class SequenceDataset(torch.utils.data.Dataset):
         ends = root["meta/episode_ends"][:]
         starts = np.concatenate([[0], ends[:-1]])
         pad_before, pad_after = n_obs_steps - 1, n_action_steps - 1
-        self.windows = np.array([(t, start, end) for start, end in zip(starts, ends)
-                                 for t in range(start - pad_before, end - horizon + pad_after + 1)], dtype=np.int64).reshape(-1, 3)
+        self.windows = np.array(
+            [
+                (t, start, end)
+                for start, end in zip(starts, ends)
+                for t in range(start - pad_before, end - horizon + pad_after + 1)
+            ],
+            dtype=np.int64,
+        ).reshape(-1, 3)
         if not len(self.windows):
             raise ValueError(f"{path}: no episode is long enough for a window of horizon={horizon}")
 
     @classmethod
-    def for_policy(cls, path: str | Path, config: PolicyConfig) -> "SequenceDataset":
+    def for_policy(cls, path: str | Path, config: PolicyConfig) -> SequenceDataset:
         """The windows a policy with this config trains on."""
         return cls(path, config.obs_spec(), config.horizon, config.n_obs_steps, config.n_action_steps)
 
@@ -55,7 +63,7 @@ class SequenceDataset(torch.utils.data.Dataset):
         return {"obs": obs, "action": torch.from_numpy(self.data["action"][steps])}
 
     def normalizer_data(self, keys) -> dict[str, torch.Tensor]:
-        """Every stored value of each key, for `policy.normalizer.fit(dataset.normalizer_data(policy.normalized_keys))`."""
+        """Every stored value of each key: `policy.normalizer.fit(dataset.normalizer_data(policy.normalized_keys))`."""
         unknown = [key for key in keys if key not in self.data]
         if unknown:
             raise ValueError(f"{self.path}: '{unknown[0]}' was not loaded; the dataset reads {', '.join(self.data)}")

@@ -56,7 +56,8 @@ def replay(env, k: int, actions: np.ndarray) -> bool:
 
 
 def collect(task: str, settings: DemoSettings, progress: bool = True) -> tuple[list[dict], list[int], dict]:
-    """The first n_demos successful demo episodes of `task`, their indices and a summary; fails after max_attempts episodes."""
+    """The first n_demos successful demo episodes of `task`, their indices and a summary; fails after
+    max_attempts episodes."""
     n_demos, max_attempts, suite = settings.n_demos, settings.max_attempts, suite_of(task)
     episodes, kept, replayed, start = [], [], 0, time.perf_counter()
     with make_env(task, **settings.env_settings()) as env, tqdm(total=n_demos, desc=task, disable=not progress) as bar:
@@ -73,8 +74,10 @@ def collect(task: str, settings: DemoSettings, progress: bool = True) -> tuple[l
                     break
     attempts = kept[-1] + 1 if len(episodes) == n_demos else max_attempts
     if len(episodes) < n_demos:
-        raise ValueError(f"{suite.section}.max_attempts: the {task} expert succeeded in {len(episodes)} of {max_attempts} episodes, "
-                         f"fewer than n_demos={n_demos}; raise max_attempts or lower n_demos")
+        raise ValueError(
+            f"{suite.section}.max_attempts: the {task} expert succeeded in {len(episodes)} of {max_attempts} episodes, "
+            f"fewer than n_demos={n_demos}; raise max_attempts or lower n_demos"
+        )
     summary = {
         "task": task,
         "n_demos": n_demos,
@@ -96,6 +99,7 @@ def start_stats(task: str, kept: list[int], settings: DemoSettings, eval_episode
     """
     attempts = range(kept[-1] + 1)
     with make_env(task, **settings.env_settings(), obs_keys=("state",)) as env:
+
         def measure(split, episodes):
             values = []
             for k in episodes:
@@ -109,8 +113,13 @@ def start_stats(task: str, kept: list[int], settings: DemoSettings, eval_episode
         values = np.asarray(values)
         if not len(values):
             return {"n": 0}
-        return {"n": len(values), "mean": round(float(values.mean()), 4), "std": round(float(values.std()), 4),
-                "min": round(float(values.min()), 4), "max": round(float(values.max()), 4)}
+        return {
+            "n": len(values),
+            "mean": round(float(values.mean()), 4),
+            "std": round(float(values.std()), 4),
+            "min": round(float(values.min()), 4),
+            "max": round(float(values.max()), 4),
+        }
 
     return {
         "measure": suite_of(task).start_difficulty[task],
@@ -141,8 +150,14 @@ def generate(task: str, settings: DemoSettings, layout: Layout = Layout(), progr
         summary["start_stats"] = start_stats(task, kept, settings)
     packages = ("metaworld", "gymnasium-robotics", "mujoco", "fpsample", "numpy", "zarr")
     env_settings = {**settings.env_settings(), "crop_box": [list(corner) for corner in settings.crop_box]}
-    attrs = {"task": task, **env_settings, "expert": settings.expert, "split": "demo", "episodes": kept,
-             "versions": {name: version(name) for name in packages}}
+    attrs = {
+        "task": task,
+        **env_settings,
+        "expert": settings.expert,
+        "split": "demo",
+        "episodes": kept,
+        "versions": {name: version(name) for name in packages},
+    }
     write_zarr(layout.demo_store(task), episodes, attrs)
     write_text(layout.demo_summary(task), json.dumps(summary, indent=2) + "\n")
     return summary
@@ -153,7 +168,9 @@ def figure(task: str, layout: Layout = Layout(), step: int = 0) -> Path:
 
     root = zarr.open_group(layout.demo_store(task), mode="r")
     path = layout.figures / f"{task}_rgb_pointcloud.png"
-    return rgb_and_point_cloud(root["data/image"][step], root["data/point_cloud"][step], path, title=f"{task}, demo 0, step {step}")
+    return rgb_and_point_cloud(
+        root["data/image"][step], root["data/point_cloud"][step], path, title=f"{task}, demo 0, step {step}"
+    )
 
 
 def main(argv=None) -> None:

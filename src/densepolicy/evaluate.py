@@ -68,7 +68,9 @@ def run_episode(policy: Policy, env, k: int, frames: list | None = None) -> tupl
                 return bool(info["success"]), timings
 
 
-def evaluate_policy(policy: Policy, task: str, episodes: int, env_settings: dict, frames: list | None = None, progress: bool = True) -> dict:
+def evaluate_policy(
+    policy: Policy, task: str, episodes: int, env_settings: dict, frames: list | None = None, progress: bool = True
+) -> dict:
     """Success over `episodes` evaluation episodes; with `frames`, episode 0's RGB frames are appended to it."""
     policy.eval()
     keys = tuple(dict.fromkeys((*policy.obs_keys, *(("image",) if frames is not None else ()))))
@@ -91,7 +93,9 @@ def evaluate_run(run: Run, settings: Settings, progress: bool = True) -> dict:
     episodes = settings.evaluate.episodes
     checkpoints = sorted(run.checkpoint_dir.glob("epoch_*.safetensors"))
     if not checkpoints:
-        raise FileNotFoundError(f"{run.checkpoint_dir}: no checkpoints; train the run first (`dvc repro train@{run.stage}`)")
+        raise FileNotFoundError(
+            f"{run.checkpoint_dir}: no checkpoints; train the run first (`dvc repro train@{run.stage}`)"
+        )
     env_settings, points, frames = settings.env_settings(run.task), [], []
     for path in tqdm(checkpoints, desc=run.name, disable=not progress):
         # The video is the final test point's first episode, recorded while it is evaluated.
@@ -117,7 +121,9 @@ def main(argv=None) -> None:
     parser.add_argument("--seed", type=int)
     parser.add_argument("--task", required=True)
     parser.add_argument("--checkpoint", type=Path, help="evaluate one saved policy instead of a pipeline run")
-    parser.add_argument("--episodes", type=int, help="with --checkpoint: number of evaluation episodes (default: evaluate.episodes)")
+    parser.add_argument(
+        "--episodes", type=int, help="with --checkpoint: number of evaluation episodes (default: evaluate.episodes)"
+    )
     parser.add_argument("--params", default="params.yaml")
     args = parser.parse_args(argv)
     # Batch-1 inference gains nothing from a second thread, and on a busy machine OpenMP's hand-off
@@ -129,13 +135,20 @@ def main(argv=None) -> None:
             if args.episodes is not None and args.episodes < 1:
                 raise ValueError(f"--episodes: expected an integer >= 1, got {args.episodes}")
             episodes = args.episodes or settings.evaluate.episodes
-            result = evaluate_policy(load_policy(args.checkpoint), args.task, episodes, settings.env_settings(args.task))
-            print(json.dumps({"checkpoint": str(args.checkpoint), "task": args.task, "episodes": episodes, **result}, indent=1))
+            result = evaluate_policy(
+                load_policy(args.checkpoint), args.task, episodes, settings.env_settings(args.task)
+            )
+            print(
+                json.dumps(
+                    {"checkpoint": str(args.checkpoint), "task": args.task, "episodes": episodes, **result}, indent=1
+                )
+            )
         elif args.variant is None or args.seed is None:
             parser.error("give --variant and --seed (a pipeline run) or --checkpoint")
         else:
             metrics = evaluate_run(Run(args.variant, args.task, args.seed), settings)
-            print(f"{args.variant}/{args.task}/seed{args.seed}: top-5 success {metrics['top5_success']:.2f}, final {metrics['final_success']:.2f}")
+            top5, final = metrics["top5_success"], metrics["final_success"]
+            print(f"{args.variant}/{args.task}/seed{args.seed}: top-5 success {top5:.2f}, final {final:.2f}")
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None
 

@@ -16,7 +16,7 @@ _MIN_RANGE = 1e-4
 class Normalizer(nn.Module):
     """x_n = x * scale + offset, with scale and offset fitted so that [min, max] maps to [-1, 1]."""
 
-    def fit(self, data: dict[str, torch.Tensor]) -> "Normalizer":
+    def fit(self, data: dict[str, torch.Tensor]) -> Normalizer:
         """Fit each key on all its values, shaped (..., D); statistics are taken over all but the last axis."""
         for key, values in data.items():
             flat = torch.as_tensor(values, dtype=torch.float32).reshape(-1, values.shape[-1])
@@ -49,7 +49,10 @@ class Normalizer(nn.Module):
     def _get(self, key: str) -> tuple[torch.Tensor, torch.Tensor]:
         scale = getattr(self, f"{key}_scale", None)
         if scale is None:
-            raise ValueError(f"normalizer: no statistics for '{key}' (fitted: {', '.join(self.keys) or 'none'}); call policy.normalizer.fit first")
+            raise ValueError(
+                f"normalizer: no statistics for '{key}' (fitted: {', '.join(self.keys) or 'none'}); "
+                "call policy.normalizer.fit first"
+            )
         return scale, getattr(self, f"{key}_offset")
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):

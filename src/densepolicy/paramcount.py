@@ -30,20 +30,47 @@ class HeadVariant:
 
 
 VARIANTS = (
-    HeadVariant("Dense Policy", "dense", {}, True, paper.INFERENCE["Dense"]["parameters_millions"], "paper's figure counts a HuggingFace BertModel: see below"),
-    HeadVariant("Diffusion (small UNet 256-512, DP in the paper)", "diffusion", {"down_dims": (256, 512)}, False, paper.INFERENCE["DP"]["parameters_millions"],
-                "conditioned on the 512-d observation feature alone, as the paper's count implies"),
-    HeadVariant("Diffusion (DP3-size UNet 512-1024-2048)", "diffusion", {"down_dims": (512, 1024, 2048)}, False, None,
-                "DP3's own head; DP3 conditions on 2 x 128-d features, not 512"),
-    HeadVariant("ACT (1 decoder layer, as ACT runs)", "act", {}, True, paper.INFERENCE["ACT"]["parameters_millions"],
-                "62.35M matches no head-only count; it probably includes a ResNet-18 trunk"),
+    HeadVariant(
+        "Dense Policy",
+        "dense",
+        {},
+        True,
+        paper.INFERENCE["Dense"]["parameters_millions"],
+        "paper's figure counts a HuggingFace BertModel: see below",
+    ),
+    HeadVariant(
+        "Diffusion (small UNet 256-512, DP in the paper)",
+        "diffusion",
+        {"down_dims": (256, 512)},
+        False,
+        paper.INFERENCE["DP"]["parameters_millions"],
+        "conditioned on the 512-d observation feature alone, as the paper's count implies",
+    ),
+    HeadVariant(
+        "Diffusion (DP3-size UNet 512-1024-2048)",
+        "diffusion",
+        {"down_dims": (512, 1024, 2048)},
+        False,
+        None,
+        "DP3's own head; DP3 conditions on 2 x 128-d features, not 512",
+    ),
+    HeadVariant(
+        "ACT (1 decoder layer, as ACT runs)",
+        "act",
+        {},
+        True,
+        paper.INFERENCE["ACT"]["parameters_millions"],
+        "62.35M matches no head-only count; it probably includes a ResNet-18 trunk",
+    ),
     HeadVariant("ACT (7 decoder layers, as ACT declares)", "act", {"n_decoder_layers": 7}, True, None, ""),
     HeadVariant("Next-token (ablation)", "next_token", {}, True, None, "same width and depth as Dense"),
     HeadVariant("Next-chunk, k = 2 (ablation)", "next_chunk", {}, True, None, "same width and depth as Dense"),
 )
 
 
-def profiling_config(method: str, head: dict | None = None, uses_proprio: bool = True, horizon: int = 16) -> PolicyConfig:
+def profiling_config(
+    method: str, head: dict | None = None, uses_proprio: bool = True, horizon: int = 16
+) -> PolicyConfig:
     """The paper's profiling setting. The 'state' encoder stands in for the vision backbone, which is not counted."""
     return PolicyConfig(
         method=method, modality="state", action_dim=10, proprio_dim=10 if uses_proprio else 0,
@@ -77,7 +104,9 @@ def rows() -> list[dict]:
     out = []
     for v in VARIANTS:
         policy = Policy(profiling_config(v.method, v.head, v.uses_proprio))
-        out.append({"head": v.label, "ours": head_parameters(policy), "paper_millions": v.paper_millions, "note": v.note})
+        out.append(
+            {"head": v.label, "ours": head_parameters(policy), "paper_millions": v.paper_millions, "note": v.note}
+        )
     return out
 
 

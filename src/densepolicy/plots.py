@@ -107,8 +107,10 @@ def scale_note(frame: pd.DataFrame | None) -> str:
     episodes = ", ".join(str(e) for e in sorted(frame["episodes"].unique())) if "episodes" in frame else "?"
     if scales == ["paper"]:
         return f"Scale `paper`: the paper's protocol ({episodes} evaluation episodes per test point)."
-    return (f"Scale `{'/'.join(scales)}`: smoke-scale runs (few epochs, {episodes} evaluation episodes per test point, "
-            "against the paper's 20); they show the pipeline works, not the paper's success rates.")
+    return (
+        f"Scale `{'/'.join(scales)}`: smoke-scale runs (few epochs, {episodes} evaluation episodes per test point, "
+        "against the paper's 20); they show the pipeline works, not the paper's success rates."
+    )
 
 
 def _save(fig, path: str | Path):
@@ -167,7 +169,13 @@ def table_figure(cells: pd.DataFrame, path: str | Path, title: str, col_width: f
     n_rows, n_cols = cells.shape
     fig, ax = plt.subplots(figsize=(2.2 + col_width * n_cols, 0.9 + row_height * (n_rows + 1)))
     ax.axis("off")
-    drawn = ax.table(cellText=cells.to_numpy(), rowLabels=list(cells.index), colLabels=list(cells.columns), loc="center", cellLoc="center")
+    drawn = ax.table(
+        cellText=cells.to_numpy(),
+        rowLabels=list(cells.index),
+        colLabels=list(cells.columns),
+        loc="center",
+        cellLoc="center",
+    )
     drawn.auto_set_font_size(False)
     drawn.set_fontsize(7.5)
     drawn.scale(1, 3.2)
@@ -180,22 +188,36 @@ def table_figure(cells: pd.DataFrame, path: str | Path, title: str, col_width: f
 
 
 def ablation_figure(curves: pd.DataFrame | None, path: str | Path, title: str):
-    """The paper's ablation figure: running top-5 success per test point, one line per paradigm, shaded ± std over seeds."""
+    """The paper's ablation figure: running top-5 success per test point, one line per paradigm, ± std over seeds."""
     if curves is None:
         return missing(Path("results/curves.csv"), "dvc repro aggregate")
     import seaborn as sns
 
     runs = curves[curves["variant"].isin(PARADIGMS)].assign(paradigm=lambda f: f["variant"].map(PARADIGMS))
     if runs.empty:
-        return _markdown(f"**Not run:** no {', '.join(PARADIGMS)} runs in curves.csv; add them to params.yaml `train.variants`.")
+        return _markdown(
+            f"**Not run:** no {', '.join(PARADIGMS)} runs in curves.csv; add them to params.yaml `train.variants`."
+        )
     tasks = sorted(runs["task"].unique())
     fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.6), squeeze=False, sharey=True)
     for ax, task in zip(axes[0], tasks):
-        sns.lineplot(runs[runs["task"] == task], x="test_point", y="running_top5", hue="paradigm", hue_order=list(PARADIGMS.values()),
-                     errorbar="sd", marker="o", ax=ax)
+        sns.lineplot(
+            runs[runs["task"] == task],
+            x="test_point",
+            y="running_top5",
+            hue="paradigm",
+            hue_order=list(PARADIGMS.values()),
+            errorbar="sd",
+            marker="o",
+            ax=ax,
+        )
         name = paper.TASK_COLUMNS.get(task, task)
         if name in paper.TABLE_SIM["3D Dense"]:
-            ax.axhline(paper.TABLE_SIM["3D Dense"][name][0], label="paper: 3D Dense, Table 1", **{**PAPER_STYLE, "marker": None})
+            ax.axhline(
+                paper.TABLE_SIM["3D Dense"][name][0],
+                label="paper: 3D Dense, Table 1",
+                **{**PAPER_STYLE, "marker": None},
+            )
         ax.set(title=name, xlabel="test point (checkpoint index)", ylabel="running top-5 success (%)", ylim=(-3, 103))
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.legend(fontsize=8)
@@ -215,13 +237,16 @@ def dense_ablation_table(table: pd.DataFrame | None) -> pd.DataFrame:
             name = paper.TASK_COLUMNS[task]
             result = ours.get((variant, task))
             mine = _mean_std(result.top5_mean, result.top5_std) if result is not None else NOT_RUN
-            theirs = _mean_std(*paper.TABLE_SIM["3D Dense"][name]) if variant == "dense-pointcloud" else "not in the paper"
+            theirs = (
+                _mean_std(*paper.TABLE_SIM["3D Dense"][name]) if variant == "dense-pointcloud" else "not in the paper"
+            )
             rows[label][name] = f"ours: {mine}\npaper: {theirs}"
     return pd.DataFrame.from_dict(rows, orient="index")
 
 
 def load_profile(profile_dir: str | Path) -> dict | None:
-    """The newest full profile in `profile_dir` (a smoke one only if there is nothing else), or None after saying how to make one."""
+    """The newest full profile in `profile_dir` (a smoke one only if there is nothing else), or None after saying how
+    to make one."""
     from IPython.display import display
 
     paths = sorted(Path(profile_dir).glob("*.json"))
@@ -235,8 +260,11 @@ def load_profile(profile_dir: str | Path) -> dict | None:
 def profile_note(profile: dict) -> str:
     load = ", ".join(f"{x:.1f}" for x in profile["load_average_before"])
     smoke = " **Smoke profile: tiny heads, not the paper's sizes.**" if profile["smoke"] else ""
-    return (f"Measured on {profile['device_name']} ({profile['device']}, {profile['torch_threads']} torch threads, load average "
-            f"{load}) at {profile['measured_at']}; the paper's hardware is not stated (its robot workstation has an RTX 2080 Ti).{smoke}")
+    device = f"{profile['device_name']} ({profile['device']}, {profile['torch_threads']} torch threads"
+    return (
+        f"Measured on {device}, load average {load}) at {profile['measured_at']}; the paper's hardware is not "
+        f"stated (its robot workstation has an RTX 2080 Ti).{smoke}"
+    )
 
 
 def _bars_and_line(ax, labels: list[str], millions: list[float], ms: list[float], paper_style: bool) -> None:
@@ -250,7 +278,9 @@ def _bars_and_line(ax, labels: list[str], millions: list[float], ms: list[float]
     right.set_ylabel("inference latency (ms)")
     right.set_ylim(0, 1.15 * max(ms))
     for xi, value in zip(x, ms):
-        right.annotate(f"{value:.1f} ms", (xi, value), textcoords="offset points", xytext=(0, 5), ha="center", fontsize=8)
+        right.annotate(
+            f"{value:.1f} ms", (xi, value), textcoords="offset points", xytext=(0, 5), ha="center", fontsize=8
+        )
 
 
 def inference_figure(profile: dict | None, path: str | Path):
@@ -259,13 +289,25 @@ def inference_figure(profile: dict | None, path: str | Path):
         return missing(Path("results/profile/<device>.json"), "dvc repro profile")
     heads = {label: profile["heads"][name] for name, label in PROFILE_HEADS.items() if name in profile["heads"]}
     fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.2), gridspec_kw={"width_ratios": [3, 7]})
-    _bars_and_line(left, list(paper.INFERENCE), [v["parameters_millions"] for v in paper.INFERENCE.values()],
-                   [v["latency_ms"] for v in paper.INFERENCE.values()], paper_style=True)
+    _bars_and_line(
+        left,
+        list(paper.INFERENCE),
+        [v["parameters_millions"] for v in paper.INFERENCE.values()],
+        [v["latency_ms"] for v in paper.INFERENCE.values()],
+        paper_style=True,
+    )
     left.set_title("paper (reported, hardware not stated)")
-    _bars_and_line(right, list(heads), [h["parameters"]["total"] / 1e6 for h in heads.values()],
-                   [h["latency"]["median_ms"] for h in heads.values()], paper_style=False)
-    right.set_title(f"ours: median of {profile['settings']['repeats']} calls, {profile['device_name']}"
-                    + (" (SMOKE: tiny heads)" if profile["smoke"] else ""))
+    _bars_and_line(
+        right,
+        list(heads),
+        [h["parameters"]["total"] / 1e6 for h in heads.values()],
+        [h["latency"]["median_ms"] for h in heads.values()],
+        paper_style=False,
+    )
+    right.set_title(
+        f"ours: median of {profile['settings']['repeats']} calls, {profile['device_name']}"
+        + (" (SMOKE: tiny heads)" if profile["smoke"] else "")
+    )
     fig.suptitle("Action head alone, batch 1, T = 16: parameters (bars) and inference latency (line)")
     fig.tight_layout()
     return _save(fig, path)
@@ -290,16 +332,21 @@ def complexity_figure(profile: dict | None, path: str | Path):
         ax.set_xlabel("horizon T (actions)")
         ax.grid(alpha=0.3)
     latency.set(yscale="log", ylabel="median latency (ms)", title=f"latency, {profile['device_name']}")
-    passes.set(yscale="log", ylabel="sequential network evaluations", title="counted with forward hooks vs the paper's formula")
+    passes.set(
+        yscale="log", ylabel="sequential network evaluations", title="counted with forward hooks vs the paper's formula"
+    )
     passes.legend(fontsize=7)
     latency.legend(fontsize=7)
-    fig.suptitle("Inference cost against the horizon (paper Figure 2b: Dense O(log T), next-token O(T), DP O(steps), ACT O(1))")
+    fig.suptitle(
+        "Inference cost against the horizon (paper Figure 2b: Dense O(log T), next-token O(T), DP O(steps), ACT O(1))"
+    )
     fig.tight_layout()
     return _save(fig, path)
 
 
 def efficiency_figure(curves: pd.DataFrame | None, path: str | Path, title: str):
-    """Success against training epoch for ACT, DP and Dense in 2D: ours per simulated task, the paper's real-robot curve apart."""
+    """Success against training epoch for ACT, DP and Dense in 2D: ours per simulated task, the paper's real-robot
+    curve apart."""
     import seaborn as sns
 
     runs = pd.DataFrame() if curves is None else curves[curves["variant"].isin(EFFICIENCY_VARIANTS)]
@@ -310,12 +357,24 @@ def efficiency_figure(curves: pd.DataFrame | None, path: str | Path, title: str)
     for ax, task in zip(axes[0], tasks):
         frame = runs[runs["task"] == task].assign(method=lambda f: f["variant"].map(EFFICIENCY_VARIANTS))
         sns.lineplot(frame, x="epoch", y="success", hue="method", palette=palette, errorbar="sd", marker="o", ax=ax)
-        ax.set(title=f"ours (simulation): {paper.TASK_COLUMNS.get(task, task)}", xlabel="training epoch", ylabel="success (%)", ylim=(-3, 103))
+        ax.set(
+            title=f"ours (simulation): {paper.TASK_COLUMNS.get(task, task)}",
+            xlabel="training epoch",
+            ylabel="success (%)",
+            ylim=(-3, 103),
+        )
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax = axes[0][-1]
     for method, values in paper.LEARNING_EFFICIENCY.items():
-        ax.plot(paper.LEARNING_EFFICIENCY_EPOCHS, values, linestyle="--", marker="x", color=palette[method], label=method)
-    ax.set(title="paper (real robot): Pour Balls, 2D", xlabel="training epoch", ylabel="balls poured (% of max)", ylim=(-3, 103))
+        ax.plot(
+            paper.LEARNING_EFFICIENCY_EPOCHS, values, linestyle="--", marker="x", color=palette[method], label=method
+        )
+    ax.set(
+        title="paper (real robot): Pour Balls, 2D",
+        xlabel="training epoch",
+        ylabel="balls poured (% of max)",
+        ylim=(-3, 103),
+    )
     ax.legend()
     if not tasks:
         axes[0][0].set_title(axes[0][0].get_title() + f"\nours: {NOT_RUN} (results/curves.csv missing)")
@@ -328,7 +387,10 @@ def real_table() -> pd.DataFrame:
     """Table 2 as the paper prints it: counts with its decimals, "-" where it did not evaluate."""
     columns = [f"{task}\n{metric}" for task, metric in paper.TABLE_REAL_COLUMNS]
     decimals = [{"Balls (of 10)": 2, "Flowers (of 3)": 1}.get(metric, 0) for _, metric in paper.TABLE_REAL_COLUMNS]
-    rows = {method: ["-" if v is None else f"{v:.{d}f}" for v, d in zip(values, decimals)] for method, values in paper.TABLE_REAL.items()}
+    rows = {
+        method: ["-" if v is None else f"{v:.{d}f}" for v, d in zip(values, decimals)]
+        for method, values in paper.TABLE_REAL.items()
+    }
     return pd.DataFrame.from_dict(rows, orient="index", columns=columns)
 
 
@@ -344,9 +406,18 @@ def load_demos(demos_dir: str | Path, data_dir: str | Path) -> pd.DataFrame | No
     for path in paths:
         summary = json.loads(path.read_text())
         store = Path(data_dir) / f"{summary['task']}.zarr"
-        lengths = np.diff(np.asarray(zarr.open_group(store, mode="r")["meta/episode_ends"]), prepend=0) if store.exists() else None
-        rows.append({**summary, "shortest": NOT_RUN if lengths is None else int(lengths.min()),
-                     "longest": NOT_RUN if lengths is None else int(lengths.max())})
+        lengths = (
+            np.diff(np.asarray(zarr.open_group(store, mode="r")["meta/episode_ends"]), prepend=0)
+            if store.exists()
+            else None
+        )
+        rows.append(
+            {
+                **summary,
+                "shortest": NOT_RUN if lengths is None else int(lengths.min()),
+                "longest": NOT_RUN if lengths is None else int(lengths.max()),
+            }
+        )
     return pd.DataFrame(rows).set_index("task")
 
 
@@ -356,7 +427,9 @@ def demos_figure(demos: pd.DataFrame | None, path: str | Path):
     fig, (success, length) = plt.subplots(1, 2, figsize=(11, 3.6))
     success.bar(demos.index, 100 * demos["expert_success_rate"], color=OURS)
     success.axhline(98.7, label="paper: MetaWorld experts, 98.7% mean", **{**PAPER_STYLE, "marker": None})
-    success.set(ylabel="expert success (%)", ylim=(0, 105), title="expert success (MetaWorld: scripted; Adroit: our planner)")
+    success.set(
+        ylabel="expert success (%)", ylim=(0, 105), title="expert success (MetaWorld: scripted; Adroit: our planner)"
+    )
     success.legend(fontsize=8, loc="lower left")
     length.bar(demos.index, demos["mean_length"], color=OURS)
     length.set(ylabel="steps", title=f"mean demo length ({int(demos['n_demos'].iloc[0])} demos per task)")
@@ -374,13 +447,18 @@ def start_bias_table(demos: pd.DataFrame | None) -> pd.DataFrame | None:
     if demos is None or "start_stats" not in demos:
         return None
     rows = {}
-    for task, stats in demos["start_stats"].dropna().items():
-        def cell(group):
-            values = stats[group]
-            return f"{values['mean']:.3g} ± {values['std']:.2g} (n={values['n']})" if values["n"] else "none"
 
-        rows[task] = {"measure": stats["measure"], "kept demos": cell("kept"), "failed attempts": cell("failed"),
-                      "evaluation starts": cell("eval"), "attempts": int(demos.loc[task, "attempts"])}
+    def cell(values):
+        return f"{values['mean']:.3g} ± {values['std']:.2g} (n={values['n']})" if values["n"] else "none"
+
+    for task, stats in demos["start_stats"].dropna().items():
+        rows[task] = {
+            "measure": stats["measure"],
+            "kept demos": cell(stats["kept"]),
+            "failed attempts": cell(stats["failed"]),
+            "evaluation starts": cell(stats["eval"]),
+            "attempts": int(demos.loc[task, "attempts"]),
+        }
     return pd.DataFrame.from_dict(rows, orient="index")
 
 
@@ -389,7 +467,11 @@ def point_cloud_figure(figures_dir: str | Path, task: str):
     from IPython.display import Image
 
     path = Path(figures_dir) / f"{task}_rgb_pointcloud.png"
-    return Image(filename=str(path)) if path.is_file() else missing(path, f"python -m densepolicy.demos --task {task} --figure")
+    return (
+        Image(filename=str(path))
+        if path.is_file()
+        else missing(path, f"python -m densepolicy.demos --task {task} --figure")
+    )
 
 
 def rollout_video(results_dir: str | Path, runs_dir: str | Path, variant: str, task: str, seed: int):

@@ -51,7 +51,9 @@ class Policy(nn.Module):
         action = torch.as_tensor(batch["action"], device=self.device)
         cfg = self.config
         if action.ndim != 3 or action.shape[1:] != (cfg.horizon, cfg.action_dim):
-            raise ValueError(f"batch['action']: expected shape (B, {cfg.horizon}, {cfg.action_dim}), got {tuple(action.shape)}")
+            raise ValueError(
+                f"batch['action']: expected shape (B, {cfg.horizon}, {cfg.action_dim}), got {tuple(action.shape)}"
+            )
         cond = self.encoder(self._normalize_obs(batch["obs"]))
         return self.head.compute_loss(cond, self.normalizer.normalize("action", action.float()))
 
@@ -78,7 +80,9 @@ class Policy(nn.Module):
         steps, batch = self.config.n_obs_steps, None
         for spec in self.config.obs_spec():
             if spec.key not in obs:
-                raise ValueError(f"obs: missing key '{spec.key}'; a {self.config.modality} policy reads {', '.join(self.obs_keys)}")
+                raise ValueError(
+                    f"obs: missing key '{spec.key}'; a {self.config.modality} policy reads {', '.join(self.obs_keys)}"
+                )
             shape = tuple(obs[spec.key].shape)
             if len(shape) < 2 or shape[1] != steps or not spec.accepts(shape[2:]):
                 raise ValueError(f"obs['{spec.key}']: expected shape (B, {steps}, {spec.shape_text}), got {shape}")
@@ -103,7 +107,9 @@ def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu") -> 
     with safe_open(str(path), framework="pt") as f:
         metadata = f.metadata() or {}
     if metadata.get("format") != _FORMAT:
-        raise ValueError(f"{path}: not a densepolicy file (metadata format {metadata.get('format')!r}, expected {_FORMAT!r})")
+        raise ValueError(
+            f"{path}: not a densepolicy file (metadata format {metadata.get('format')!r}, expected {_FORMAT!r})"
+        )
     policy = Policy(PolicyConfig.from_dict(json.loads(metadata["config"])))
     policy.load_state_dict(load_file(str(path)))
     return policy.to(device).eval()

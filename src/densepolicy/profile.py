@@ -18,7 +18,7 @@ import os
 import re
 import time
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +47,13 @@ HEADS = (
     ProfiledHead("dense", "dense", {"expansion": "paper"}),
     # Diffusion is conditioned on the observation token alone, as the paper's 19.58M implies.
     ProfiledHead("dp_small_10", "diffusion", {"down_dims": (256, 512), "inference_steps": 10}, uses_proprio=False),
-    ProfiledHead("dp_small_20", "diffusion", {"down_dims": (256, 512), "inference_steps": 20}, uses_proprio=False, times_training=False),
+    ProfiledHead(
+        "dp_small_20",
+        "diffusion",
+        {"down_dims": (256, 512), "inference_steps": 20},
+        uses_proprio=False,
+        times_training=False,
+    ),
     ProfiledHead("dp3_10", "diffusion", {"down_dims": (512, 1024, 2048), "inference_steps": 10}, uses_proprio=False),
     ProfiledHead("act", "act", {}),
     ProfiledHead("next_token", "next_token", {}),
@@ -99,7 +105,9 @@ def count_evaluations(head: torch.nn.Module, method: str, cond: torch.Tensor) ->
         counts["weights_read"] += sum(p.numel() for p in module.parameters(recurse=False))
 
     hooks = [head.get_submodule(METHOD_SPECS[method].sequential_module).register_forward_hook(on_pass)]
-    hooks += [m.register_forward_hook(on_call) for m in head.modules() if next(m.parameters(recurse=False), None) is not None]
+    hooks += [
+        m.register_forward_hook(on_call) for m in head.modules() if next(m.parameters(recurse=False), None) is not None
+    ]
     try:
         head.sample(cond)
     finally:
@@ -172,7 +180,11 @@ def parameter_counts(policy: Policy) -> dict:
     }
     if policy.config.method == "dense":
         extra = bert_equivalent(policy)
-        counts["as_huggingface_bert_model"] = {"ours": counts["total"], **extra, "total": counts["total"] + sum(extra.values())}
+        counts["as_huggingface_bert_model"] = {
+            "ours": counts["total"],
+            **extra,
+            "total": counts["total"] + sum(extra.values()),
+        }
     return counts
 
 
@@ -197,7 +209,9 @@ def selected_heads(names) -> list[ProfiledHead]:
         raise ValueError(f"profile.heads: unknown head {unknown[0]!r}; expected some of {', '.join(known)}")
     missing = [name for name in RATIO_HEADS if name not in names]
     if missing:
-        raise ValueError(f"profile.heads: {missing[0]!r} is needed for the paper's ratios; keep {', '.join(RATIO_HEADS)}")
+        raise ValueError(
+            f"profile.heads: {missing[0]!r} is needed for the paper's ratios; keep {', '.join(RATIO_HEADS)}"
+        )
     return [spec for name, spec in known.items() if name in names]
 
 
@@ -213,7 +227,9 @@ def profile(settings: ProfileSettings, device: torch.device, smoke: bool = False
             "parameters": parameter_counts(policy),
             "latency": measure_inference(policy, settings.repeats, settings.warmup, device),
             "sweep": [
-                measure_inference(build(spec, horizon, smoke).to(device), settings.sweep_repeats, settings.sweep_warmup, device)
+                measure_inference(
+                    build(spec, horizon, smoke).to(device), settings.sweep_repeats, settings.sweep_warmup, device
+                )
                 for horizon in settings.horizons
             ],
         }
@@ -228,7 +244,7 @@ def profile(settings: ProfileSettings, device: torch.device, smoke: bool = False
         "cpu_count": os.cpu_count(),
         "load_average_before": load_before,
         "load_average_after": os.getloadavg(),
-        "measured_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "measured_at": datetime.now(UTC).isoformat(timespec="seconds"),
         "smoke": smoke,
         "settings": dataclasses.asdict(settings),
         "heads": heads,
@@ -250,9 +266,18 @@ def ratios(heads: dict) -> dict:
         return sweep[128] / sweep[16] if {16, 128} <= sweep.keys() else None
 
     return {
-        "dp_small_20 / dense latency": {"measured": latency["dp_small_20"] / latency["dense"], "reported": reported_ratio("DP", "Dense")},
-        "dense / act latency": {"measured": latency["dense"] / latency["act"], "reported": reported_ratio("Dense", "ACT")},
-        "dense / act parameters": {"measured": params["dense"] / params["act"], "reported": reported_ratio("Dense", "ACT", "parameters_millions")},
+        "dp_small_20 / dense latency": {
+            "measured": latency["dp_small_20"] / latency["dense"],
+            "reported": reported_ratio("DP", "Dense"),
+        },
+        "dense / act latency": {
+            "measured": latency["dense"] / latency["act"],
+            "reported": reported_ratio("Dense", "ACT"),
+        },
+        "dense / act parameters": {
+            "measured": params["dense"] / params["act"],
+            "reported": reported_ratio("Dense", "ACT", "parameters_millions"),
+        },
         "dense latency T=128 / T=16": {"measured": growth("dense")},
         "next_token latency T=128 / T=16": {"measured": growth("next_token")},
     }
@@ -286,8 +311,12 @@ def table(result: dict) -> str:
     per_pass = result["explanation"]["ms_per_million_parameters_per_pass"]
     per_weight = result["explanation"]["ms_per_million_weights_read"]
     load = " ".join(f"{x:.2f}" for x in result["load_average_before"])
-    lines = [f"{result['device_name']} ({result['device']}), {result['torch_threads']} torch threads, load average {load}"]
-    lines.append(row("head", "params M", "passes", "median ms", "p90 ms", "ms/M/pass", "ms/M read", "step s", "fwd+bwd s"))
+    lines = [
+        f"{result['device_name']} ({result['device']}), {result['torch_threads']} torch threads, load average {load}"
+    ]
+    lines.append(
+        row("head", "params M", "passes", "median ms", "p90 ms", "ms/M/pass", "ms/M read", "step s", "fwd+bwd s")
+    )
     for name, h in result["heads"].items():
         latency, train = h["latency"], h.get("training")
         training = (f"{train['train_step_s']:.3f}", f"{train['forward_backward_s']:.3f}") if train else ("-", "-")
@@ -296,7 +325,11 @@ def table(result: dict) -> str:
             f"{latency['p90_ms']:.2f}", f"{per_pass[name]:.3f}", f"{per_weight[name]:.3f}", *training,
         ))  # fmt: skip
     horizons = [point["horizon"] for point in next(iter(result["heads"].values()))["sweep"]]
-    lines += ["", "median ms (counted sequential passes) over the horizon T", row("head", *(f"T={t}" for t in horizons), width=16)]
+    lines += [
+        "",
+        "median ms (counted sequential passes) over the horizon T",
+        row("head", *(f"T={t}" for t in horizons), width=16),
+    ]
     for name, h in result["heads"].items():
         lines.append(row(name, *(f"{p['median_ms']:.2f} ({p['passes_counted']})" for p in h["sweep"]), width=16))
     lines.append("")
@@ -313,7 +346,9 @@ def main(argv=None) -> Path | None:
     parser.add_argument("--smoke", action="store_true", help="tiny heads and few repeats, for tests")
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
     parser.add_argument("--out", type=Path, default=Path("results/profile"))
-    parser.add_argument("--which-device", action="store_true", help="print the name of the device it would profile, and stop")
+    parser.add_argument(
+        "--which-device", action="store_true", help="print the name of the device it would profile, and stop"
+    )
     args = parser.parse_args(argv)
     runtime.setup()
     if args.which_device:

@@ -47,10 +47,18 @@ def select_gl_backend() -> str:
     chosen = os.environ.get("MUJOCO_GL")
     if chosen is not None:
         if chosen not in GL_BACKENDS:
-            raise SystemExit(f"error: MUJOCO_GL: unknown value {chosen!r}; expected egl or osmesa (headless), or glfw (with a display)")
+            raise SystemExit(
+                f"error: MUJOCO_GL: unknown value {chosen!r}; expected egl or osmesa (headless), "
+                "or glfw (with a display)"
+            )
         return chosen
     probe = "from mujoco.egl import GLContext; GLContext(1, 1).free()"
-    egl_works = subprocess.run([sys.executable, "-c", probe], env={**os.environ, "MUJOCO_GL": "egl"}, capture_output=True).returncode == 0
+    egl_works = (
+        subprocess.run(
+            [sys.executable, "-c", probe], env={**os.environ, "MUJOCO_GL": "egl"}, capture_output=True
+        ).returncode
+        == 0
+    )
     os.environ["MUJOCO_GL"] = "egl" if egl_works else "osmesa"
     return os.environ["MUJOCO_GL"]
 

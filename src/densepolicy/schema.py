@@ -14,11 +14,11 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import importlib
 import re
 import types
 import typing
 from collections.abc import Mapping
-
 
 _FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
 
@@ -51,9 +51,17 @@ def nonempty() -> dict:
     return {"nonempty": True}
 
 
-def choices(*allowed: str) -> dict:
-    """Field metadata: one of the given strings."""
-    return {"choices": allowed}
+def choices(*allowed) -> dict:
+    """Field metadata: one of the given strings, or one key of a registry mapping (read when checked, so
+    entries registered later count)."""
+    return {"choices": allowed[0] if len(allowed) == 1 and isinstance(allowed[0], Mapping) else allowed}
+
+
+def resolve(path: str):
+    """The object a `module:attribute` path names (registries point at classes this way, so that
+    reading a registry imports neither torch nor a simulator)."""
+    module, _, name = path.partition(":")
+    return getattr(importlib.import_module(module), name)
 
 
 def one_of(path: str, value, allowed) -> None:
@@ -155,10 +163,13 @@ def _check_range(hint, value, path: str, meta: Mapping) -> None:
     if meta.get("nonempty") and not value:
         _wrong(hint, value, path, meta)
     for item in items:
-        if isinstance(item, (int, float)) and not isinstance(item, bool):
-            if (("min" in meta and item < meta["min"]) or ("below" in meta and item >= meta["below"])
-                    or ("above" in meta and item <= meta["above"])):
-                _wrong(hint, value, path, meta)
+        if not isinstance(item, (int, float)) or isinstance(item, bool):
+            continue
+        below_min = "min" in meta and item < meta["min"]
+        not_below = "below" in meta and item >= meta["below"]
+        not_above = "above" in meta and item <= meta["above"]
+        if below_min or not_below or not_above:
+            _wrong(hint, value, path, meta)
 
 
 def _wrong(hint, value, path: str, meta: Mapping) -> typing.NoReturn:

@@ -20,9 +20,9 @@ from pathlib import Path
 
 import yaml
 
-from .config import METHOD_SPECS, METHODS, MODALITIES, MODALITY_SPECS, PolicyConfig
+from .config import METHOD_SPECS, MODALITY_SPECS, PolicyConfig
 from .envs import SUITES, suite_of
-from .schema import SettingsError, at_least, build, choices, convert, fail, fraction, nonempty, positive, field_types
+from .schema import SettingsError, at_least, build, choices, convert, fail, field_types, fraction, nonempty, positive
 
 PARAMS = Path("params.yaml")
 
@@ -58,7 +58,10 @@ class DemoSettings:
     def __post_init__(self) -> None:
         low, high = self.crop_box
         if not all(a < b for a, b in zip(low, high)):
-            fail("demos.crop_box", f"expected (min xyz, max xyz) with min < max on every axis, got {[list(low), list(high)]}")
+            fail(
+                "demos.crop_box",
+                f"expected (min xyz, max xyz) with min < max on every axis, got {[list(low), list(high)]}",
+            )
 
     def env_settings(self) -> dict:
         """The keyword arguments every suite's environment takes."""
@@ -110,7 +113,9 @@ def _suite_section(data, name: str) -> SuiteSection:
     if outside:
         fail(f"{name}.tasks", f"{outside[0]!r} is not a task of the {name} suite ({', '.join(SUITES[name].tasks)})")
     rest = {key: value for key, value in data.items() if key != "tasks"}
-    per_task = {task: _partial_demo_settings(rest.pop(task), f"{name}.{task}") for task in SUITES[name].tasks if task in rest}
+    per_task = {
+        task: _partial_demo_settings(rest.pop(task), f"{name}.{task}") for task in SUITES[name].tasks if task in rest
+    }
     return SuiteSection(tasks, _partial_demo_settings(rest, name), per_task)
 
 
@@ -137,9 +142,9 @@ class OptimizerSettings:
 class VariantSettings:
     """A method x modality with its head, encoder and optimizer; runs are variant x task x seed."""
 
-    method: str = field(metadata=choices(*METHODS))
+    method: str = field(metadata=choices(METHOD_SPECS))
     """The action head (`config.METHOD_SPECS`)."""
-    modality: str = field(metadata=choices(*MODALITIES))
+    modality: str = field(metadata=choices(MODALITY_SPECS))
     """The observation encoder (`config.MODALITY_SPECS`)."""
     optim: OptimizerSettings
     """Its optimizer."""
@@ -168,7 +173,10 @@ class TrainSettings:
 
     def __post_init__(self) -> None:
         if self.eval_every > self.epochs:
-            fail("train.eval_every", f"{self.eval_every} is larger than train.epochs={self.epochs}; no test point would be saved")
+            fail(
+                "train.eval_every",
+                f"{self.eval_every} is larger than train.epochs={self.epochs}; no test point would be saved",
+            )
         for name in ("variants", "tasks", "seeds"):
             values = getattr(self, name)
             if len(set(values)) < len(values):
@@ -329,7 +337,10 @@ def parse_settings(params, where: str = "params.yaml") -> Settings:
         fail("policy", f"expected a mapping of some of {', '.join(POLICY_KEYS)}")
     unknown = sorted(set(policy) - set(POLICY_KEYS), key=str)
     if unknown:
-        fail(f"policy.{unknown[0]}", f"unknown key; expected one of {', '.join(POLICY_KEYS)} (the rest comes from the variant and the demos)")
+        fail(
+            f"policy.{unknown[0]}",
+            f"unknown key; expected one of {', '.join(POLICY_KEYS)} (the rest comes from the variant and the demos)",
+        )
 
     variants = params["variants"]
     if not isinstance(variants, dict) or not variants:
@@ -343,7 +354,8 @@ def parse_settings(params, where: str = "params.yaml") -> Settings:
         scale=convert(str, params["scale"], "scale"), demos=demo_settings, demo_tasks=demo_tasks, suites=suites,
         policy=dict(policy), variants=variants, train=build(TrainSettings, params["train"], "train"),
         evaluate=build(EvaluateSettings, params["evaluate"], "evaluate"),
-        profile=build(ProfileSettings, params["profile"], "profile"), sweep=build(SweepSettings, params.get("sweep"), "sweep"),
+        profile=build(ProfileSettings, params["profile"], "profile"),
+        sweep=build(SweepSettings, params.get("sweep"), "sweep"),
     )  # fmt: skip
     _check_grid(settings)
     return settings
@@ -356,7 +368,8 @@ _SECTION_CONTENT = {
     "variants": "expected variant name -> {method, modality, head, encoder, optim}",
     "train": "expected variants, tasks, seeds, epochs, eval_every and batch_size",
     "evaluate": "expected episodes and episode_length",
-    "profile": "expected heads, repeats, warmup, sweep_repeats, sweep_warmup, horizons, train_batch, train_steps, threads",
+    "profile": "expected heads, repeats, warmup, sweep_repeats, sweep_warmup, horizons, train_batch, train_steps, "
+    "threads",
 }
 
 

@@ -81,9 +81,15 @@ def find_pending(repo: Repo) -> Plan:
     upstream = {dependency for stage in swept for dependency in nx.descendants(graph, stage)} & pending - swept
     order = graph.subgraph(swept).reverse()
     waves = [
-        [PendingStage(stage.addressing, stage.cmd, Path(stage.wdir),
-                      frozenset(needed.addressing for needed in order.predecessors(stage)))
-         for stage in sorted(generation, key=lambda stage: stage.addressing)]
+        [
+            PendingStage(
+                stage.addressing,
+                stage.cmd,
+                Path(stage.wdir),
+                frozenset(needed.addressing for needed in order.predecessors(stage)),
+            )
+            for stage in sorted(generation, key=lambda stage: stage.addressing)
+        ]
         for generation in nx.topological_generations(order)
     ]
     return Plan(sorted(stage.addressing for stage in upstream), waves)
@@ -98,8 +104,9 @@ def run_stage(cmd: str, cwd: Path, log: Path, env: dict[str, str]) -> None:
     """Run one stage's command with its output in `log`; a failure raises with the output's last lines."""
     log.parent.mkdir(parents=True, exist_ok=True)
     with log.open("w") as output:
-        code = subprocess.run(cmd, shell=True, cwd=cwd, env={**os.environ, **CHILD_ENV, **env},
-                              stdout=output, stderr=subprocess.STDOUT).returncode
+        code = subprocess.run(
+            cmd, shell=True, cwd=cwd, env={**os.environ, **CHILD_ENV, **env}, stdout=output, stderr=subprocess.STDOUT
+        ).returncode
     if code:
         # Progress bars redraw with carriage returns: only the last state of each line is worth showing.
         lines = [line.rsplit("\r", 1)[-1] for line in log.read_text(errors="replace").splitlines()]
@@ -173,19 +180,31 @@ class SubmititArray:
         self.executor = submitit.AutoExecutor(folder=root / LOG_DIR / "submitit", cluster=cluster)
         # None leaves a setting to the cluster's default.
         self.executor.update_parameters(
-            name="densepolicy-sweep", timeout_min=settings.timeout_min, cpus_per_task=settings.cpus_per_task,
-            gpus_per_node=settings.gpus_per_node, mem_gb=settings.mem_gb,
-            slurm_partition=settings.partition, slurm_array_parallelism=settings.array_parallelism)
+            name="densepolicy-sweep",
+            timeout_min=settings.timeout_min,
+            cpus_per_task=settings.cpus_per_task,
+            gpus_per_node=settings.gpus_per_node,
+            mem_gb=settings.mem_gb,
+            slurm_partition=settings.partition,
+            slurm_array_parallelism=settings.array_parallelism,
+        )
 
     def describe(self) -> str:
-        shown = ", ".join(f"{key} {value}" for key, value in dataclasses.asdict(self.settings).items() if value is not None)
+        shown = ", ".join(
+            f"{key} {value}" for key, value in dataclasses.asdict(self.settings).items() if value is not None
+        )
         return f"submitit ({self.executor.cluster}) job arrays: {shown}"
 
     def run(self, stages: list[PendingStage]) -> Iterator[tuple[PendingStage, BaseException | None]]:
         threads = self.settings.cpus_per_task
         env = {"OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)} if threads else {}
-        jobs = self.executor.map_array(StageJob(), [stage.cmd for stage in stages], [stage.wdir for stage in stages],
-                                       [_log_path(self.root, stage) for stage in stages], [env] * len(stages))
+        jobs = self.executor.map_array(
+            StageJob(),
+            [stage.cmd for stage in stages],
+            [stage.wdir for stage in stages],
+            [_log_path(self.root, stage) for stage in stages],
+            [env] * len(stages),
+        )
         stage_of = {job.job_id: stage for job, stage in zip(jobs, stages)}
         print(f"  submitted {len(jobs)} jobs: {jobs[0].job_id} ... (logs in {LOG_DIR / 'submitit'})", flush=True)
         try:
@@ -237,14 +256,26 @@ def _dvc(*args: str) -> int:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--backend", choices=["local", "slurm"], default="local")
-    parser.add_argument("-j", "--jobs", type=int, default=len(os.sched_getaffinity(0)),
-                        help="local: stages at once (default: one per core); the cores are split between them")
-    parser.add_argument("--cluster", default="slurm",
-                        help="slurm: submitit's executor; `local` runs the same job arrays on this machine")
+    parser.add_argument(
+        "-j",
+        "--jobs",
+        type=int,
+        default=len(os.sched_getaffinity(0)),
+        help="local: stages at once (default: one per core); the cores are split between them",
+    )
+    parser.add_argument(
+        "--cluster",
+        default="slurm",
+        help="slurm: submitit's executor; `local` runs the same job arrays on this machine",
+    )
     for setting in dataclasses.fields(SweepSettings):
         kind = {"partition": str, "mem_gb": float}.get(setting.name, int)
-        parser.add_argument(f"--{setting.name.replace('_', '-')}", dest=setting.name, type=kind,
-                            help=f"slurm: default params.yaml sweep.{setting.name}")
+        parser.add_argument(
+            f"--{setting.name.replace('_', '-')}",
+            dest=setting.name,
+            type=kind,
+            help=f"slurm: default params.yaml sweep.{setting.name}",
+        )
     parser.add_argument("--dry-run", action="store_true", help="list the pending stages and stop")
     parser.add_argument("--params", default="params.yaml")
     args = parser.parse_args(argv)
@@ -265,10 +296,7 @@ def main(argv=None) -> int:
             for index, wave in enumerate(plan.waves):
                 print(f"wave {index + 1}: {' '.join(stage.name for stage in wave)}")
             return 0
-        if args.backend == "local":
-            backend = LocalPool(root, args.jobs)
-        else:
-            backend = SubmititArray(root, args.cluster, swept)
+        backend = LocalPool(root, args.jobs) if args.backend == "local" else SubmititArray(root, args.cluster, swept)
         if plan.upstream:
             print(f"sweep: `dvc repro` first for what the runs read: {' '.join(plan.upstream)}", flush=True)
             if code := _dvc("repro", *plan.upstream):

@@ -60,7 +60,7 @@ def warmup_cosine(optimizer, warmup_steps: int, total_steps: int) -> torch.optim
     return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
 
 
-def make_ema(policy: Policy) -> "EMAModel":
+def make_ema(policy: Policy) -> EMAModel:
     from diffusers.training_utils import EMAModel  # imported here: a second of start-up that only EMA runs need
 
     return EMAModel(policy.parameters(), decay=EMA_MAX_DECAY, use_ema_warmup=True, power=EMA_POWER)
@@ -109,7 +109,9 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
     policy.to(device)  # again: the fitted statistics are new buffers
     batch_size = schedule.batch_size
     batches_per_epoch = -(-len(dataset) // batch_size)
-    optimizer = torch.optim.AdamW(policy.parameters(), lr=optim.lr, betas=optim.betas, weight_decay=optim.weight_decay, fused=True)
+    optimizer = torch.optim.AdamW(
+        policy.parameters(), lr=optim.lr, betas=optim.betas, weight_decay=optim.weight_decay, fused=True
+    )
     lr_schedule = warmup_cosine(optimizer, optim.warmup_steps, schedule.epochs * batches_per_epoch)
     ema = make_ema(policy) if optim.ema else None
 
@@ -120,7 +122,13 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
     (scratch / "checkpoints").mkdir(parents=True, exist_ok=True)
 
     test_points = set(checkpoint_epochs(schedule.epochs, schedule.eval_every))
-    bar = tqdm(range(start_epoch, schedule.epochs), desc=run.name, initial=start_epoch, total=schedule.epochs, disable=not progress)
+    bar = tqdm(
+        range(start_epoch, schedule.epochs),
+        desc=run.name,
+        initial=start_epoch,
+        total=schedule.epochs,
+        disable=not progress,
+    )
     for epoch in bar:
         policy.train()
         started, sums = time.perf_counter(), {}
@@ -137,21 +145,31 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
                 ema.step(policy.parameters())
             for key, value in {"loss": loss.detach(), **logs}.items():
                 sums[key] = sums.get(key, 0.0) + float(value)
-        record = {"epoch": epoch + 1, "step": (epoch + 1) * batches_per_epoch, "lr": lr_schedule.get_last_lr()[0],
-                  **{key: total / batches_per_epoch for key, total in sums.items()}, "seconds": time.perf_counter() - started}
+        record = {
+            "epoch": epoch + 1,
+            "step": (epoch + 1) * batches_per_epoch,
+            "lr": lr_schedule.get_last_lr()[0],
+            **{key: total / batches_per_epoch for key, total in sums.items()},
+            "seconds": time.perf_counter() - started,
+        }
         log.append(record)
         bar.set_postfix(loss=f"{record['loss']:.4f}")
         if epoch + 1 in test_points:
             _save_policy(policy, ema, scratch / "checkpoints" / f"epoch_{epoch + 1:05d}.safetensors")
         states = {name: part.state_dict() if part is not None else None for name, part in trainable.items()}
-        rng = {"torch_rng": torch.get_rng_state(), "cuda_rng": torch.cuda.get_rng_state_all() if device.type == "cuda" else []}
+        rng = {
+            "torch_rng": torch.get_rng_state(),
+            "cuda_rng": torch.cuda.get_rng_state_all() if device.type == "cuda" else [],
+        }
         _atomic_torch_save({"fingerprint": fingerprint, "epoch": epoch + 1, "log": log, **states, **rng}, state_path)
         if stop_after_epoch is not None and epoch + 1 >= stop_after_epoch:
             return None
     return _publish(run, scratch, log)
 
 
-def _resume(run: Run, state_path: Path, fingerprint: str, trainable: dict, device: torch.device) -> tuple[int, list[dict]]:
+def _resume(
+    run: Run, state_path: Path, fingerprint: str, trainable: dict, device: torch.device
+) -> tuple[int, list[dict]]:
     """Load an interrupted run's state into `trainable` in place; (epochs done, log so far), (0, []) if none."""
     if not state_path.is_file():
         return 0, []
@@ -170,7 +188,7 @@ def _resume(run: Run, state_path: Path, fingerprint: str, trainable: dict, devic
     return state["epoch"], state["log"]
 
 
-def _save_policy(policy: Policy, ema: "EMAModel | None", path: Path) -> None:
+def _save_policy(policy: Policy, ema: EMAModel | None, path: Path) -> None:
     if ema is None:
         policy.save(path)
         return

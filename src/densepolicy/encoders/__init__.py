@@ -6,13 +6,12 @@ reads, and in which layout, is its config's `obs_spec()`.
 
 from __future__ import annotations
 
-import importlib
-
 import numpy as np
 import torch
 from torch import nn
 
 from ..config import MODALITY_SPECS, ObsKey, PolicyConfig
+from ..schema import resolve
 from .state import ProprioEncoder
 
 
@@ -28,8 +27,7 @@ def policy_layout(spec: tuple[ObsKey, ...], frames: dict) -> dict[str, torch.Ten
 
 
 def build_visual_encoder(config: PolicyConfig) -> nn.Module:
-    module, name = MODALITY_SPECS[config.modality].module.split(":")
-    return getattr(importlib.import_module(f"{__name__}.{module}"), name)(config.encoder, config.d_model)
+    return resolve(MODALITY_SPECS[config.modality].module)(config.encoder, config.d_model)
 
 
 class ObservationEncoder(nn.Module):

@@ -37,7 +37,8 @@ class ImageEncoder(nn.Module):
             return images[..., top : top + self.crop, left : left + self.crop]
         tops = torch.randint(0, height - self.crop + 1, (len(images),)).tolist()
         lefts = torch.randint(0, width - self.crop + 1, (len(images),)).tolist()
-        return torch.stack([im[:, t : t + self.crop, l : l + self.crop] for im, t, l in zip(images, tops, lefts)])
+        crop = self.crop
+        return torch.stack([im[:, top : top + crop, left : left + crop] for im, top, left in zip(images, tops, lefts)])
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         tokens = []

@@ -12,7 +12,9 @@ class StateEncoder(nn.Module):
 
     def __init__(self, cfg: StateEncoderConfig, d_model: int):
         super().__init__()
-        self.net = nn.Sequential(mlp((cfg.state_dim, *cfg.hidden)), nn.Linear(cfg.hidden[-1] if cfg.hidden else cfg.state_dim, d_model))
+        self.net = nn.Sequential(
+            mlp((cfg.state_dim, *cfg.hidden)), nn.Linear(cfg.hidden[-1] if cfg.hidden else cfg.state_dim, d_model)
+        )
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         return self.net(obs["state"])

@@ -11,9 +11,10 @@ dvc.yaml for it (README, "How to add a suite").
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+
+from ..schema import resolve
 
 # MetaWorld v3's task names (metaworld 3.1.1's ALL_V3_ENVIRONMENTS, checked by tests/test_envs.py),
 # listed here so that a task can be validated without importing MetaWorld.
@@ -52,10 +53,10 @@ class Suite:
     kept demos' starts compare with the failed and the evaluation ones (empty: not measured)."""
 
     def make_env(self, task: str, **settings):
-        return _resolve(self.env)(task, **settings)
+        return resolve(self.env)(task, **settings)
 
     def make_expert(self, env, settings: dict | None):
-        return _resolve(self.expert)(env, settings)
+        return resolve(self.expert)(env, settings)
 
 
 SUITES: dict[str, Suite] = {
@@ -94,11 +95,6 @@ def check_task(task: str) -> str:
 def make_env(task: str, **settings):
     """The environment of any task; every suite shares reset/step/observe/close and the settings' names."""
     return suite_of(task).make_env(task, **settings)
-
-
-def _resolve(path: str):
-    module, _, name = path.partition(":")
-    return getattr(importlib.import_module(module), name)
 
 
 __all__ = ["METAWORLD_TASKS", "SUITES", "Suite", "all_tasks", "check_task", "make_env", "suite_of"]

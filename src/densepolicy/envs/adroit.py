@@ -49,9 +49,10 @@ class AdroitTask:
 
 TASKS = {
     "adroit-door": AdroitTask("AdroitHandDoorEnv", "top", slice(4, -2), ("S_grasp", "S_handle")),
-    "adroit-pen": AdroitTask("AdroitHandPenEnv", "vil_camera", slice(None, -6), ("object_top", "object_bottom", "eps_ball")),
+    "adroit-pen": AdroitTask(
+        "AdroitHandPenEnv", "vil_camera", slice(None, -6), ("object_top", "object_bottom", "eps_ball")
+    ),
 }
-
 
 
 def reset_seed(split: str, k: int, seed: int = 0) -> int:
@@ -95,7 +96,9 @@ def _with_dp3_cameras_and_sensors(task: str, model_path: str) -> mujoco.MjModel:
     else:
         spec.camera("vil_camera").pos = [0.0, -0.8, 0.8]
     for site in TASKS[task].tracked_sites:
-        spec.add_sensor(name=site, type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=site)
+        spec.add_sensor(
+            name=site, type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=site
+        )
     return spec.compile()
 
 
@@ -107,8 +110,19 @@ class AdroitEnv(MujocoEnv):
     simulator is `self.model` / `self.data` (the planning expert rolls out copies of its state).
     """
 
-    def __init__(self, task: str, *, seed: int = 0, episode_length: int = 200, obs_keys=OBS_KEYS, camera: str | None = None,
-                 image_size: int = 84, depth_size: int = 84, crop_box=((-1.0, -1.0, 0.0), (1.0, 1.0, 1.0)), n_points: int = 512):
+    def __init__(
+        self,
+        task: str,
+        *,
+        seed: int = 0,
+        episode_length: int = 200,
+        obs_keys=OBS_KEYS,
+        camera: str | None = None,
+        image_size: int = 84,
+        depth_size: int = 84,
+        crop_box=((-1.0, -1.0, 0.0), (1.0, 1.0, 1.0)),
+        n_points: int = 512,
+    ):
         super().__init__(obs_keys)
         if task not in TASKS:
             raise ValueError(f"task: unknown Adroit task {task!r}; expected one of {', '.join(TASKS)}")
@@ -120,8 +134,12 @@ class AdroitEnv(MujocoEnv):
         model.actuator_gainprm[:] = self.env.model.actuator_gainprm
         model.actuator_biasprm[:] = self.env.model.actuator_biasprm
         self.env.model, self.env.data = model, mujoco.MjData(model)
-        self.sensor = {name: slice(model.sensor_adr[i], model.sensor_adr[i] + 3) for i, name in
-                       ((mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, name), name) for name in spec.tracked_sites)}
+        self.sensor = {
+            name: slice(model.sensor_adr[i], model.sensor_adr[i] + 3)
+            for i, name in (
+                (mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, name), name) for name in spec.tracked_sites
+            )
+        }
         self._add_cameras(model, camera or spec.camera, image_size, depth_size, crop_box, n_points)
         self.steps, self.state, self.episode_seed = 0, None, None
 
@@ -180,7 +198,10 @@ class AdroitEnv(MujocoEnv):
         return float(np.degrees(np.arccos(np.clip(orientation_similarity(*self.pen_axes()), -1.0, 1.0))))
 
     def low_dim_obs(self) -> dict[str, np.ndarray]:
-        return {"state": self.state.astype(np.float32), "agent_pos": self.data.qpos[TASKS[self.task].agent_pos].astype(np.float32)}
+        return {
+            "state": self.state.astype(np.float32),
+            "agent_pos": self.data.qpos[TASKS[self.task].agent_pos].astype(np.float32),
+        }
 
     def _close_simulation(self) -> None:
         self.env.close()

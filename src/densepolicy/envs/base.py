@@ -50,8 +50,16 @@ class MujocoEnv:
         """{"state": ..., "agent_pos": ...} for the current state."""
         raise NotImplementedError
 
-    def _add_cameras(self, model: mujoco.MjModel, camera: str, image_size: int, depth_size: int, crop_box, n_points: int,
-                     rotate_180: bool = False) -> None:
+    def _add_cameras(
+        self,
+        model: mujoco.MjModel,
+        camera: str,
+        image_size: int,
+        depth_size: int,
+        crop_box,
+        n_points: int,
+        rotate_180: bool = False,
+    ) -> None:
         """Renderers for the camera observations in obs_keys (only those: each costs a GL context)."""
         if "image" in self.obs_keys:
             self.cameras["image"] = RGBCamera(model, camera, image_size, rotate_180=rotate_180)

@@ -54,15 +54,28 @@ class MetaWorldEnv(MujocoEnv):
     crop_box: ((x_min, y_min, z_min), (x_max, y_max, z_max)), world frame, metres.
     """
 
-    def __init__(self, task: str, *, seed: int = 0, episode_length: int = 200, obs_keys=OBS_KEYS, camera: str = "corner2",
-                 image_size: int = 84, depth_size: int = 128, crop_box=((-0.6, 0.2, 0.005), (0.6, 1.0, 0.6)), n_points: int = 512):
+    def __init__(
+        self,
+        task: str,
+        *,
+        seed: int = 0,
+        episode_length: int = 200,
+        obs_keys=OBS_KEYS,
+        camera: str = "corner2",
+        image_size: int = 84,
+        depth_size: int = 128,
+        crop_box=((-0.6, 0.2, 0.005), (0.6, 1.0, 0.6)),
+        n_points: int = 512,
+    ):
         super().__init__(obs_keys)
         if task not in TASKS:
             raise ValueError(f"task: unknown MetaWorld task {task!r}; expected one of {', '.join(TASKS)}")
         self.task, self.seed = task, seed
         self.env = metaworld.env_dict.ALL_V3_ENVIRONMENTS[task]()
         self.env.max_path_length = episode_length
-        self._add_cameras(self.env.model, camera, image_size, depth_size, crop_box, n_points, rotate_180=camera in _ROTATED_CAMERAS)
+        self._add_cameras(
+            self.env.model, camera, image_size, depth_size, crop_box, n_points, rotate_180=camera in _ROTATED_CAMERAS
+        )
         self.expert = ENV_POLICY_MAP[task]()
         self.state = None
 

@@ -57,7 +57,10 @@ class PointCloudCamera:
         self.camera_id = _camera_id(model, camera)
         self.box_low, self.box_high = np.asarray(crop_box, dtype=np.float64).reshape(2, 3)
         if not np.all(self.box_low < self.box_high):
-            raise ValueError(f"crop_box: expected (min xyz, max xyz) with min < max on every axis, got {np.asarray(crop_box).tolist()}")
+            raise ValueError(
+                "crop_box: expected (min xyz, max xyz) with min < max on every axis, "
+                f"got {np.asarray(crop_box).tolist()}"
+            )
         self.n_points = n_points
         self.renderer = _fast_renderer(model, size)
         self.renderer.enable_depth_rendering()

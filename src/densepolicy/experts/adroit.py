@@ -55,9 +55,12 @@ def door_pregrasp_qpos(env: AdroitEnv, palm_offset: np.ndarray) -> np.ndarray:
     target = data.site_xpos[env.env.handle_site_id] + palm_offset
     solution = qpos_from_site_pose(physics, "S_grasp", target_pos=target, joint_names=list(DOOR_ARM_JOINTS))
     if not solution.success:
-        raise RuntimeError(f"door pre-grasp: inverse kinematics did not reach {target.round(3).tolist()} (error {solution.err_norm:.3g})")
+        raise RuntimeError(
+            f"door pre-grasp: inverse kinematics did not reach {target.round(3).tolist()} "
+            f"(error {solution.err_norm:.3g})"
+        )
     qpos = solution.qpos.copy()
-    hand = model.actuator_trnid[len(DOOR_ARM_JOINTS):, 0]
+    hand = model.actuator_trnid[len(DOOR_ARM_JOINTS) :, 0]
     qpos[model.jnt_qposadr[hand]] = np.clip(0.0, model.jnt_range[hand, 0], model.jnt_range[hand, 1])
     return qpos
 
@@ -74,7 +77,7 @@ class AdroitExpertSettings:
     """Door: pre-grasp palm position relative to the handle (m)."""
 
 
-def make_adroit_expert(env: AdroitEnv, settings: dict | None) -> "AdroitExpert":
+def make_adroit_expert(env: AdroitEnv, settings: dict | None) -> AdroitExpert:
     """The `Suite.expert` factory of Adroit: settings checked, then the expert."""
     return AdroitExpert(env, build(AdroitExpertSettings, settings, f"adroit.{env.task}.expert"))
 
@@ -91,11 +94,14 @@ class AdroitExpert:
             latch = model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "latch")]
 
             def cost(sensordata, qpos, actions):
-                reach = np.linalg.norm(sensordata[..., sensor["S_grasp"]] - sensordata[..., sensor["S_handle"]], axis=-1)
+                reach = np.linalg.norm(
+                    sensordata[..., sensor["S_grasp"]] - sensordata[..., sensor["S_handle"]], axis=-1
+                )
                 open_door = 5.0 * (1.57 - qpos[..., hinge]) ** 2
                 turn_latch = 0.5 * np.clip(1.0 - qpos[..., latch], 0.0, None) ** 2
                 return (reach + open_door + turn_latch).sum(1)
         else:
+
             def cost(sensordata, qpos, actions):
                 top, bottom = sensordata[..., sensor["object_top"]], sensordata[..., sensor["object_bottom"]]
                 axis = top - bottom
@@ -105,6 +111,7 @@ class AdroitExpert:
                 leaving = np.clip(distance - PEN_HOLD_RADIUS, 0.0, None)
                 dropped = centre[..., 2] < PEN_DROP_Z
                 return (-alignment + 2.0 * distance + 20.0 * leaving + 100.0 * dropped).sum(1)
+
         self.cost = cost
         self.planner = None
 

@@ -10,8 +10,8 @@ the plan is executed and the plan shifts by one step (receding horizon).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import mujoco
 import numpy as np
@@ -44,14 +44,30 @@ Cost = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 
 class MPPI:
-    def __init__(self, model: mujoco.MjModel, cost: Cost, to_ctrl: Callable[[np.ndarray], np.ndarray], frame_skip: int,
-                 config: MPPIConfig, rng: np.random.Generator):
-        self.model, self.cost, self.to_ctrl, self.frame_skip, self.config, self.rng = model, cost, to_ctrl, frame_skip, config, rng
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        cost: Cost,
+        to_ctrl: Callable[[np.ndarray], np.ndarray],
+        frame_skip: int,
+        config: MPPIConfig,
+        rng: np.random.Generator,
+    ):
+        self.model, self.cost, self.to_ctrl, self.frame_skip, self.config, self.rng = (
+            model,
+            cost,
+            to_ctrl,
+            frame_skip,
+            config,
+            rng,
+        )
         self.datas = [mujoco.MjData(model) for _ in range(config.threads)]
         self.plan = np.zeros((config.horizon, model.nu))
         knots = np.arange(0, config.horizon + config.knot_every, config.knot_every)
         # (horizon, n_knots) linear-interpolation weights from knot values to every step.
-        self.interpolation = np.stack([np.interp(np.arange(config.horizon), knots, np.eye(len(knots))[i]) for i in range(len(knots))], 1)
+        self.interpolation = np.stack(
+            [np.interp(np.arange(config.horizon), knots, np.eye(len(knots))[i]) for i in range(len(knots))], 1
+        )
         self.last_costs = None
 
     def reset(self, action: np.ndarray) -> None:
@@ -63,10 +79,11 @@ class MPPI:
         state = np.empty(mujoco.mj_stateSize(self.model, STATE))
         mujoco.mj_getState(self.model, data, state, STATE)
         ctrl = np.repeat(self.to_ctrl(actions), self.frame_skip, axis=1)
-        states, sensordata = rollout.rollout(self.model, self.datas, state[None], ctrl,
-                                             initial_warmstart=data.qacc_warmstart[None].copy())
+        states, sensordata = rollout.rollout(
+            self.model, self.datas, state[None], ctrl, initial_warmstart=data.qacc_warmstart[None].copy()
+        )
         end_of_step = slice(self.frame_skip - 1, None, self.frame_skip)
-        return sensordata[:, end_of_step], states[:, end_of_step, 1:1 + self.model.nq]
+        return sensordata[:, end_of_step], states[:, end_of_step, 1 : 1 + self.model.nq]
 
     def __call__(self, data: mujoco.MjData) -> np.ndarray:
         """One planning step from the simulator's current state -> the action to execute now."""

@@ -4,13 +4,11 @@
 Which class serves which method is `config.METHOD_SPECS[method].module`.
 """
 
-import importlib
-
 from torch import nn
 
 from ..config import METHOD_SPECS, PolicyConfig
+from ..schema import resolve
 
 
 def build_head(config: PolicyConfig) -> nn.Module:
-    module, name = METHOD_SPECS[config.method].module.split(":")
-    return getattr(importlib.import_module(f"{__name__}.{module}"), name)(config)
+    return resolve(METHOD_SPECS[config.method].module)(config)

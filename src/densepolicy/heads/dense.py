@@ -42,7 +42,9 @@ class DenseEncoder(nn.Module):
         # from level to level, as in the authors' BertModel. Cross: positions index actions only.
         self.embed = Embedding(max_actions + (n_cond if self.concat else 0), d_model, cfg.dropout)
         self.memory_position = None if self.concat else nn.Parameter(0.02 * torch.randn(n_cond, d_model))
-        self.layers = Stack(cfg.n_layers, d_model, cfg.n_heads, cfg.ffn_dim, cfg.dropout, cross_attention=not self.concat)
+        self.layers = Stack(
+            cfg.n_layers, d_model, cfg.n_heads, cfg.ffn_dim, cfg.dropout, cross_attention=not self.concat
+        )
 
     def forward(self, actions: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         if self.concat:

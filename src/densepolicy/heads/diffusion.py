@@ -61,7 +61,13 @@ class ConditionalUnet1D(nn.Module):
         block = lambda c_in, c_out: ResidualBlock(c_in, c_out, cond_dim, k, g)  # noqa: E731
         levels = list(zip((action_dim, *dims[:-1]), dims))
         self.down = nn.ModuleList(
-            nn.ModuleList([block(c_in, c_out), block(c_out, c_out), nn.Conv1d(c_out, c_out, 3, 2, 1) if i < len(levels) - 1 else nn.Identity()])
+            nn.ModuleList(
+                [
+                    block(c_in, c_out),
+                    block(c_out, c_out),
+                    nn.Conv1d(c_out, c_out, 3, 2, 1) if i < len(levels) - 1 else nn.Identity(),
+                ]
+            )
             for i, (c_in, c_out) in enumerate(levels)
         )
         self.mid = nn.ModuleList([block(dims[-1], dims[-1]), block(dims[-1], dims[-1])])
@@ -95,7 +101,9 @@ class DiffusionHead(nn.Module):
         cfg: DiffusionConfig = config.head
         self.horizon, self.action_dim, self.steps = config.horizon, config.action_dim, cfg.inference_steps
         self.unet = ConditionalUnet1D(config.action_dim, config.n_cond_tokens * config.d_model, cfg)
-        from diffusers import DDIMScheduler  # imported here: diffusers loads torch._dynamo, seconds other heads need not pay
+        from diffusers import (
+            DDIMScheduler,
+        )  # imported here: diffusers loads torch._dynamo, seconds other heads need not pay
 
         self.scheduler = DDIMScheduler(
             num_train_timesteps=cfg.train_steps,

@@ -1,0 +1,65 @@
+"""Importing the package changes nothing global; entry points set up the process; settings load no simulator."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from conftest import REPO, TASK, tiny_params
+
+SIMULATORS = ("mujoco", "metaworld", "gymnasium_robotics", "dm_control", "triton", "OpenGL")
+
+IMPORT_EVERYTHING = """
+import json, os, sys
+import matplotlib, torch
+def state():
+    backend = dict.__getitem__(matplotlib.rcParams, "backend")
+    return {"env": dict(os.environ), "backend": backend, "threads": torch.get_num_threads()}
+before = state()
+import densepolicy, densepolicy.settings, densepolicy.runs, densepolicy.envs, densepolicy.plots, densepolicy.policy
+import densepolicy.train, densepolicy.evaluate, densepolicy.demos, densepolicy.aggregate, densepolicy.profile
+import densepolicy.sweep
+densepolicy.settings.load_settings("params.yaml")
+print(json.dumps({"same": before == state(), "loaded": [m for m in %r if m in sys.modules]}))
+"""
+
+
+def run_python(code: str, env: dict | None = None, cwd: Path = REPO) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=cwd, env=env, timeout=300)
+
+
+def test_importing_every_module_and_parsing_settings_changes_nothing_and_loads_no_simulator():
+    env = {key: value for key, value in os.environ.items() if key not in ("MUJOCO_GL", "OMP_WAIT_POLICY")}
+    done = run_python(IMPORT_EVERYTHING % (SIMULATORS,), env)
+    assert done.returncode == 0, done.stderr[-2000:]
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    assert result == {"same": True, "loaded": []}
+
+
+def test_a_bad_gl_backend_is_one_line_from_a_rendering_stage_and_training_needs_none(tmp_path):
+    env = {**os.environ, "MUJOCO_GL": "nonsense"}
+    done = subprocess.run([sys.executable, "-m", "densepolicy.demos", "--task", TASK], capture_output=True, text=True,
+                          cwd=REPO, env=env, timeout=300)  # fmt: skip
+    assert done.returncode != 0
+    assert done.stderr.strip() == (
+        "error: MUJOCO_GL: unknown value 'nonsense'; expected egl or osmesa (headless), or glfw (with a display)"
+    )
+    # Training renders nothing: it runs with the same environment.
+    import numpy as np
+
+    from densepolicy.demos import write_zarr
+    from densepolicy.runs import Layout
+
+    from conftest import synthetic_episode
+
+    rng = np.random.default_rng(0)
+    write_zarr(
+        Layout(tmp_path).demo_store(TASK), [synthetic_episode(rng, 20), synthetic_episode(rng, 15)], {"task": TASK}
+    )
+    (tmp_path / "params.yaml").write_text(json.dumps(tiny_params(epochs=1)))
+    args = ["--variant", "dense-state", "--task", TASK, "--seed", "0"]
+    done = subprocess.run([sys.executable, "-m", "densepolicy.train", *args], capture_output=True, text=True,
+                          cwd=tmp_path, env=env, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert (tmp_path / "results/runs/dense-state" / TASK / "seed0/train_log.jsonl").is_file()
