@@ -68,6 +68,7 @@ stages:
     deps:
       - .machine
       - src/densepolicy/profile.py
+      - src/densepolicy/profiled.py
       - src/densepolicy/atomic.py
       - src/densepolicy/runtime.py
       - src/densepolicy/schema.py

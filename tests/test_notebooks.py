@@ -15,7 +15,8 @@ from densepolicy import paper, plots
 from densepolicy.aggregate import curves, table, write_csv
 from densepolicy.demos import write_zarr
 from densepolicy.evaluate import write_video
-from densepolicy.profile import HEADS, profile, write_json
+from densepolicy.profile import profile, write_json
+from densepolicy.profiled import HEADS
 from densepolicy.schema import build
 from densepolicy.settings import ProfileSettings, load_settings
 

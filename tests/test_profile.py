@@ -8,16 +8,8 @@ import torch
 import yaml
 
 from densepolicy.paramcount import n_params
-from densepolicy.profile import (
-    HEADS,
-    SMOKE_WIDTH,
-    build,
-    count_evaluations,
-    device_name,
-    main,
-    selected_heads,
-    write_json,
-)
+from densepolicy.profile import SMOKE_WIDTH, build, count_evaluations, device_name, main, write_json
+from densepolicy.profiled import HEADS, selected_heads
 
 PARAMS = Path(__file__).resolve().parents[1] / "params.yaml"
 

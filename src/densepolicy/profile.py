@@ -17,7 +17,6 @@ import json
 import os
 import re
 import time
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -29,39 +28,11 @@ from .atomic import write_text
 from .config import METHOD_SPECS
 from .paramcount import bert_equivalent, head_parameters, profiling_config
 from .policy import Policy
+from .profiled import ProfiledHead, selected_heads
 from .settings import ProfileSettings, load_settings
 
 PAPER_HORIZON = 16
 
-
-@dataclass(frozen=True)
-class ProfiledHead:
-    name: str
-    method: str
-    head: dict
-    uses_proprio: bool = True
-    times_training: bool = True  # False where another entry trains the same network
-
-
-HEADS = (
-    ProfiledHead("dense", "dense", {"expansion": "paper"}),
-    # Diffusion is conditioned on the observation token alone, as the paper's 19.58M implies.
-    ProfiledHead("dp_small_10", "diffusion", {"down_dims": (256, 512), "inference_steps": 10}, uses_proprio=False),
-    ProfiledHead(
-        "dp_small_20",
-        "diffusion",
-        {"down_dims": (256, 512), "inference_steps": 20},
-        uses_proprio=False,
-        times_training=False,
-    ),
-    ProfiledHead("dp3_10", "diffusion", {"down_dims": (512, 1024, 2048), "inference_steps": 10}, uses_proprio=False),
-    ProfiledHead("act", "act", {}),
-    ProfiledHead("next_token", "next_token", {}),
-    ProfiledHead("next_chunk", "next_chunk", {"chunk_size": 2}),
-)
-
-# The heads the paper's ratios compare; every profile run includes them.
-RATIO_HEADS = ("dense", "dp_small_20", "act", "next_token")
 
 # The paper's figure, hardware not stated (the authors' robot workstation had an RTX 2080 Ti).
 REPORTED = paper.INFERENCE  # the paper's figure, labelled as reported in the output
@@ -194,25 +165,6 @@ def device_name(device: torch.device) -> str:
     cpuinfo = Path("/proc/cpuinfo")
     models = re.findall(r"^model name\s*:\s*(.+)$", cpuinfo.read_text(), re.M) if cpuinfo.exists() else []
     return models[0].strip() if models else os.uname().machine
-
-
-def profiled_heads() -> dict[str, ProfiledHead]:
-    """The paper's figure's entries, then every other registered method at its defaults."""
-    entries = {spec.name: spec for spec in HEADS}
-    return entries | {method: ProfiledHead(method, method, {}) for method in METHOD_SPECS if method not in entries}
-
-
-def selected_heads(names) -> list[ProfiledHead]:
-    known = profiled_heads()
-    unknown = [name for name in names if name not in known]
-    if unknown:
-        raise ValueError(f"profile.heads: unknown head {unknown[0]!r}; expected some of {', '.join(known)}")
-    missing = [name for name in RATIO_HEADS if name not in names]
-    if missing:
-        raise ValueError(
-            f"profile.heads: {missing[0]!r} is needed for the paper's ratios; keep {', '.join(RATIO_HEADS)}"
-        )
-    return [spec for name, spec in known.items() if name in names]
 
 
 def profile(settings: ProfileSettings, device: torch.device, smoke: bool = False) -> dict:
@@ -356,7 +308,6 @@ def main(argv=None) -> Path | None:
         return None
     try:
         settings = load_settings(args.params).profile
-        selected_heads(settings.heads)
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None
     if args.smoke:

@@ -95,8 +95,8 @@ def build(cls: type, data, path: str = ""):
 def convert(hint, value, path: str, meta: Mapping = types.MappingProxyType({})):
     """`value` checked against type `hint` and range `meta`; lists become tuples where the hint says so."""
     converted = _convert(hint, value, path, meta)
-    if converted is not None and not isinstance(converted, bool):
-        _check_range(hint, converted, path, meta)
+    if converted is not None and not isinstance(converted, bool) and not _in_range(converted, meta):
+        _wrong(hint, value, path, meta)
     return converted
 
 
@@ -158,18 +158,17 @@ def _convert(hint, value, path: str, meta: Mapping):
     raise TypeError(f"{path}: schema cannot check the type {hint!r}")
 
 
-def _check_range(hint, value, path: str, meta: Mapping) -> None:
-    items = value if isinstance(value, tuple) else (value,)
+def _in_range(value, meta: Mapping) -> bool:
     if meta.get("nonempty") and not value:
-        _wrong(hint, value, path, meta)
-    for item in items:
+        return False
+    for item in value if isinstance(value, tuple) else (value,):
         if not isinstance(item, (int, float)) or isinstance(item, bool):
             continue
-        below_min = "min" in meta and item < meta["min"]
-        not_below = "below" in meta and item >= meta["below"]
-        not_above = "above" in meta and item <= meta["above"]
-        if below_min or not_below or not_above:
-            _wrong(hint, value, path, meta)
+        if "min" in meta and item < meta["min"]:
+            return False
+        if ("below" in meta and item >= meta["below"]) or ("above" in meta and item <= meta["above"]):
+            return False
+    return True
 
 
 def _wrong(hint, value, path: str, meta: Mapping) -> typing.NoReturn:

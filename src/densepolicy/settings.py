@@ -22,6 +22,7 @@ import yaml
 
 from .config import METHOD_SPECS, MODALITY_SPECS, PolicyConfig
 from .envs import SUITES, suite_of
+from .profiled import selected_heads
 from .schema import SettingsError, at_least, build, choices, convert, fail, field_types, fraction, nonempty, positive
 
 PARAMS = Path("params.yaml")
@@ -216,6 +217,9 @@ class ProfileSettings:
     threads: int | None = field(default=None, metadata=at_least(1))
     """torch intra-op threads; null: torch's default (one per core)."""
 
+    def __post_init__(self) -> None:
+        selected_heads(self.heads)
+
 
 @dataclass(frozen=True)
 class SweepSettings:
@@ -406,5 +410,7 @@ def load_settings(path: str | Path = PARAMS) -> Settings:
         mark = getattr(error, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark else ""
         problem = getattr(error, "problem", None) or str(error).splitlines()[0]
+        if "undefined alias" in problem:
+            problem += f" (the variants refer to anchors defined in the {', '.join(ANCHOR_SECTIONS)} sections)"
         raise SettingsError(f"{path}: not valid YAML{where}: {problem}") from None
     return parse_settings(params, str(path))

@@ -1,0 +1,93 @@
+"""params.yaml parsed once into typed settings: every kind of bad input is one line naming the key path."""
+
+import copy
+from pathlib import Path
+
+import pytest
+import yaml
+
+from densepolicy.schema import SettingsError
+from densepolicy.settings import DemoSettings, load_settings, parse_settings
+
+REPO = Path(__file__).resolve().parents[1]
+PARAMS = yaml.safe_load((REPO / "params.yaml").read_text())
+
+
+def changed(change) -> dict:
+    params = copy.deepcopy(PARAMS)
+    change(params)
+    return params
+
+
+CASES = {
+    "empty list": (lambda p: p["train"].update(seeds=[]), r"^train\.seeds: expected a non-empty list of integers >= 0, got \[\]$"),
+    "zero count": (lambda p: p["demos"].update(n_demos=0), r"^demos\.n_demos: expected an integer >= 1, got 0$"),
+    "bool for int": (lambda p: p["evaluate"].update(episodes=True), r"^evaluate\.episodes: expected an integer >= 1, got True$"),
+    "string for list": (lambda p: p["train"].update(variants="dense-pointcloud"), r"^train\.variants: expected a non-empty list of strings"),
+    "missing section": (lambda p: p.pop("evaluate"), r"^evaluate: missing section in params\.yaml; expected episodes and episode_length$"),
+    "unknown section": (lambda p: p.update(evaluation={}), r"^evaluation: unknown section in params\.yaml; expected some of "),
+    "missing key": (lambda p: p["train"].pop("batch_size"), r"^train\.batch_size: missing; expected an integer >= 1$"),
+    "unknown key": (lambda p: p["train"].update(epoch=3), r"^train\.epoch: unknown key; expected one of variants, tasks, seeds"),
+    "negative rate": (lambda p: p["variants"]["act-image"].update(optim={**p["variants"]["act-image"]["optim"], "lr": -1e-3}),
+                      r"^variants\.act-image\.optim\.lr: expected a number > 0, got -0\.001$"),
+    "beta out of range": (lambda p: p["variants"]["act-image"].update(optim={**p["variants"]["act-image"]["optim"], "betas": [0.9, 1.0]}),
+                          r"^variants\.act-image\.optim\.betas: expected a probability in \[0, 1\), got \[0\.9, 1\.0\]$"),
+    "unknown method": (lambda p: p["variants"]["act-image"].update(method="bc"), r"^variants\.act-image\.method: unknown value 'bc'; expected one of dense, "),
+    "bad head key": (lambda p: p["variants"].update({"x": {**p["variants"]["act-image"], "head": {"n_layer": 2}}}),
+                     r"^variants\.x\.head\.n_layer: unknown key; expected one of n_encoder_layers"),
+    "head vs width": (lambda p: p["variants"].update({"dense-pointcloud": {**p["variants"]["dense-pointcloud"], "head": {"n_heads": 3}}}),
+                      r"^variants\.dense-pointcloud\.head\.n_heads: d_model=128 is not divisible by n_heads=3$"),
+    "policy rule": (lambda p: p["policy"].update(n_action_steps=16), r"^policy\.n_action_steps: 16 exceeds horizon - n_obs_steps \+ 1 = 15$"),
+    "policy key": (lambda p: p["policy"].update(method="dense"), r"^policy\.method: unknown key; expected one of horizon, "),
+    "untrained variant": (lambda p: p["train"].update(variants=["dense-lidar"]), r"^train\.variants: unknown variant 'dense-lidar'"),
+    "task without demos": (lambda p: p["train"].update(tasks=["door-open-v3"]), r"^train\.tasks: 'door-open-v3' has no demos stage; add it to `demos\.tasks`$"),
+    "unknown task": (lambda p: p["demos"].update(tasks=["hammer-v2"]), r"^demos\.tasks: unknown task 'hammer-v2'; expected a task of one of the suites"),
+    "task of another suite": (lambda p: p["demos"].update(tasks=["adroit-door"]), r"^demos\.tasks: 'adroit-door' belongs in the `adroit` section's tasks$"),
+    "duplicate seed": (lambda p: p["train"].update(seeds=[0, 0]), r"^train\.seeds: lists 0 twice$"),
+    "eval after the end": (lambda p: p["train"].update(eval_every=5), r"^train\.eval_every: 5 is larger than train\.epochs=2"),
+    "overlay key": (lambda p: p["adroit"]["adroit-door"].update(cam="top"), r"^adroit\.adroit-door\.cam: unknown key; expected one of n_demos"),
+    "overlay type": (lambda p: p["adroit"].update(depth_size="84"), r"^adroit\.depth_size: expected an integer >= 1, got '84'$"),
+    "overlay task section": (lambda p: p["adroit"].pop("adroit-door"), r"^adroit\.adroit-door: missing section in params\.yaml"),
+    "crop box": (lambda p: p["demos"].update(crop_box=[[0, 0, 0], [1, 0, 1]]), r"^demos\.crop_box: expected \(min xyz, max xyz\) with min < max"),
+    "crop box shape": (lambda p: p["demos"].update(crop_box=[[0, 0], [1, 1]]), r"^demos\.crop_box\[0\]: expected a list of 3"),
+    "profile head": (lambda p: p["profile"].update(heads=["dense", "dp4"]), r"^profile\.heads: unknown head 'dp4'"),
+    "sweep memory": (lambda p: p["sweep"].update(mem_gb=0), r"^sweep\.mem_gb: expected a number > 0 or null, got 0$"),
+    "not a mapping": (lambda p: p.update(train=[1, 2]), r"^train: expected a mapping of variants, tasks, seeds, epochs, eval_every, batch_size, got \[1, 2\]$"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_bad_settings_are_one_line_naming_the_key(case):
+    change, message = CASES[case]
+    with pytest.raises(SettingsError, match=message) as error:
+        parse_settings(changed(change))
+    assert "\n" not in str(error.value)
+
+
+def test_the_committed_profiles_parse_and_1e_minus_4_is_a_number():
+    for name in ("params.yaml", "params-paper.yaml"):
+        load_settings(REPO / name)
+    settings = parse_settings(changed(lambda p: p["variants"]["act-image"].update(optim={**p["variants"]["act-image"]["optim"], "lr": "1e-4"})))  # fmt: skip
+    assert settings.variant("act-image").optim.lr == 1e-4
+
+
+def test_suite_sections_lay_over_demos():
+    settings = load_settings(REPO / "params.yaml")
+    assert isinstance(settings.demo_settings("adroit-pen"), DemoSettings)
+    pen = settings.demo_settings("adroit-pen")
+    assert (pen.max_attempts, pen.camera, pen.episode_length, pen.image_size) == (
+        40,
+        "vil_camera",
+        200,
+        settings.demos.image_size,
+    )
+
+
+def test_yaml_errors_are_one_line_and_name_the_anchor_sections(tmp_path):
+    text = (REPO / "params.yaml").read_text()
+    start, end = text.index("heads:\n  dense:"), text.index("encoders:")
+    (tmp_path / "params.yaml").write_text(text[:start] + text[end:])
+    with pytest.raises(SettingsError, match=r"params\.yaml: not valid YAML at line \d+: found undefined alias 'dense_head' \(the variants refer to anchors defined in the heads, encoders, optimizers sections\)$"):  # fmt: skip
+        load_settings(tmp_path / "params.yaml")
+    with pytest.raises(FileNotFoundError, match="no params file"):
+        load_settings(tmp_path / "missing.yaml")
