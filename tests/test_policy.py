@@ -1,6 +1,9 @@
 """The shared policy interface: shapes, save/load, normalizer, determinism, and one-line config errors."""
 
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 import torch
@@ -8,6 +11,7 @@ from safetensors import safe_open
 
 from densepolicy import METHODS, MODALITIES, Policy, PolicyConfig, load_policy
 from densepolicy.normalizer import Normalizer
+from densepolicy.policy import saved_config
 
 from conftest import fitted_policy, tiny_batch, tiny_config
 
@@ -34,7 +38,7 @@ def test_saved_file_holds_config_json_and_plain_tensors_only(tmp_path):
     policy = fitted_policy(config, tiny_batch(config))
     path = policy.save(tmp_path / "deep" / "policy.safetensors")
     with safe_open(str(path), framework="pt") as f:
-        assert PolicyConfig.from_dict(json.loads(f.metadata()["config"])) == config
+        assert PolicyConfig.from_dict(json.loads(f.metadata()["densepolicy"])["config"]) == config
         keys = set(f.keys())
     assert {"normalizer.action_scale", "normalizer.point_cloud_offset", "normalizer.agent_pos_scale"} <= keys
     assert [p.name for p in path.parent.iterdir()] == ["policy.safetensors"]  # no temporary file left behind
@@ -48,6 +52,40 @@ def test_load_rejects_files_that_are_not_policies(tmp_path):
     save_file({"x": torch.zeros(1)}, tmp_path / "other.safetensors")
     with pytest.raises(ValueError, match="not a densepolicy file"):
         load_policy(tmp_path / "other.safetensors")
+
+
+SAVE_IN_A_PROCESS = """
+import sys, torch
+sys.path.insert(0, {tests!r})
+from conftest import fitted_policy, tiny_batch, tiny_config
+config = tiny_config("diffusion", "pointcloud")
+fitted_policy(config, tiny_batch(config)).save({path!r})
+"""
+
+
+def test_the_same_policy_saved_by_separate_processes_is_byte_identical(tmp_path):
+    paths = [tmp_path / f"{i}.safetensors" for i in range(4)]
+    for path in paths:
+        code = SAVE_IN_A_PROCESS.format(tests=str(Path(__file__).parent), path=str(path))
+        subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
+    assert len({path.read_bytes() for path in paths}) == 1
+
+
+def test_a_damaged_or_earlier_format_file(tmp_path):
+    config = tiny_config("dense", "state")
+    policy = fitted_policy(config, tiny_batch(config))
+    path = policy.save(tmp_path / "policy.safetensors")
+    truncated = tmp_path / "truncated.safetensors"
+    truncated.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    with pytest.raises(ValueError, match=r"truncated\.safetensors: not a readable safetensors file \(") as error:
+        load_policy(truncated)
+    assert "\n" not in str(error.value)
+    from safetensors.torch import load_file, save_file
+
+    # densepolicy/1 wrote the format and the config as two metadata keys.
+    legacy = tmp_path / "legacy.safetensors"
+    save_file(load_file(path), legacy, metadata={"format": "densepolicy/1", "config": json.dumps(config.to_dict())})
+    assert saved_config(legacy) == config and load_policy(legacy).config == config
 
 
 def test_normalizer_maps_the_data_range_to_minus_one_one_and_back():

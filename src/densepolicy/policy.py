@@ -26,7 +26,11 @@ from .encoders import ObservationEncoder
 from .heads import build_head
 from .normalizer import Normalizer
 
-_FORMAT = "densepolicy/1"
+# One metadata key: safetensors writes its metadata map in a random order per process, so two keys
+# gave two different files for the same policy (seen: 2 md5s in 8 processes); one key gives one.
+_METADATA_KEY, _FORMAT = "densepolicy", "densepolicy/2"
+# The two-key layout of earlier checkpoints, still read.
+_FORMAT_1 = "densepolicy/1"
 
 
 class Policy(nn.Module):
@@ -93,23 +97,37 @@ class Policy(nn.Module):
     def save(self, path: str | os.PathLike) -> Path:
         """Write weights, normalizer and config to one safetensors file, atomically."""
         tensors = {name: t.detach().cpu().contiguous() for name, t in self.state_dict().items()}
-        metadata = {"format": _FORMAT, "config": json.dumps(self.config.to_dict())}
+        metadata = {_METADATA_KEY: json.dumps({"format": _FORMAT, "config": self.config.to_dict()})}
         with replacing(path) as tmp:
             save_file(tensors, tmp, metadata=metadata)
         return Path(path)
 
 
-def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu") -> Policy:
-    """Rebuild any saved policy from its file, in eval mode."""
+def saved_config(path: str | os.PathLike) -> PolicyConfig:
+    """The config of a saved policy, read from its header alone (no tensors loaded)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no saved policy here")
-    with safe_open(str(path), framework="pt") as f:
-        metadata = f.metadata() or {}
-    if metadata.get("format") != _FORMAT:
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            metadata = f.metadata() or {}
+    except Exception as error:  # safetensors raises its own error types for a damaged header
+        raise ValueError(f"{path}: not a readable safetensors file ({type(error).__name__}: {error})") from None
+    header = json.loads(metadata[_METADATA_KEY]) if _METADATA_KEY in metadata else metadata
+    if header.get("format") not in (_FORMAT, _FORMAT_1):
         raise ValueError(
-            f"{path}: not a densepolicy file (metadata format {metadata.get('format')!r}, expected {_FORMAT!r})"
+            f"{path}: not a densepolicy file (metadata format {header.get('format')!r}, expected {_FORMAT!r})"
         )
-    policy = Policy(PolicyConfig.from_dict(json.loads(metadata["config"])))
-    policy.load_state_dict(load_file(str(path)))
+    config = header["config"]
+    return PolicyConfig.from_dict(json.loads(config) if isinstance(config, str) else config)
+
+
+def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu") -> Policy:
+    """Rebuild any saved policy from its file, in eval mode."""
+    policy = Policy(saved_config(path))
+    try:
+        tensors = load_file(str(path))
+    except Exception as error:  # a truncated file fails here, with safetensors' own error type
+        raise ValueError(f"{path}: not a readable safetensors file ({type(error).__name__}: {error})") from None
+    policy.load_state_dict(tensors)
     return policy.to(device).eval()

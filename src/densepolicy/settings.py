@@ -21,7 +21,7 @@ from pathlib import Path
 import yaml
 
 from .config import METHOD_SPECS, MODALITY_SPECS, PolicyConfig
-from .envs import SUITES, suite_of
+from .envs import SUITES, Suite, suite_of
 from .profiled import selected_heads
 from .schema import SettingsError, at_least, build, choices, convert, fail, field_types, fraction, nonempty, positive
 
@@ -57,16 +57,17 @@ class DemoSettings:
     """The expert's own settings, checked by the suite's expert factory (MetaWorld's take none)."""
 
     def __post_init__(self) -> None:
-        low, high = self.crop_box
-        if not all(a < b for a, b in zip(low, high)):
-            fail(
-                "demos.crop_box",
-                f"expected (min xyz, max xyz) with min < max on every axis, got {[list(low), list(high)]}",
-            )
+        _check_crop_box(self.crop_box, "demos.crop_box")
 
     def env_settings(self) -> dict:
         """The keyword arguments every suite's environment takes."""
         return {key: getattr(self, key) for key in ENV_SETTINGS}
+
+
+def _check_crop_box(box, path: str) -> None:
+    low, high = box
+    if not all(a < b for a, b in zip(low, high)):
+        fail(path, f"expected (min xyz, max xyz) with min < max on every axis, got {[list(low), list(high)]}")
 
 
 # What an environment is built from; the rest of DemoSettings is the demos stage's own.
@@ -82,7 +83,10 @@ def _partial_demo_settings(data, path: str) -> dict:
     if unknown:
         fail(f"{path}.{unknown[0]}", f"unknown key; expected one of {', '.join(_DEMO_KEYS)}")
     hints, meta = field_types(DemoSettings), {f.name: f.metadata for f in fields(DemoSettings)}
-    return {key: convert(hints[key], value, f"{path}.{key}", meta[key]) for key, value in data.items()}
+    values = {key: convert(hints[key], value, f"{path}.{key}", meta[key]) for key, value in data.items()}
+    if "crop_box" in values:
+        _check_crop_box(values["crop_box"], f"{path}.crop_box")
+    return values
 
 
 def _task_list(data, path: str) -> tuple[str, ...]:
@@ -104,20 +108,21 @@ class SuiteSection:
     per_task: dict
 
 
-def _suite_section(data, name: str) -> SuiteSection:
+def _suite_section(data, suite: Suite) -> SuiteSection:
+    section = suite.section
     if not isinstance(data, dict):
-        fail(name, "expected a mapping with `tasks`, shared demo settings and one mapping per task")
+        fail(section, "expected a mapping with `tasks`, shared demo settings and one mapping per task")
     if "tasks" not in data:
-        fail(f"{name}.tasks", "missing; expected a non-empty list of the suite's tasks")
-    tasks = _task_list(data["tasks"], f"{name}.tasks")
-    outside = [task for task in tasks if task not in SUITES[name].tasks]
+        fail(f"{section}.tasks", "missing; expected a non-empty list of the suite's tasks")
+    tasks = _task_list(data["tasks"], f"{section}.tasks")
+    outside = [task for task in tasks if task not in suite.tasks]
     if outside:
-        fail(f"{name}.tasks", f"{outside[0]!r} is not a task of the {name} suite ({', '.join(SUITES[name].tasks)})")
+        fail(f"{section}.tasks", f"{outside[0]!r} is not a task of the {suite.name} suite ({', '.join(suite.tasks)})")
     rest = {key: value for key, value in data.items() if key != "tasks"}
     per_task = {
-        task: _partial_demo_settings(rest.pop(task), f"{name}.{task}") for task in SUITES[name].tasks if task in rest
+        task: _partial_demo_settings(rest.pop(task), f"{section}.{task}") for task in suite.tasks if task in rest
     }
-    return SuiteSection(tasks, _partial_demo_settings(rest, name), per_task)
+    return SuiteSection(tasks, _partial_demo_settings(rest, section), per_task)
 
 
 # ----------------------------------------------------------------------------------------- others
@@ -332,7 +337,7 @@ def parse_settings(params, where: str = "params.yaml") -> Settings:
         fail("demos.tasks", f"{base[0]!r} belongs in the `{suite_of(base[0]).section}` section's tasks")
     demo_settings = build(DemoSettings, {key: value for key, value in demos.items() if key != "tasks"}, "demos")
     suites = {
-        suite.name: _suite_section(params[suite.section], suite.name)
+        suite.name: _suite_section(params[suite.section], suite)
         for suite in SUITES.values() if suite.section != "demos" and suite.section in params
     }  # fmt: skip
 
@@ -387,6 +392,7 @@ def _check_grid(settings: Settings) -> None:
     for task in _task_list(train.tasks, "train.tasks"):
         if task not in with_demos:
             fail("train.tasks", f"{task!r} has no demos stage; add it to `{suite_of(task).section}.tasks`")
+    for task in with_demos:
         settings.demo_settings(task)
     # Cross-field rules (heads divide d_model, the UNet's levels divide the horizon, ...) with
     # placeholder dimensions: the store sets only action, proprio and state sizes.
