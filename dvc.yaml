@@ -5,6 +5,7 @@ stages:
       cmd: python -m densepolicy.demos --task ${item}
       deps:
         - src/densepolicy/demos.py
+        - src/densepolicy/store.py
         - src/densepolicy/atomic.py
         - src/densepolicy/runs.py
         - src/densepolicy/runtime.py
@@ -36,6 +37,7 @@ stages:
       cmd: python -m densepolicy.demos --task ${item}
       deps:
         - src/densepolicy/demos.py
+        - src/densepolicy/store.py
         - src/densepolicy/atomic.py
         - src/densepolicy/runs.py
         - src/densepolicy/runtime.py
@@ -101,6 +103,7 @@ stages:
       - src/densepolicy/schema.py
       - src/densepolicy/settings.py
       - src/densepolicy/data.py
+      - src/densepolicy/store.py
       - src/densepolicy/policy.py
       - src/densepolicy/config.py
       - src/densepolicy/normalizer.py

@@ -9,9 +9,9 @@ import yaml
 
 from densepolicy import Policy, PolicyConfig, runtime
 from densepolicy.config import METHOD_SPECS, MODALITY_SPECS
-from densepolicy.demos import write_zarr
 from densepolicy.runs import Layout
 from densepolicy.settings import Settings, parse_settings
+from densepolicy.store import write_store
 
 # What the package's entry points do first; the package itself changes nothing global on import.
 runtime.setup(gl=True, plots=True)
@@ -118,5 +118,5 @@ def workdir(tmp_path) -> Layout:
     """A scratch project root holding one synthetic demo store for TASK (state, proprio, actions)."""
     layout = Layout(tmp_path)
     rng = np.random.default_rng(0)
-    write_zarr(layout.demo_store(TASK), [synthetic_episode(rng, 20), synthetic_episode(rng, 15)], {"task": TASK})
+    write_store(layout.demo_store(TASK), [synthetic_episode(rng, 20), synthetic_episode(rng, 15)], {"task": TASK})
     return layout

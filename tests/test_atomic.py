@@ -2,7 +2,7 @@
 
 import pytest
 
-from densepolicy.atomic import replacing, write_text
+from densepolicy.atomic import recover, replacing, write_text
 
 
 def test_a_file_is_replaced_only_when_the_write_succeeds(tmp_path):
@@ -34,3 +34,62 @@ def test_a_stale_temporary_from_a_killed_run_is_cleared(tmp_path):
         assert again == tmp and not again.exists()
         again.write_text("video")
     assert path.read_text() == "video" and not tmp.exists()
+
+
+# A child process that swaps a directory and is killed (os._exit) at the n-th call of one step.
+KILLED_SWAP = """
+import os, shutil, sys
+from pathlib import Path
+from densepolicy import atomic
+
+step, n = sys.argv[1], int(sys.argv[2])
+calls = {"replace": 0, "unlink": 0, "write": 0}
+real_replace, real_unlink = os.replace, os.unlink
+
+def counted(kind, real):
+    def call(*args, **kwargs):
+        calls[kind] += 1
+        if kind == step and calls[kind] == n:
+            os._exit(9)
+        return real(*args, **kwargs)
+    return call
+
+os.replace, os.unlink = counted("replace", real_replace), counted("unlink", real_unlink)
+write = counted("write", lambda path, text: path.write_text(text))
+with atomic.replacing(Path(sys.argv[3])) as tmp:
+    tmp.mkdir()
+    for i in range(3):
+        write(tmp / f"new{i}", "new")
+"""
+
+# (step, call): inside the write; after the old one went aside; after the new one came in; inside the deletion.
+KILL_POINTS = [("write", 2), ("replace", 2), ("unlink", 1), ("unlink", 2)]
+
+
+@pytest.mark.parametrize("step, call", KILL_POINTS)
+def test_a_kill_inside_any_step_of_a_directory_swap_leaves_old_or_new_whole(tmp_path, step, call):
+    import subprocess
+    import sys
+
+    store = tmp_path / "task.zarr"
+    store.mkdir()
+    for i in range(3):
+        (store / f"old{i}").write_text("old")
+    done = subprocess.run([sys.executable, "-c", KILLED_SWAP, step, str(call), str(store)], timeout=120)
+    assert done.returncode == 9, "the child was to be killed"
+    if store.exists():
+        names = sorted(p.name for p in store.iterdir())
+        assert names in (["new0", "new1", "new2"], ["old0", "old1", "old2"])
+    with replacing(store) as tmp:  # the next write recovers, then swaps
+        (tmp / "newer").mkdir(parents=True)
+    assert [p.name for p in store.iterdir()] == ["newer"]
+    assert [p.name for p in tmp_path.iterdir()] == ["task.zarr"], "no temporary or aside copy is left"
+
+
+def test_recover_puts_back_an_old_directory_whose_swap_stopped_between_the_renames(tmp_path):
+    store = tmp_path / "task.zarr"
+    (tmp_path / ".task.old.zarr").mkdir()
+    (tmp_path / ".task.old.zarr" / "old").write_text("old")
+    (tmp_path / ".task.tmp.zarr").mkdir()
+    recover(store)
+    assert [p.name for p in store.iterdir()] == ["old"] and [p.name for p in tmp_path.iterdir()] == ["task.zarr"]

@@ -7,7 +7,7 @@ import torch
 from densepolicy import Policy
 from densepolicy.config import ObsKey
 from densepolicy.data import SequenceDataset
-from densepolicy.demos import write_zarr
+from densepolicy.store import write_store
 
 from conftest import tiny_config
 
@@ -27,7 +27,7 @@ def episode(first_step: int, length: int) -> dict:
 
 @pytest.fixture
 def store(tmp_path):
-    return write_zarr(tmp_path / "tiny.zarr", [episode(0, 6), episode(100, 5)], {"task": "synthetic"})
+    return write_store(tmp_path / "tiny.zarr", [episode(0, 6), episode(100, 5)], {"task": "synthetic"})
 
 
 def test_windows_pad_by_repeating_the_episode_edges(store):
@@ -62,7 +62,7 @@ def test_normalizer_data_is_every_stored_step(store):
 def test_missing_keys_and_stores_are_named(store, tmp_path):
     with pytest.raises(ValueError, match="no data/point_cloud; the store holds action, agent_pos, image, state"):
         SequenceDataset(store, (ObsKey("point_cloud", "points"),), 4, 2, 2)
-    with pytest.raises(ValueError, match="not a demo store"):
+    with pytest.raises(ValueError, match="missing.zarr: no demo store"):
         SequenceDataset(tmp_path / "missing.zarr", (STATE,), 4, 2, 2)
     with pytest.raises(ValueError, match="no episode is long enough for a window of horizon=16"):
         SequenceDataset(store, (STATE,), 16, 2, 2)

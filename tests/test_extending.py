@@ -213,9 +213,12 @@ def puck_expert(env, settings):
 
 @pytest.fixture
 def toy_suite(monkeypatch):
-    suite = Suite(
-        "toy", ("toy-puck",), "toy", f"{__name__}:PuckEnv", f"{__name__}:puck_expert", scored_at_last_step=False
+    env, expert, dims = (
+        f"{__name__}:PuckEnv",
+        f"{__name__}:puck_expert",
+        {"*": {"action": 2, "agent_pos": 2, "state": 4}},
     )
+    suite = Suite("toy", ("toy-puck",), "toy", env, expert, scored_at_last_step=False, dims=dims)
     monkeypatch.setitem(SUITES, "toy", suite)
     return suite
 

@@ -13,12 +13,12 @@ import torch
 
 from densepolicy import paper, plots
 from densepolicy.aggregate import curves, table, write_csv
-from densepolicy.demos import write_zarr
 from densepolicy.evaluate import write_video
 from densepolicy.profile import profile, write_json
 from densepolicy.profiled import HEADS
 from densepolicy.schema import build
 from densepolicy.settings import ProfileSettings, load_settings
+from densepolicy.store import write_store
 
 from conftest import synthetic_episode
 
@@ -86,7 +86,7 @@ def fixture_results(tmp_path_factory) -> Path:
         (results / "demos").mkdir(parents=True, exist_ok=True)
         (results / "demos" / f"{task}.json").write_text(json.dumps(summary))
     # One task with its store, figure and video, the other without: both branches of the demos notebook.
-    write_zarr(
+    write_store(
         root / "data/demos" / f"{TASKS[0]}.zarr",
         [synthetic_episode(rng, 20), synthetic_episode(rng, 15)],
         {"task": TASKS[0]},

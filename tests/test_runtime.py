@@ -6,7 +6,12 @@ import subprocess
 import sys
 from pathlib import Path
 
-from conftest import REPO, TASK, tiny_params
+import numpy as np
+
+from densepolicy.runs import Layout
+from densepolicy.store import write_store
+
+from conftest import REPO, TASK, synthetic_episode, tiny_params
 
 SIMULATORS = ("mujoco", "metaworld", "gymnasium_robotics", "dm_control", "triton", "OpenGL")
 
@@ -46,17 +51,9 @@ def test_a_bad_gl_backend_is_one_line_from_a_rendering_stage_and_training_needs_
         "error: MUJOCO_GL: unknown value 'nonsense'; expected egl or osmesa (headless), or glfw (with a display)"
     )
     # Training renders nothing: it runs with the same environment.
-    import numpy as np
-
-    from densepolicy.demos import write_zarr
-    from densepolicy.runs import Layout
-
-    from conftest import synthetic_episode
-
     rng = np.random.default_rng(0)
-    write_zarr(
-        Layout(tmp_path).demo_store(TASK), [synthetic_episode(rng, 20), synthetic_episode(rng, 15)], {"task": TASK}
-    )
+    episodes = [synthetic_episode(rng, 20), synthetic_episode(rng, 15)]
+    write_store(Layout(tmp_path).demo_store(TASK), episodes, {"task": TASK})
     (tmp_path / "params.yaml").write_text(json.dumps(tiny_params(epochs=1)))
     args = ["--variant", "dense-state", "--task", TASK, "--seed", "0"]
     done = subprocess.run([sys.executable, "-m", "densepolicy.train", *args], capture_output=True, text=True,

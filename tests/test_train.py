@@ -131,6 +131,7 @@ def test_bad_input_stops_before_compute_and_keeps_existing_outputs(workdir, chan
 
 def test_missing_demo_store_names_the_stage_to_run(workdir):
     with pytest.raises(
-        FileNotFoundError, match=r"data/demos/hammer-v3\.zarr: no demo store; make it with `dvc repro demos@hammer-v3`"
+        ValueError,
+        match=r"data/demos/hammer-v3\.zarr: no demo store \(expected data/ and meta/episode_ends\); run `dvc checkout .*hammer-v3\.zarr` or `dvc repro demos@hammer-v3`$",
     ):
         train(Run("dense-state", "hammer-v3", 0, workdir), tiny_settings(), progress=False)

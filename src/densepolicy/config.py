@@ -358,6 +358,14 @@ class PolicyConfig:
         proprio = (ObsKey("agent_pos", "vector", self.proprio_dim),) if self.proprio_dim else ()
         return (*self.encoder.obs_spec(), *proprio)
 
+    def store_sizes(self) -> dict[str, tuple[int]]:
+        """The per-step sizes a demo store gave this config (`Settings.policy_config`): action,
+        agent_pos, and the arrays behind the encoder's `sized_from_store` fields."""
+        sized = MODALITY_SPECS[self.modality].sized_from_store.items()
+        return {"action": (self.action_dim,), "agent_pos": (self.proprio_dim,)} | {
+            array: (getattr(self.encoder, key),) for key, array in sized
+        }
+
     @property
     def n_visual_tokens(self) -> int:
         return self.n_obs_steps * len(self.encoder.obs_spec())

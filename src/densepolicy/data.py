@@ -11,30 +11,22 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import zarr
 
 from .config import ObsKey, PolicyConfig
 from .encoders import policy_layout
+from .store import read_arrays
 
 
 class SequenceDataset(torch.utils.data.Dataset):
     """sample i -> {"obs": {key: (To, ...)}, "action": (T, Da)}; images are uint8 (To, 3, H, W)."""
 
     def __init__(self, path: str | Path, spec: tuple[ObsKey, ...], horizon: int, n_obs_steps: int, n_action_steps: int):
-        path, obs_keys = Path(path), tuple(obs.key for obs in spec)
-        if not (path / "meta").is_dir():
-            raise ValueError(
-                f"{path}: not a demo store (expected data/ and meta/episode_ends, written by densepolicy.demos)"
-            )
-        root = zarr.open_group(path, mode="r")
-        stored = set(root["data"].array_keys())
-        missing = [key for key in ("action", *obs_keys) if key not in stored]
-        if missing:
-            raise ValueError(f"{path}: no data/{missing[0]}; the store holds {', '.join(sorted(stored))}")
+        path = Path(path)
         self.path, self.spec, self.horizon, self.n_obs_steps = path, tuple(spec), horizon, n_obs_steps
-        # Demo stores are tens of MB: hold them in memory rather than decompress per sample.
-        self.data = {key: root[f"data/{key}"][:] for key in ("action", *obs_keys)}
-        ends = root["meta/episode_ends"][:]
+        # Demo stores are tens of MB: hold them in memory (verified against the manifest) rather than
+        # decompress per sample.
+        self.data = read_arrays(path, ("action", *(obs.key for obs in spec)))
+        ends = self.data.pop("episode_ends")
         starts = np.concatenate([[0], ends[:-1]])
         pad_before, pad_after = n_obs_steps - 1, n_action_steps - 1
         self.windows = np.array(

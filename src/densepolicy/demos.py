@@ -4,8 +4,8 @@
     python -m densepolicy.demos --task adroit-door               `demos` with its suite section's keys on top
     python -m densepolicy.demos --task bin-picking-v3 --figure   RGB frame next to its point cloud
 
-The store follows Diffusion Policy's replay buffer: data/{action, state, agent_pos, point_cloud,
-image} concatenate all steps of all episodes, meta/episode_ends holds each episode's end index.
+The store (`densepolicy.store`) follows Diffusion Policy's replay buffer, with a manifest of its
+arrays' hashes that every read verifies.
 Each suite brings its expert (`envs.SUITES`): MetaWorld's scripted policies, whose episodes end at
 the first success, and the Adroit planning experts (densepolicy.experts), whose episodes run their
 full length and count if they succeed at the last step (DP3's Adroit protocol). Only successful
@@ -21,14 +21,14 @@ from importlib.metadata import version
 from pathlib import Path
 
 import numpy as np
-import zarr
 from tqdm import tqdm
 
 from . import runtime
-from .atomic import replacing, write_text
+from .atomic import write_text
 from .envs import make_env, suite_of
 from .runs import Layout
 from .settings import DemoSettings, load_settings
+from .store import read_arrays, write_store
 
 
 def rollout(env, expert, k: int) -> tuple[dict[str, np.ndarray], bool]:
@@ -129,20 +129,6 @@ def start_stats(task: str, kept: list[int], settings: DemoSettings, eval_episode
     }
 
 
-def write_zarr(path: Path, episodes: list[dict], attrs: dict) -> Path:
-    """Write the replay buffer to `path` (replaced in one rename, never half-written)."""
-    with replacing(path) as tmp:
-        # zarr format 2 keeps the store readable by Diffusion Policy's and DP3's own (zarr 2) loaders.
-        root = zarr.open_group(tmp, mode="w", zarr_format=2)
-        for key in episodes[0]:
-            values = np.concatenate([episode[key] for episode in episodes])
-            root.create_array(f"data/{key}", data=values, chunks=(min(len(values), 100), *values.shape[1:]))
-        ends = np.cumsum([len(episode["action"]) for episode in episodes])
-        root.create_array("meta/episode_ends", data=ends.astype(np.int64))
-        root.attrs.update(attrs)
-    return Path(path)
-
-
 def generate(task: str, settings: DemoSettings, layout: Layout = Layout(), progress: bool = True) -> dict:
     """settings: `Settings.demo_settings(task)`."""
     episodes, kept, summary = collect(task, settings, progress)
@@ -158,7 +144,7 @@ def generate(task: str, settings: DemoSettings, layout: Layout = Layout(), progr
         "episodes": kept,
         "versions": {name: version(name) for name in packages},
     }
-    write_zarr(layout.demo_store(task), episodes, attrs)
+    write_store(layout.demo_store(task), episodes, attrs)
     write_text(layout.demo_summary(task), json.dumps(summary, indent=2) + "\n")
     return summary
 
@@ -166,11 +152,10 @@ def generate(task: str, settings: DemoSettings, layout: Layout = Layout(), progr
 def figure(task: str, layout: Layout = Layout(), step: int = 0) -> Path:
     from .plots import rgb_and_point_cloud
 
-    root = zarr.open_group(layout.demo_store(task), mode="r")
+    arrays = read_arrays(layout.demo_store(task), ("image", "point_cloud"))
     path = layout.figures / f"{task}_rgb_pointcloud.png"
-    return rgb_and_point_cloud(
-        root["data/image"][step], root["data/point_cloud"][step], path, title=f"{task}, demo 0, step {step}"
-    )
+    title = f"{task}, demo 0, step {step}"
+    return rgb_and_point_cloud(arrays["image"][step], arrays["point_cloud"][step], path, title=title)
 
 
 def main(argv=None) -> None:

@@ -27,10 +27,11 @@ from tqdm import tqdm
 
 from . import runtime
 from .atomic import replacing, write_text
+from .config import PolicyConfig
 from .encoders import policy_layout
 from .envs import make_env
 from .metrics import top_k_mean
-from .policy import Policy, load_policy
+from .policy import Policy, load_policy, saved_config
 from .runs import Run, check_run
 from .settings import Settings, load_settings
 
@@ -88,6 +89,25 @@ def write_video(frames: list, path: Path, fps: int = 20) -> None:
         iio.imwrite(tmp, np.stack(frames), fps=fps, codec="libx264", macro_block_size=4)
 
 
+def check_fits_task(config: PolicyConfig, task: str, settings: Settings, where: str) -> None:
+    """A policy's action, proprio and state sizes are the task's, before any environment exists."""
+    expected = settings.task_shapes(task)
+    for array, size in config.store_sizes().items():
+        if size != (0,) and size != expected[array]:
+            raise ValueError(f"{where}: a policy for {array} of size {size[0]}, but {task} has {expected[array][0]}")
+
+
+def check_is_variant(config: PolicyConfig, run: Run, settings: Settings, where: str) -> None:
+    """A run's checkpoint was saved with its variant's current settings (sizes aside, which the store sets)."""
+    expected = settings.policy_config(run.variant, config.store_sizes()).to_dict()
+    for key, value in config.to_dict().items():
+        if value != expected[key]:
+            raise ValueError(
+                f"{where}: saved with {key}={value!r}, but variant {run.variant} has {key}={expected[key]!r}; "
+                f"retrain it (`dvc repro train@{run.stage}`)"
+            )
+
+
 def evaluate_run(run: Run, settings: Settings, progress: bool = True) -> dict:
     check_run(settings, run)
     episodes = settings.evaluate.episodes
@@ -96,6 +116,14 @@ def evaluate_run(run: Run, settings: Settings, progress: bool = True) -> dict:
         raise FileNotFoundError(
             f"{run.checkpoint_dir}: no checkpoints; train the run first (`dvc repro train@{run.stage}`)"
         )
+    # Every checkpoint's header, before any environment exists: readable, the variant's, the task's.
+    for path in checkpoints:
+        try:
+            config = saved_config(path)
+        except ValueError as error:
+            raise ValueError(f"{error}; retrain the run (`dvc repro train@{run.stage}`)") from None
+        check_is_variant(config, run, settings, str(path))
+        check_fits_task(config, run.task, settings, str(path))
     env_settings, points, frames = settings.env_settings(run.task), [], []
     for path in tqdm(checkpoints, desc=run.name, disable=not progress):
         # The video is the final test point's first episode, recorded while it is evaluated.
@@ -135,6 +163,7 @@ def main(argv=None) -> None:
             if args.episodes is not None and args.episodes < 1:
                 raise ValueError(f"--episodes: expected an integer >= 1, got {args.episodes}")
             episodes = args.episodes or settings.evaluate.episodes
+            check_fits_task(saved_config(args.checkpoint), args.task, settings, str(args.checkpoint))
             result = evaluate_policy(
                 load_policy(args.checkpoint), args.task, episodes, settings.env_settings(args.task)
             )

@@ -294,6 +294,11 @@ class Settings:
             settings["episode_length"] = self.evaluate.episode_length
         return settings
 
+    def task_shapes(self, task: str) -> dict[str, tuple[int, ...]]:
+        """Per-step shapes of the task's actions and observations, as its environment makes them."""
+        demo = self.demo_settings(task)
+        return suite_of(task).array_shapes(task, demo.image_size, demo.n_points)
+
     def variant(self, name: str) -> VariantSettings:
         if name not in self.variants:
             fail("variant", f"unknown value {name!r}; expected one of {', '.join(self.variants)}")

@@ -26,7 +26,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
-import zarr
 from tqdm import tqdm
 
 from . import runtime
@@ -35,18 +34,12 @@ from .data import SequenceDataset
 from .policy import Policy
 from .runs import Run, check_run
 from .settings import OptimizerSettings, Settings, TrainSettings, load_settings
+from .store import array_shapes, check_shapes, manifest
 
 if TYPE_CHECKING:
     from diffusers.training_utils import EMAModel
 
 EMA_POWER, EMA_MAX_DECAY = 0.75, 0.9999
-
-
-def store_shapes(path: Path) -> dict[str, tuple]:
-    if not (path / "meta").is_dir():
-        raise FileNotFoundError(f"{path}: no demo store; make it with `dvc repro demos@{path.stem}`")
-    data = zarr.open_group(path, mode="r")["data"]
-    return {key: data[key].shape for key in data.array_keys()}
 
 
 def warmup_cosine(optimizer, warmup_steps: int, total_steps: int) -> torch.optim.lr_scheduler.LambdaLR:
@@ -89,9 +82,8 @@ def _atomic_torch_save(obj, path: Path) -> None:
 
 def _fingerprint(config: dict, schedule: TrainSettings, optim: OptimizerSettings, store: Path) -> str:
     """What a resumed run must share with the interrupted one: settings that change its trajectory, and the demos."""
-    demo_attrs = dict(zarr.open_group(store, mode="r").attrs)
     trajectory = {key: getattr(schedule, key) for key in ("epochs", "eval_every", "batch_size")}
-    blob = json.dumps([config, trajectory, dataclasses.asdict(optim), demo_attrs], sort_keys=True, default=str)
+    blob = json.dumps([config, trajectory, dataclasses.asdict(optim), manifest(store)], sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
@@ -99,7 +91,8 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
     """Train one run; returns its checkpoint directory. `stop_after_epoch` simulates a kill (tests)."""
     check_run(settings, run)
     schedule, optim = settings.train, settings.variant(run.variant).optim
-    config = settings.policy_config(run.variant, store_shapes(run.demo_store))
+    check_shapes(run.demo_store, settings.task_shapes(run.task), f"the {run.task} environment")
+    config = settings.policy_config(run.variant, array_shapes(run.demo_store))
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
     seed_everything(run.seed)

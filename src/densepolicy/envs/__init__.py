@@ -48,9 +48,20 @@ class Suite:
     scored_at_last_step: bool
     """Episode semantics. True: an episode runs the suite's own `episode_length` and scores its last
     step (DP3's Adroit protocol); False: it stops at the first success, within `evaluate.episode_length`."""
+    dims: Mapping[str, Mapping[str, int]]
+    """task (or `*` for every task) -> sizes of `action`, `agent_pos` and `state`: what a demo store and
+    a policy for the task must have, checked before any environment exists."""
+    demos_stage: str = "demos"
+    """The dvc.yaml stage group that makes its demos (`<stage>@<task>`)."""
     start_difficulty: Mapping[str, str] = field(default_factory=dict)
     """task -> what the environment's `start_difficulty()` measures; the demos stage reports how the
     kept demos' starts compare with the failed and the evaluation ones (empty: not measured)."""
+
+    def array_shapes(self, task: str, image_size: int, n_points: int) -> dict[str, tuple[int, ...]]:
+        """Per-step shapes of the task's observations and actions, as environments and stores hold them."""
+        dims = self.dims.get(task) or self.dims["*"]
+        low_dim = {key: (dims[key],) for key in ("action", "agent_pos", "state")}
+        return {**low_dim, "image": (image_size, image_size, 3), "point_cloud": (n_points, 3)}
 
     def make_env(self, task: str, **settings):
         return resolve(self.env)(task, **settings)
@@ -63,10 +74,13 @@ SUITES: dict[str, Suite] = {
     "metaworld": Suite(
         "metaworld", METAWORLD_TASKS, "demos", "densepolicy.envs.metaworld:MetaWorldEnv",
         "densepolicy.experts:scripted_expert", scored_at_last_step=False,
+        dims={"*": {"action": 4, "agent_pos": 4, "state": 39}},
     ),
     "adroit": Suite(
         "adroit", ("adroit-door", "adroit-pen"), "adroit", "densepolicy.envs.adroit:AdroitEnv",
-        "densepolicy.experts.adroit:make_adroit_expert", scored_at_last_step=True,
+        "densepolicy.experts.adroit:make_adroit_expert", scored_at_last_step=True, demos_stage="adroit_demos",
+        dims={"adroit-door": {"action": 28, "agent_pos": 24, "state": 39},
+              "adroit-pen": {"action": 24, "agent_pos": 24, "state": 45}},
         start_difficulty={
             "adroit-door": "distance from the palm to the handle at the start (m)",
             "adroit-pen": "rotation from the pen's axis to the target's at the start (degrees)",
