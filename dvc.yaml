@@ -186,17 +186,14 @@ stages:
   notebooks:
     foreach: [table_sim, fig_ablation, fig_inference, fig_training_efficiency, table_real, demos]
     do:
-      # -k python3: ipykernel's own kernelspec, installed into .venv by `make venv` (a venv's kernelspecs
-      # win over the user's), starts the interpreter papermill runs under, i.e. .venv's python with the
-      # venv first on PATH (`make repro`); no registration step for a fresh clone. --cwd notebooks: the
-      # kernel runs where JupyterLab runs it, so the notebooks' relative paths hold in both.
-      cmd: >-
-        mkdir -p results/figures/${item} &&
-        papermill notebooks/${item}.ipynb results/figures/${item}/${item}.ipynb -k python3 --cwd notebooks --no-progress-bar &&
-        jupyter nbconvert --to html --log-level WARN results/figures/${item}/${item}.ipynb &&
-        rm results/figures/${item}/${item}.ipynb
+      # densepolicy.render checks the notebook's inputs, runs it with papermill (ipykernel's python3
+      # kernelspec: .venv's python under `make repro`; kernel started in notebooks/, as JupyterLab does),
+      # renders it to HTML and swaps results/figures/${item}/ in whole.
+      cmd: python -m densepolicy.render ${item}
       deps:
         - notebooks/${item}.ipynb
+        - src/densepolicy/render.py
+        - src/densepolicy/atomic.py
         - src/densepolicy/plots.py
         - src/densepolicy/paper.py
         - results/table_sim.csv
@@ -204,9 +201,11 @@ stages:
         - results/profile
         - results/demos
       outs:
-        # PNGs and the executed notebook as HTML, committed to git.
+        # PNGs and the executed notebook as HTML, committed to git. persist: DVC leaves the committed
+        # figures in place until the render has succeeded and swapped the new ones in.
         - results/figures/${item}:
             cache: false
+            persist: true
 
 plots:
   - running_top5_by_test_point:

@@ -1,6 +1,7 @@
 """The six notebooks: committed without outputs, and executed by papermill against small fixture results."""
 
 import json
+import shutil
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -11,11 +12,12 @@ import papermill
 import pytest
 import torch
 
-from densepolicy import paper, plots
+from densepolicy import paper, plots, render
 from densepolicy.aggregate import curves, table, write_csv
 from densepolicy.evaluate import write_video
 from densepolicy.profile import profile, write_json
 from densepolicy.profiled import HEADS
+from densepolicy.runs import Layout
 from densepolicy.schema import build
 from densepolicy.settings import ProfileSettings, load_settings
 from densepolicy.store import write_store
@@ -217,3 +219,22 @@ def test_start_bias_table_compares_kept_failed_and_evaluation_starts():
     )
     assert table.loc["adroit-pen", "evaluation starts"].startswith("60 ±") and table.loc["adroit-pen", "attempts"] == 3
     assert plots.start_bias_table(demos.drop(columns="start_stats")) is None
+
+
+def test_the_render_stage_swaps_in_a_whole_folder_and_refuses_missing_inputs(fixture_results, tmp_path):
+    root = tmp_path / "project"
+    shutil.copytree(fixture_results, root)
+    shutil.copytree(NOTEBOOKS, root / "notebooks")
+    layout = Layout(root)
+    written = render.render("table_sim", layout)
+    assert sorted(p.name for p in written.iterdir()) == ["table_sim.html", "table_sim.png"]
+    assert ".tmp" not in (written / "table_sim.html").read_text(), "the page names the final folder"
+    assert [p.name for p in layout.figures.iterdir() if p.name.startswith(".")] == []
+    before = {p.name: p.read_bytes() for p in written.iterdir()}
+    (root / "results/table_sim.csv").unlink()
+    with pytest.raises(
+        ValueError,
+        match=r"results/table_sim\.csv: missing, and notebook table_sim reads it; run `dvc repro aggregate` first$",
+    ):
+        render.render("table_sim", layout)
+    assert {p.name: p.read_bytes() for p in written.iterdir()} == before, "the committed figures stay"

@@ -1,0 +1,86 @@
+"""Stage `notebooks`: run one notebook with papermill and render it to HTML beside the PNGs it writes.
+
+    python -m densepolicy.render table_sim
+
+Its inputs are checked first: a notebook whose results files are missing stops in one line naming
+the file and the stage that makes it, and the committed figures stay as they are (in JupyterLab the
+same notebook explains what is missing instead). The output folder, results/figures/<name>/, is
+written as a temporary sibling and swapped in whole at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+from . import runtime
+from .atomic import replacing
+from .runs import Layout
+from .schema import fail
+
+# Each notebook -> the results it reads (relative to the project root) and the stage that writes them.
+NOTEBOOK_INPUTS: dict[str, tuple[tuple[str, str], ...]] = {
+    "table_sim": (("results/table_sim.csv", "aggregate"),),
+    "fig_ablation": (("results/curves.csv", "aggregate"),),
+    "fig_inference": (("results/profile", "profile"),),
+    "fig_training_efficiency": (("results/curves.csv", "aggregate"),),
+    "table_real": (),
+    "demos": (("results/demos", "demos"),),
+}
+
+
+def check_inputs(name: str, layout: Layout) -> None:
+    if name not in NOTEBOOK_INPUTS:
+        fail("notebook", f"unknown notebook {name!r}; expected one of {', '.join(NOTEBOOK_INPUTS)}")
+    for relative, stage in NOTEBOOK_INPUTS[name]:
+        path = layout.root / relative
+        if not path.exists() or (path.is_dir() and not any(path.glob("*.json"))):
+            fail(str(path), f"missing, and notebook {name} reads it; run `dvc repro {stage}` first")
+
+
+def render(name: str, layout: Layout) -> Path:
+    """Execute notebooks/<name>.ipynb (kernel started in notebooks/, as JupyterLab does) into
+    results/figures/<name>/: its PNGs and <name>.html."""
+    import nbformat
+    import papermill
+    from nbconvert import HTMLExporter
+
+    check_inputs(name, layout)
+    notebooks, target = layout.root / "notebooks", layout.figures / name
+    with replacing(target) as staging:
+        staging.mkdir()
+        executed = staging / f"{name}.ipynb"
+        # python3: ipykernel's own kernelspec, which starts this interpreter (the venv's, under make).
+        # Paths relative to notebooks/, as the notebooks' own defaults, so the page is the same on any machine.
+        results_dir, figures_dir = (os.path.relpath(path, notebooks) for path in (layout.root / "results", staging))
+        papermill.execute_notebook(
+            notebooks / f"{name}.ipynb", executed, kernel_name="python3", cwd=notebooks, progress_bar=False,
+            parameters={"results_dir": results_dir, "figures_dir": figures_dir},
+        )  # fmt: skip
+        notebook = nbformat.read(executed, as_version=4)
+        # The rendered page names the folder the figures end up in, not the temporary one.
+        for cell in notebook.cells:
+            cell.source = cell.source.replace(figures_dir, os.path.relpath(target, notebooks))
+        html, _ = HTMLExporter().from_notebook_node(notebook)
+        (staging / f"{name}.html").write_text(html)
+        executed.unlink()
+    return target
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("notebook", help=f"one of {', '.join(NOTEBOOK_INPUTS)}")
+    args = parser.parse_args(argv)
+    runtime.setup()
+    layout = Layout()
+    try:
+        check_inputs(args.notebook, layout)
+    except ValueError as error:
+        raise SystemExit(f"error: {error}") from None
+    print(json.dumps({"notebook": args.notebook, "written": str(render(args.notebook, layout))}))
+
+
+if __name__ == "__main__":
+    main()
