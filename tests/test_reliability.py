@@ -169,3 +169,30 @@ def test_evaluating_one_checkpoint_checks_it_against_the_task_first(project, tmp
     monkeypatch.setattr(evaluate, "make_env", lambda *a, **k: pytest.fail("an environment was built"))
     with pytest.raises(SystemExit, match=message):
         evaluate_main(["--checkpoint", str(checkpoint), "--params", str(tmp_path / "params.yaml"), *args])
+
+
+WRITE_ARTEFACTS = """
+import sys
+import numpy as np
+from pathlib import Path
+from densepolicy import plots, runtime
+from densepolicy.evaluate import write_video
+from densepolicy.store import write_store
+
+runtime.setup(plots=True)
+out, rng = Path(sys.argv[1]), np.random.default_rng(0)
+write_video([rng.integers(0, 255, (32, 32, 3), dtype=np.uint8) for _ in range(8)], out / "rollout.mp4")
+write_store(out / "demo.zarr", [{"action": rng.normal(size=(9, 4)).astype(np.float32)}], {"task": "x", "b": 1, "a": [1, 2]})
+plots.rgb_and_point_cloud(rng.integers(0, 255, (8, 8, 3), dtype=np.uint8), rng.normal(size=(16, 3)), out / "figure.png")
+"""
+
+
+def test_videos_stores_and_figures_are_byte_identical_across_processes(tmp_path):
+    import subprocess
+    import sys
+
+    for name in ("a", "b"):
+        (tmp_path / name).mkdir()
+        subprocess.run([sys.executable, "-c", WRITE_ARTEFACTS, str(tmp_path / name)], check=True, timeout=300)
+    assert digest_tree(tmp_path / "a") == digest_tree(tmp_path / "b")
+    assert {"rollout.mp4", "figure.png", "demo.zarr/.zattrs"} <= digest_tree(tmp_path / "a").keys()

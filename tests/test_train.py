@@ -35,12 +35,14 @@ def test_resuming_a_killed_run_gives_the_same_weights_as_an_uninterrupted_one(wo
     killed = Run(variant, TASK, 0, workdir)
     train(killed, params, progress=False)
     reference, reference_losses = checkpoint_tensors(killed), losses(killed)
+    reference_bytes = {path.name: path.read_bytes() for path in killed.checkpoint_dir.iterdir()}
     for path in list(killed.checkpoint_dir.iterdir()):
         path.unlink()
     assert train(killed, params, progress=False, stop_after_epoch=1) is None
     assert (killed.scratch_dir / "state.pt").is_file() and not any(killed.checkpoint_dir.iterdir())
     train(killed, params, progress=False)
     assert same_tensors(checkpoint_tensors(killed), reference)
+    assert {path.name: path.read_bytes() for path in killed.checkpoint_dir.iterdir()} == reference_bytes
     assert losses(killed) == reference_losses
     assert not killed.scratch_dir.exists()
 
