@@ -23,7 +23,19 @@ import yaml
 from .config import METHOD_SPECS, MODALITY_SPECS, PolicyConfig
 from .envs import SUITES, Suite, suite_of
 from .profiled import selected_heads
-from .schema import SettingsError, at_least, build, choices, convert, fail, field_types, fraction, nonempty, positive
+from .schema import (
+    SettingsError,
+    at_least,
+    build,
+    choices,
+    convert,
+    fail,
+    field_types,
+    fraction,
+    nonempty,
+    positive,
+    resolve,
+)
 
 PARAMS = Path("params.yaml")
 
@@ -286,6 +298,15 @@ class Settings:
         merged = {key: getattr(self.demos, key) for key in _DEMO_KEYS} | section.shared | section.per_task[task]
         return DemoSettings(**merged)
 
+    def check_expert(self, task: str) -> None:
+        """The task's expert settings, checked against its suite's settings dataclass."""
+        suite, expert = suite_of(task), self.demo_settings(task).expert
+        where = f"{suite.section}.{task}.expert" if suite.section != "demos" else "demos.expert"
+        if suite.expert_settings is not None:
+            build(resolve(suite.expert_settings), expert, where)
+        elif expert:
+            fail(where, f"the {suite.name} experts take no settings, got {expert!r}")
+
     def env_settings(self, task: str) -> dict:
         """What evaluation builds the task's environment with: its demo settings, and, for suites that
         stop at the first success, the evaluation's own episode length."""
@@ -398,7 +419,7 @@ def _check_grid(settings: Settings) -> None:
         if task not in with_demos:
             fail("train.tasks", f"{task!r} has no demos stage; add it to `{suite_of(task).section}.tasks`")
     for task in with_demos:
-        settings.demo_settings(task)
+        settings.check_expert(task)
     # Cross-field rules (heads divide d_model, the UNet's levels divide the horizon, ...) with
     # placeholder dimensions: the store sets only action, proprio and state sizes.
     for name in train.variants:

@@ -51,6 +51,9 @@ class Suite:
     dims: Mapping[str, Mapping[str, int]]
     """task (or `*` for every task) -> sizes of `action`, `agent_pos` and `state`: what a demo store and
     a policy for the task must have, checked before any environment exists."""
+    expert_settings: str | None = None
+    """`module:Class` of the settings dataclass its expert takes (`<section>.<task>.expert`), checked
+    with params.yaml; None: the expert takes none."""
     demos_stage: str = "demos"
     """The dvc.yaml stage group that makes its demos (`<stage>@<task>`)."""
     start_difficulty: Mapping[str, str] = field(default_factory=dict)
@@ -79,6 +82,7 @@ SUITES: dict[str, Suite] = {
     "adroit": Suite(
         "adroit", ("adroit-door", "adroit-pen"), "adroit", "densepolicy.envs.adroit:AdroitEnv",
         "densepolicy.experts.adroit:make_adroit_expert", scored_at_last_step=True, demos_stage="adroit_demos",
+        expert_settings="densepolicy.experts.settings:AdroitExpertSettings",
         dims={"adroit-door": {"action": 28, "agent_pos": 24, "state": 39},
               "adroit-pen": {"action": 24, "agent_pos": 24, "state": 45}},
         start_difficulty={

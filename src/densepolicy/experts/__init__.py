@@ -6,8 +6,6 @@ each `env.reset`, then `expert()` gives the action for the environment's current
 
 from __future__ import annotations
 
-from ..schema import fail
-
 
 class ScriptedExpert:
     """MetaWorld's own hand-written policy for the task."""
@@ -23,6 +21,5 @@ class ScriptedExpert:
 
 
 def scripted_expert(env, settings: dict | None) -> ScriptedExpert:
-    if settings:
-        fail("demos.expert", f"MetaWorld's scripted experts take no settings, got {settings!r}")
+    """The MetaWorld suite's expert factory; it takes no settings (params.yaml is checked for that)."""
     return ScriptedExpert(env)

@@ -21,14 +21,13 @@ seeded per episode, and mujoco.rollout's results do not depend on how its thread
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import mujoco
 import numpy as np
 
 from ..envs.adroit import PEN_DROP_Z, AdroitEnv
-from ..schema import at_least, build
-from .mppi import MPPI, MPPIConfig
+from ..schema import build
+from .mppi import MPPI
+from .settings import AdroitExpertSettings
 
 DOOR_ARM_JOINTS = ("ARTz", "ARRx", "ARRy", "ARRz")
 # Beyond this distance from its target position the pen is leaving the palm: a drop, a few steps later.
@@ -63,18 +62,6 @@ def door_pregrasp_qpos(env: AdroitEnv, palm_offset: np.ndarray) -> np.ndarray:
     hand = model.actuator_trnid[len(DOOR_ARM_JOINTS) :, 0]
     qpos[model.jnt_qposadr[hand]] = np.clip(0.0, model.jnt_range[hand, 0], model.jnt_range[hand, 1])
     return qpos
-
-
-@dataclass(frozen=True)
-class AdroitExpertSettings:
-    """params.yaml `adroit.<task>.expert`."""
-
-    planner: MPPIConfig
-    """MPPI's settings."""
-    approach_steps: int = field(default=35, metadata=at_least(1))
-    """Door: environment steps of servoing to the inverse-kinematics pre-grasp before MPPI takes over."""
-    palm_offset: tuple[float, float, float] = (0.0, -0.04, 0.0)
-    """Door: pre-grasp palm position relative to the handle (m)."""
 
 
 def make_adroit_expert(env: AdroitEnv, settings: dict | None) -> AdroitExpert:

@@ -11,31 +11,14 @@ the plan is executed and the plan shifts by one step (receding horizon).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 from mujoco import rollout
 
-from ..schema import at_least, positive
+from .settings import MPPIConfig
 
 STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
-
-
-@dataclass(frozen=True)
-class MPPIConfig:
-    samples: int = field(default=40, metadata=at_least(1))
-    """Rollouts per planning step (the first one is always the unperturbed plan)."""
-    horizon: int = field(default=30, metadata=at_least(1))
-    """Plan length in environment steps."""
-    knot_every: int = field(default=6, metadata=at_least(1))
-    """Environment steps between two noise knots."""
-    noise: float = field(default=0.3, metadata=positive())
-    """Standard deviation of a knot's perturbation, in normalised action units."""
-    temperature: float = field(default=0.1, metadata=positive())
-    """Softmax temperature on costs rescaled so that the batch's best is 0 and its median 1."""
-    threads: int = field(default=1, metadata=at_least(1))
-    """Threads mujoco.rollout spreads the samples over."""
 
 
 # cost(sensordata (K, H, nsensordata), qpos (K, H, nq), actions (K, H, Da)) -> (K,) total cost per rollout,
