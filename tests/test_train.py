@@ -47,6 +47,27 @@ def test_resuming_a_killed_run_gives_the_same_weights_as_an_uninterrupted_one(wo
     assert not killed.scratch_dir.exists()
 
 
+def test_a_kill_between_publishing_the_checkpoints_and_the_log_is_finished_by_the_next_start(workdir, monkeypatch):
+    params = tiny_settings(epochs=2)
+    run = Run("dense-state", TASK, 0, workdir)
+    train(run, params, progress=False)
+    reference = ({p.name: p.read_bytes() for p in run.checkpoint_dir.iterdir()}, losses(run))
+    run.train_log.unlink()
+    from densepolicy import train as stage
+
+    def killed(*args):
+        raise KeyboardInterrupt("killed after the checkpoints were swapped in")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(stage, "write_text", killed)
+        with pytest.raises(KeyboardInterrupt):
+            train(run, params, progress=False)
+    assert not run.train_log.exists() and run.scratch_dir.exists()
+    train(run, params, progress=False)
+    assert ({p.name: p.read_bytes() for p in run.checkpoint_dir.iterdir()}, losses(run)) == reference
+    assert not run.scratch_dir.exists()
+
+
 def test_same_seed_same_results_and_another_seed_differs(workdir):
     params = tiny_settings(epochs=2)
     a, b = Run("dense-state", TASK, 0, workdir), Run("dense-state", TASK, 1, workdir)

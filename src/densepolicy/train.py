@@ -112,7 +112,8 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
     fingerprint = _fingerprint(config.to_dict(), schedule, optim, run.demo_store)
     trainable = {"policy": policy, "optimizer": optimizer, "schedule": lr_schedule, "ema": ema}
     start_epoch, log = _resume(run, state_path, fingerprint, trainable, device)
-    (scratch / "checkpoints").mkdir(parents=True, exist_ok=True)
+    if start_epoch < schedule.epochs:
+        (scratch / "checkpoints").mkdir(parents=True, exist_ok=True)
 
     test_points = set(checkpoint_epochs(schedule.epochs, schedule.eval_every))
     bar = tqdm(
@@ -192,13 +193,18 @@ def _save_policy(policy: Policy, ema: EMAModel | None, path: Path) -> None:
 
 
 def _publish(run: Run, scratch: Path, log: list[dict]) -> Path:
-    """Swap the finished checkpoints into place and write the log; only now are old outputs replaced."""
-    target = run.checkpoint_dir
-    with replacing(target) as staged:
-        os.replace(scratch / "checkpoints", staged)
+    """Swap the finished checkpoints into place and write the log; only now are old outputs replaced.
+
+    Two outputs cannot change in one step: a kill between them leaves the scratch state of the
+    finished run without its checkpoints, and the next start (resuming at the last epoch) writes
+    the log and clears the scratch directory."""
+    finished = scratch / "checkpoints"
+    if finished.exists():
+        with replacing(run.checkpoint_dir) as staged:
+            os.replace(finished, staged)
     write_text(run.train_log, "".join(json.dumps(record) + "\n" for record in log))
     shutil.rmtree(scratch)
-    return target
+    return run.checkpoint_dir
 
 
 def main(argv=None) -> None:
