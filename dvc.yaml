@@ -116,6 +116,7 @@ stages:
       - train.epochs
       - train.eval_every
       - train.batch_size
+      - train.precision
     # persist: a run replaces its outputs itself, only once it has finished (a failed or killed
     # run leaves the previous ones in place and resumes from .scratch/).
     outs:

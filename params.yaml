@@ -107,6 +107,10 @@ train:
   epochs: 2
   eval_every: 1
   batch_size: 64
+  # fp32 | bf16 (autocast for forward and loss; TF32 matmuls on CUDA). fp32 on CPUs.
+  precision: fp32
+  # Minutes between full-state saves besides every test point (resume after a kill); not tracked by DVC.
+  save_every_min: 10
 
 evaluate:
   # Seeded episodes of the `eval` split per test point (paper: 20), each at most episode_length steps (DP3: 200).

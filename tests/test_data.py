@@ -44,6 +44,19 @@ def test_windows_pad_by_repeating_the_episode_edges(store):
     assert second["action"][:, 0].tolist() == [100, 100, 101, 102]  # never crosses into the previous episode
 
 
+def test_a_batch_is_the_windows_gathered_at_once(store):
+    dataset = SequenceDataset(store, (AGENT_POS, IMAGE), horizon=4, n_obs_steps=2, n_action_steps=2)
+    indices = torch.tensor([8, 0, 4, 5, 3])
+    batch = dataset.batch(indices)
+    assert batch["action"].shape == (5, 4, 4) and batch["obs"]["image"].shape == (5, 2, 3, 8, 6)
+    actions = np.concatenate([episode(0, 6)["action"], episode(100, 5)["action"]])
+    for row, i in enumerate(indices.tolist()):
+        t, start, end = dataset.windows[i].tolist()
+        steps = np.clip(np.arange(t, t + 4), start, end - 1)  # an independent reference, per window
+        assert np.array_equal(batch["action"][row].numpy(), actions[steps])
+        assert torch.equal(batch["obs"]["agent_pos"][row], dataset[i]["obs"]["agent_pos"])
+
+
 def test_images_come_channels_first_as_uint8(store):
     sample = SequenceDataset(store, (IMAGE,), horizon=4, n_obs_steps=2, n_action_steps=2)[1]
     assert sample["obs"]["image"].shape == (2, 3, 8, 6) and sample["obs"]["image"].dtype == torch.uint8

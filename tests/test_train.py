@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 import torch
 from diffusers.training_utils import EMAModel
@@ -158,3 +159,24 @@ def test_missing_demo_store_names_the_stage_to_run(workdir):
         match=r"data/demos/hammer-v3\.zarr: no demo store \(expected data/ and meta/episode_ends\); run `dvc checkout .*hammer-v3\.zarr` or `dvc repro demos@hammer-v3`$",
     ):
         train(Run("dense-state", "hammer-v3", 0, workdir), tiny_settings(), progress=False)
+
+
+def test_a_run_killed_between_saves_resumes_from_the_last_to_the_same_end(workdir):
+    # Test points at epochs 3 and 4 only, and no timed save within the run: a kill after epoch 2
+    # leaves no state, after epoch 3 the state of epoch 3; both end bit-identical to an uninterrupted run.
+    params = tiny_settings(epochs=4, eval_every=3, save_every_min=1000)
+    run = Run("dense-state", TASK, 0, workdir)
+    train(run, params, progress=False)
+    reference = {path.name: path.read_bytes() for path in run.checkpoint_dir.iterdir()}, losses(run)
+    for kill_after, saved_epoch in ((2, None), (3, 3)):
+        train(run, params, progress=False, stop_after_epoch=kill_after)
+        state = run.scratch_dir / "state.pt"
+        assert (torch.load(state, weights_only=True)["epoch"] if state.is_file() else None) == saved_epoch
+        train(run, params, progress=False)
+        assert ({path.name: path.read_bytes() for path in run.checkpoint_dir.iterdir()}, losses(run)) == reference
+
+
+def test_bf16_autocast_trains_on_the_cpu(workdir):
+    run = Run("dense-state", TASK, 0, workdir)
+    train(run, tiny_settings(epochs=2, precision="bf16"), progress=False)
+    assert all(np.isfinite(loss) for loss in losses(run)) and len(losses(run)) == 2

@@ -188,6 +188,12 @@ class TrainSettings:
     """Epochs between test points (a policy is saved at each, and at the last epoch)."""
     batch_size: int = field(metadata=at_least(1))
     """Windows per optimizer step."""
+    precision: str = field(default="fp32", metadata=choices("fp32", "bf16"))
+    """`bf16`: forward and loss under bfloat16 autocast (and TF32 matmuls on CUDA); `fp32` everywhere
+    else, and in every determinism test."""
+    save_every_min: float = field(default=10.0, metadata=at_least(0))
+    """Minutes between two saves of the full training state (besides every test point); 0: every
+    epoch. A killed run resumes from its last save to the same end state."""
 
     def __post_init__(self) -> None:
         if self.eval_every > self.epochs:

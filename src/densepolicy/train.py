@@ -82,7 +82,7 @@ def _atomic_torch_save(obj, path: Path) -> None:
 
 def _fingerprint(config: dict, schedule: TrainSettings, optim: OptimizerSettings, store: Path) -> str:
     """What a resumed run must share with the interrupted one: settings that change its trajectory, and the demos."""
-    trajectory = {key: getattr(schedule, key) for key in ("epochs", "eval_every", "batch_size")}
+    trajectory = {key: getattr(schedule, key) for key in ("epochs", "eval_every", "batch_size", "precision")}
     blob = json.dumps([config, trajectory, dataclasses.asdict(optim), manifest(store)], sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()
 
@@ -95,11 +95,16 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
     config = settings.policy_config(run.variant, array_shapes(run.demo_store))
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
+    if device.type == "cuda":
+        torch.backends.cuda.matmul.allow_tf32 = torch.backends.cudnn.allow_tf32 = schedule.precision == "bf16"
+
     seed_everything(run.seed)
     policy = Policy(config).to(device)
     dataset = SequenceDataset.for_policy(run.demo_store, config)
     policy.normalizer.fit(dataset.normalizer_data(policy.normalized_keys))
     policy.to(device)  # again: the fitted statistics are new buffers
+    dataset.to(device)
+    autocast = {"device_type": device.type, "dtype": torch.bfloat16, "enabled": schedule.precision == "bf16"}
     batch_size = schedule.batch_size
     batches_per_epoch = -(-len(dataset) // batch_size)
     optimizer = torch.optim.AdamW(
@@ -116,6 +121,7 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
         (scratch / "checkpoints").mkdir(parents=True, exist_ok=True)
 
     test_points = set(checkpoint_epochs(schedule.epochs, schedule.eval_every))
+    last_save = time.monotonic()
     bar = tqdm(
         range(start_epoch, schedule.epochs),
         desc=run.name,
@@ -126,39 +132,49 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
     for epoch in bar:
         policy.train()
         started, sums = time.perf_counter(), {}
-        order = epoch_order(len(dataset), run.seed, epoch)
+        order = torch.tensor(epoch_order(len(dataset), run.seed, epoch), device=device)
         for i in range(0, len(order), batch_size):
-            batch = torch.utils.data.default_collate([dataset[j] for j in order[i : i + batch_size]])
-            batch = {"obs": {k: v.to(device) for k, v in batch["obs"].items()}, "action": batch["action"].to(device)}
-            loss, logs = policy.compute_loss(batch)
+            with torch.autocast(**autocast):
+                loss, logs = policy.compute_loss(dataset.batch(order[i : i + batch_size]))
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
             lr_schedule.step()
             if ema is not None:
                 ema.step(policy.parameters())
+            # Summed on the device in float64 (Python's float: the same sums as adding them on the
+            # host), read once an epoch: no host sync per step.
             for key, value in {"loss": loss.detach(), **logs}.items():
-                sums[key] = sums.get(key, 0.0) + float(value)
+                sums[key] = sums.get(key, 0.0) + value.detach().double()
+        means = {key: float(total) / batches_per_epoch for key, total in sums.items()}
         record = {
             "epoch": epoch + 1,
             "step": (epoch + 1) * batches_per_epoch,
             "lr": lr_schedule.get_last_lr()[0],
-            **{key: total / batches_per_epoch for key, total in sums.items()},
+            **means,
             "seconds": time.perf_counter() - started,
         }
         log.append(record)
         bar.set_postfix(loss=f"{record['loss']:.4f}")
         if epoch + 1 in test_points:
             _save_policy(policy, ema, scratch / "checkpoints" / f"epoch_{epoch + 1:05d}.safetensors")
-        states = {name: part.state_dict() if part is not None else None for name, part in trainable.items()}
-        rng = {
-            "torch_rng": torch.get_rng_state(),
-            "cuda_rng": torch.cuda.get_rng_state_all() if device.type == "cuda" else [],
-        }
-        _atomic_torch_save({"fingerprint": fingerprint, "epoch": epoch + 1, "log": log, **states, **rng}, state_path)
+        # The full state (at DP3's size about 4 GB with AdamW's moments and EMA) at every test point and
+        # every save_every_min minutes; a kill loses at most that much training, never its reproducibility.
+        if epoch + 1 in test_points or time.monotonic() - last_save >= 60 * schedule.save_every_min:
+            _save_state(state_path, fingerprint, epoch + 1, log, trainable, device)
+            last_save = time.monotonic()
         if stop_after_epoch is not None and epoch + 1 >= stop_after_epoch:
             return None
     return _publish(run, scratch, log)
+
+
+def _save_state(path: Path, fingerprint: str, epoch: int, log: list[dict], trainable: dict, device) -> None:
+    states = {name: part.state_dict() if part is not None else None for name, part in trainable.items()}
+    rng = {
+        "torch_rng": torch.get_rng_state(),
+        "cuda_rng": torch.cuda.get_rng_state_all() if device.type == "cuda" else [],
+    }
+    _atomic_torch_save({"fingerprint": fingerprint, "epoch": epoch, "log": log, **states, **rng}, path)
 
 
 def _resume(

@@ -16,12 +16,13 @@ from .state import ProprioEncoder
 
 
 def policy_layout(spec: tuple[ObsKey, ...], frames: dict) -> dict[str, torch.Tensor]:
-    """Observations as environments and demo stores hold them, (..., *per-step shape) arrays, -> the
-    policy's layout: the keys of `spec`, RGB frames moved channels-first. Training windows and
-    evaluation histories both pass through here."""
+    """Observations as environments and demo stores hold them, (..., *per-step shape) arrays or
+    tensors, -> the policy's layout: the keys of `spec`, RGB frames moved channels-first. Training
+    batches and evaluation histories both pass through here."""
     out = {}
     for obs in spec:
-        values = torch.from_numpy(np.ascontiguousarray(frames[obs.key]))
+        values = frames[obs.key]
+        values = values if isinstance(values, torch.Tensor) else torch.from_numpy(np.ascontiguousarray(values))
         out[obs.key] = values.movedim(-1, -3).contiguous() if obs.kind == "rgb" else values
     return out
 

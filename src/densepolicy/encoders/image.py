@@ -35,10 +35,13 @@ class ImageEncoder(nn.Module):
         if not self.training:
             top, left = (height - self.crop) // 2, (width - self.crop) // 2
             return images[..., top : top + self.crop, left : left + self.crop]
-        tops = torch.randint(0, height - self.crop + 1, (len(images),)).tolist()
-        lefts = torch.randint(0, width - self.crop + 1, (len(images),)).tolist()
-        crop = self.crop
-        return torch.stack([im[:, top : top + crop, left : left + crop] for im, top, left in zip(images, tops, lefts)])
+        # One random crop per image, gathered for the whole batch at once on the images' device.
+        tops = torch.randint(0, height - self.crop + 1, (len(images),), device=images.device)
+        lefts = torch.randint(0, width - self.crop + 1, (len(images),), device=images.device)
+        span = torch.arange(self.crop, device=images.device)
+        rows, cols = (tops[:, None] + span)[:, :, None], (lefts[:, None] + span)[:, None, :]
+        index = torch.arange(len(images), device=images.device)[:, None, None]
+        return images[index, :, rows, cols].permute(0, 3, 1, 2)
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         tokens = []
