@@ -55,7 +55,7 @@ CASES = {
     "crop box shape": (lambda p: p["demos"].update(crop_box=[[0, 0], [1, 1]]), r"^demos\.crop_box\[0\]: expected a list of 3"),
     "profile head": (lambda p: p["profile"].update(heads=["dense", "dp4"]), r"^profile\.heads: unknown head 'dp4'"),
     "sweep memory": (lambda p: p["sweep"].update(mem_gb=0), r"^sweep\.mem_gb: expected a number > 0 or null, got 0$"),
-    "not a mapping": (lambda p: p.update(train=[1, 2]), r"^train: expected a mapping of variants, tasks, seeds, epochs, eval_every, batch_size, got \[1, 2\]$"),
+    "not a mapping": (lambda p: p.update(train=[1, 2]), r"^train: expected a mapping of variants, tasks, seeds, epochs, eval_every, batch_size, precision, save_every_min, got \[1, 2\]$"),
 }  # fmt: skip
 
 

@@ -266,7 +266,8 @@ class ModalitySpec:
     config: type
     """Its config dataclass (the `encoder:` settings of a variant), with `obs_spec()`."""
     module: str
-    """`module:Class` of its encoder (`Class(encoder_config, d_model)` -> one token per key and step)."""
+    """`module:Class` of its encoder: `Class(encoder_config, d_model)` -> one d_model token per key and
+    step; with d_model None (the flattened condition) its own features, `out_features` wide."""
     sized_from_store: Mapping[str, str]
     """Encoder fields the pipeline sets from the demo store: field -> array whose last dimension it is."""
     tiny: Mapping[str, typing.Any]
@@ -326,6 +327,11 @@ class PolicyConfig:
     """Width of every observation token and of the transformer heads."""
     proprio_hidden: tuple[int, ...] = field(default=(64, 64), metadata=at_least(1))
     """Hidden widths of the proprio MLP before the d_model projection; () is the authors' single Linear."""
+    condition: str = field(default="per_step", metadata=choices("per_step", "flattened"))
+    """How the observation conditions the head. `per_step`: one d_model token per step and key (visual
+    tokens, then proprio tokens). `flattened`: the authors' simulation setting (their GitHub issues #1,
+    #2), DP3's per-step feature (the encoder's own output, e.g. 64-d points + 64-d proprio MLP) concatenated
+    and flattened over To into one token, (B, 1, To x 128); projected to d_model only if the widths differ."""
     proprio_mask_prob: float | None = field(default=None, metadata=fraction())
     """Training-only probability of zeroing each proprio element. None: 0.3 for the methods that mask
     proprioception (`MethodSpec.masks_proprio`, paper section 3.2), 0 for the others."""
@@ -343,6 +349,8 @@ class PolicyConfig:
         self.validate()
 
     def validate(self) -> None:
+        if self.condition == "flattened" and self.method == "act":
+            fail("condition", "ACT reads its proprio tokens apart from the visual ones; use per_step")
         executable = self.horizon - self.n_obs_steps + 1
         if self.n_action_steps > executable:
             fail("n_action_steps", f"{self.n_action_steps} exceeds horizon - n_obs_steps + 1 = {executable}")
@@ -376,8 +384,9 @@ class PolicyConfig:
 
     @property
     def n_cond_tokens(self) -> int:
-        """Observation tokens every head conditions on: visual tokens, then proprio tokens."""
-        return self.n_visual_tokens + self.n_proprio_tokens
+        """Observation tokens every head conditions on: visual tokens, then proprio tokens (`per_step`),
+        or the one flattened token."""
+        return 1 if self.condition == "flattened" else self.n_visual_tokens + self.n_proprio_tokens
 
     @property
     def n_levels(self) -> int:

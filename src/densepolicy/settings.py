@@ -170,6 +170,8 @@ class VariantSettings:
     """The method's config fields (DenseConfig, ...); missing ones take their defaults."""
     encoder: dict = field(default_factory=dict)
     """The modality's config fields (PointCloudEncoderConfig, ...); missing ones take their defaults."""
+    policy: dict = field(default_factory=dict)
+    """This variant's own values of `policy` keys (`POLICY_KEYS`), e.g. `{condition: per_step}` for an ablation."""
 
 
 @dataclass(frozen=True)
@@ -263,7 +265,15 @@ class SweepSettings:
 
 
 # PolicyConfig fields a profile's `policy:` section may set; the others come from the variant or the store.
-POLICY_KEYS = ("horizon", "n_obs_steps", "n_action_steps", "d_model", "proprio_hidden", "proprio_mask_prob")
+POLICY_KEYS = (
+    "horizon",
+    "n_obs_steps",
+    "n_action_steps",
+    "d_model",
+    "proprio_hidden",
+    "proprio_mask_prob",
+    "condition",
+)
 # Sections that only hold YAML anchors the variants refer to (`*dense_head`); not read otherwise.
 ANCHOR_SECTIONS = ("heads", "encoders", "optimizers")
 
@@ -338,7 +348,7 @@ class Settings:
         for key, array in MODALITY_SPECS[settings.modality].sized_from_store.items():
             encoder[key] = store_shapes[array][-1]
         return PolicyConfig.from_dict({
-            **self.policy, "method": settings.method, "modality": settings.modality,
+            **self.policy, **settings.policy, "method": settings.method, "modality": settings.modality,
             "action_dim": store_shapes["action"][-1], "proprio_dim": store_shapes["agent_pos"][-1],
             "head": settings.head, "encoder": encoder,
         })  # fmt: skip
@@ -388,6 +398,9 @@ def parse_settings(params, where: str = "params.yaml") -> Settings:
         fail("variants", "expected a non-empty mapping of variant name -> {method, modality, head, encoder, optim}")
     variants = {str(name): build(VariantSettings, value, f"variants.{name}") for name, value in variants.items()}
     for name, variant in variants.items():
+        unknown = sorted(set(variant.policy) - set(POLICY_KEYS), key=str)
+        if unknown:
+            fail(f"variants.{name}.policy.{unknown[0]}", f"unknown key; expected one of {', '.join(POLICY_KEYS)}")
         build(METHOD_SPECS[variant.method].config, variant.head, f"variants.{name}.head")
         build(MODALITY_SPECS[variant.modality].config, variant.encoder, f"variants.{name}.encoder")
 

@@ -27,24 +27,44 @@ def policy_layout(spec: tuple[ObsKey, ...], frames: dict) -> dict[str, torch.Ten
     return out
 
 
-def build_visual_encoder(config: PolicyConfig) -> nn.Module:
-    return resolve(MODALITY_SPECS[config.modality].module)(config.encoder, config.d_model)
+def build_visual_encoder(config: PolicyConfig, d_model: int | None) -> nn.Module:
+    return resolve(MODALITY_SPECS[config.modality].module)(config.encoder, d_model)
 
 
 class ObservationEncoder(nn.Module):
-    """Normalized obs dict (B, To, ...) -> condition tokens (B, Nc, d_model): visual tokens, then proprio tokens."""
+    """Normalized obs dict (B, To, ...) -> condition tokens (B, Nc, d_model).
+
+    per_step: visual tokens (one per key and step, step-major), then proprio tokens.
+    flattened: per step, the visual features and the proprio feature concatenated (DP3's 128-d
+    feature), all To steps flattened into one token, (B, 1, To x width), projected to d_model only
+    where the widths differ (the authors' 3D setting: 2 x (64 + 64) = 256 = d_model, no projection).
+    """
 
     def __init__(self, config: PolicyConfig):
         super().__init__()
-        self.visual = build_visual_encoder(config)
+        self.flattened, steps = config.condition == "flattened", config.n_obs_steps
+        width = None if self.flattened else config.d_model
+        self.visual = build_visual_encoder(config, width)
         self.proprio = (
-            ProprioEncoder(config.proprio_dim, config.proprio_hidden, config.d_model, config.proprio_mask_prob)
+            ProprioEncoder(config.proprio_dim, config.proprio_hidden, width, config.proprio_mask_prob)
             if config.proprio_dim
             else None
         )
+        if self.flattened:
+            per_step = self.visual.out_features * len(config.encoder.obs_spec())
+            per_step += self.proprio.out_features if self.proprio is not None else 0
+            self.steps = steps
+            self.project = (
+                nn.Linear(steps * per_step, config.d_model) if steps * per_step != config.d_model else nn.Identity()
+            )
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         tokens = self.visual(obs)
+        if not self.flattened:
+            if self.proprio is not None:
+                tokens = torch.cat([tokens, self.proprio(obs["agent_pos"])], 1)
+            return tokens
+        per_step = [tokens.unflatten(1, (self.steps, -1)).flatten(2)]
         if self.proprio is not None:
-            tokens = torch.cat([tokens, self.proprio(obs["agent_pos"])], 1)
-        return tokens
+            per_step.append(self.proprio(obs["agent_pos"]))
+        return self.project(torch.cat(per_step, -1).flatten(1))[:, None]

@@ -22,11 +22,12 @@ class ImageEncoder(nn.Module):
     evaluation the centre crop, both `crop_size` square.
     """
 
-    def __init__(self, cfg: ImageEncoderConfig, d_model: int):
+    def __init__(self, cfg: ImageEncoderConfig, d_model: int | None):
         super().__init__()
         self.cameras, self.crop = cfg.cameras, cfg.crop_size
         self.backbones = nn.ModuleDict({camera: resnet18_groupnorm(cfg.channels_per_group) for camera in cfg.cameras})
-        self.to_token = nn.Linear(512, d_model)
+        self.to_token = nn.Linear(512, d_model) if d_model else nn.Identity()
+        self.out_features = d_model or 512
 
     def _crop(self, images: torch.Tensor) -> torch.Tensor:
         height, width = images.shape[-2:]
