@@ -61,18 +61,29 @@ profile:
 scale: paper
 
 # PolicyConfig fields shared by every run (T = horizon, To = n_obs_steps, Ta = n_action_steps).
+# The authors' simulation settings (their answers in DensePolicy GitHub issues #1 and #2: DP3's config),
+# with DP3's dp3.yaml; src/densepolicy/authors.py lists each value with its source, and a test checks
+# this file against it. The `profile` section times the paper's *profiling* configuration instead
+# (d_model 512, T = 16, one 512-d feature): a different setting, for the inference figure only.
 policy:
-  horizon: 16
-  n_obs_steps: 2
-  n_action_steps: 8
-  d_model: 512
+  horizon: 4            # DP3 horizon 4
+  n_obs_steps: 2        # DP3 n_obs_steps 2
+  # DP3's runner executes action_pred[:, To-1 : To-1+Ta]; with T = 4 its n_action_steps 4 executes the 3
+  # actions there are (DP3's MetaWorld config says 3), so 3 is written here.
+  n_action_steps: 3
+  d_model: 256          # BertConfig(hidden_size=256)
+  condition: flattened  # one token: DP3's 128-d per-step feature (64 points + 64 proprio) flattened over To
+  proprio_hidden: [64, 64]  # DP3 state_mlp_size (64, 64)
 
 # Settings each variant below refers to by YAML anchor (*name); edit them here.
 heads:
-  dense: &dense_head {n_layers: 4, n_heads: 8, ffn_dim: 2048, dropout: 0.1, expansion: paper, conditioning: concat}
-  autoregressive: &autoregressive_head {n_layers: 4, n_heads: 8, ffn_dim: 2048, dropout: 0.1}
+  # BertConfig(hidden_size=256, num_attention_heads=8, intermediate_size=1024, num_hidden_layers=4); BERT's dropout 0.1.
+  dense: &dense_head {n_layers: 4, n_heads: 8, ffn_dim: 1024, dropout: 0.1, expansion: paper, conditioning: concat}
+  autoregressive: &autoregressive_head {n_layers: 4, n_heads: 8, ffn_dim: 1024, dropout: 0.1}
   # DP3's UNet and noise prediction for the 3-D baseline, Diffusion Policy's for the 2-D one.
-  dp3: &dp3_head {down_dims: [512, 1024, 2048], step_embed_dim: 128, train_steps: 100, inference_steps: 10, prediction_type: sample}
+  # dp3.yaml: down_dims 512-1024-2048, kernel 5, 8 groups, diffusion_step_embed_dim 128, DDIM 100 training /
+  # 10 inference steps, squaredcos_cap_v2, clip_sample (always on here), prediction_type sample.
+  dp3: &dp3_head {down_dims: [512, 1024, 2048], kernel_size: 5, n_groups: 8, step_embed_dim: 128, train_steps: 100, inference_steps: 10, prediction_type: sample, beta_schedule: squaredcos_cap_v2}
   dp: &dp_head {down_dims: [256, 512, 1024], step_embed_dim: 256, train_steps: 100, inference_steps: 10, prediction_type: epsilon}
   act: &act_head {n_encoder_layers: 4, n_decoder_layers: 1, n_vae_layers: 4, n_heads: 8, ffn_dim: 3200, latent_dim: 32, kl_weight: 10.0}
 encoders:
@@ -91,7 +102,8 @@ variants:
   diffusion-pointcloud: {method: diffusion, modality: pointcloud, head: *dp3_head, encoder: *pointcloud_encoder, optim: *diffusion_optim}
   dense-image: {method: dense, modality: image, head: *dense_head, encoder: *image_encoder, optim: *dense_optim}
   diffusion-image: {method: diffusion, modality: image, head: *dp_head, encoder: *image_encoder, optim: *diffusion_optim}
-  act-image: {method: act, modality: image, head: *act_head, encoder: *image_encoder, optim: *act_optim}
+  # ACT as the ACT paper runs it (hidden 512, its own tokens per step); it is not in Table 1.
+  act-image: {method: act, modality: image, head: *act_head, encoder: *image_encoder, optim: *act_optim, policy: {d_model: 512, condition: per_step}}
   dense-state: {method: dense, modality: state, head: *dense_head, encoder: *state_encoder, optim: *dense_optim}
   diffusion-state: {method: diffusion, modality: state, head: *dp_head, encoder: *state_encoder, optim: *diffusion_optim}
   # The paper's ablation (section 4.3): generation order, on the Dense encoder's width and depth.
@@ -100,9 +112,11 @@ variants:
   # Beyond the paper: the expansion rule and the conditioning of the Dense head.
   dense_linear-pointcloud: {method: dense, modality: pointcloud, head: {<<: *dense_head, expansion: linear}, encoder: *pointcloud_encoder, optim: *dense_optim}
   dense_cross-pointcloud: {method: dense, modality: pointcloud, head: {<<: *dense_head, conditioning: cross}, encoder: *pointcloud_encoder, optim: *dense_optim}
+  # The condition form: one d_model token per step and key instead of the authors' one flattened token.
+  dense_per_step-pointcloud: {method: dense, modality: pointcloud, head: *dense_head, encoder: *pointcloud_encoder, optim: *dense_optim, policy: {condition: per_step}}
 
 train:
-  variants: [dense-pointcloud, diffusion-pointcloud, dense-image, diffusion-image, act-image, next_token-pointcloud, next_chunk-pointcloud, dense_linear-pointcloud, dense_cross-pointcloud]
+  variants: [dense-pointcloud, diffusion-pointcloud, dense-image, diffusion-image, act-image, next_token-pointcloud, next_chunk-pointcloud, dense_linear-pointcloud, dense_cross-pointcloud, dense_per_step-pointcloud]
   # Door is also the paper's ablation task (with Bin Picking, Shelf Place and Box Close): the next_token
   # and next_chunk variants run on every task listed here.
   tasks: [adroit-door, adroit-pen, bin-picking-v3, box-close-v3, hammer-v3, peg-insert-side-v3, disassemble-v3, shelf-place-v3, reach-v3]

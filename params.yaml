@@ -66,6 +66,9 @@ policy:
   n_obs_steps: 2
   n_action_steps: 8
   d_model: 128
+  # per_step: one d_model token per step and key; the paper profile's `flattened` is the authors' one token.
+  condition: per_step
+  proprio_hidden: [64, 64]
 
 # Settings each variant below refers to by YAML anchor (*name); edit them here.
 heads:
@@ -98,9 +101,11 @@ variants:
   # Beyond the paper: the expansion rule and the conditioning of the Dense head.
   dense_linear-pointcloud: {method: dense, modality: pointcloud, head: {<<: *dense_head, expansion: linear}, encoder: *pointcloud_encoder, optim: *dense_optim}
   dense_cross-pointcloud: {method: dense, modality: pointcloud, head: {<<: *dense_head, conditioning: cross}, encoder: *pointcloud_encoder, optim: *dense_optim}
+  # The condition form: the authors' one flattened token (To x (64 + 64) = 256, projected to d_model 128) instead of per-step tokens.
+  dense_flattened-pointcloud: {method: dense, modality: pointcloud, head: *dense_head, encoder: *pointcloud_encoder, optim: *dense_optim, policy: {condition: flattened}}
 
 train:
-  variants: [dense-pointcloud, diffusion-pointcloud, dense-image, diffusion-image, act-image, next_token-pointcloud, next_chunk-pointcloud, dense_linear-pointcloud, dense_cross-pointcloud]
+  variants: [dense-pointcloud, diffusion-pointcloud, dense-image, diffusion-image, act-image, next_token-pointcloud, next_chunk-pointcloud, dense_linear-pointcloud, dense_cross-pointcloud, dense_flattened-pointcloud]
   # Adroit Door: 10 planner demos of 200 steps (the Pen demos are made, not trained on, in this profile).
   tasks: [reach-v3, hammer-v3, adroit-door]
   seeds: [0, 1, 2]

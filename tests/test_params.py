@@ -1,10 +1,12 @@
 """Both profiles are complete and consistent; the paper profile holds the paper's protocol."""
 
+import re
 from pathlib import Path
 
 import pytest
 import yaml
 
+from densepolicy.authors import SETTINGS, lookup, markdown
 from densepolicy.settings import load_settings
 
 REPO = Path(__file__).resolve().parents[1]
@@ -39,13 +41,32 @@ def test_both_profiles_have_the_same_keys():
 def test_the_paper_profile_is_the_papers_protocol():
     settings = load_settings(REPO / "params-paper.yaml")
     assert settings.scale == "paper" and load_settings(REPO / "params.yaml").scale == "cpu"
-    assert settings.policy == {"horizon": 16, "n_obs_steps": 2, "n_action_steps": 8, "d_model": 512}
+    assert settings.policy == {
+        "horizon": 4,
+        "n_obs_steps": 2,
+        "n_action_steps": 3,
+        "d_model": 256,
+        "condition": "flattened",
+        "proprio_hidden": [64, 64],
+    }
     assert (settings.train.epochs, settings.train.eval_every, settings.train.seeds) == (3000, 200, (0, 1, 2))
     assert (settings.evaluate.episodes, settings.evaluate.episode_length, settings.demos.n_demos) == (20, 200, 10)
     assert len(settings.train.tasks) == 9 and settings.demos.image_size == 84
     door = settings.demo_settings("adroit-door")
     assert door.episode_length == 200 and door.depth_size == 84
     dense = settings.variant("dense-pointcloud")
-    assert (dense.head["n_layers"], dense.head["n_heads"], dense.optim.lr) == (4, 8, 3e-4)
+    assert (dense.head["n_layers"], dense.head["n_heads"], dense.head["ffn_dim"], dense.optim.lr) == (4, 8, 1024, 3e-4)
     assert settings.variant("diffusion-pointcloud").head["down_dims"] == [512, 1024, 2048]
     assert settings.variant("act-image").optim.lr == 1e-5
+
+
+def test_the_paper_profile_holds_every_setting_the_authors_state():
+    params = load("params-paper.yaml")
+    for path, value, source in SETTINGS:
+        assert lookup(params, path) == value, f"{path}: {lookup(params, path)!r}, but {source} says {value!r}"
+
+
+def test_the_readme_table_of_the_authors_settings_is_the_generated_one():
+    block = re.search(r"<!-- authors:begin -->\n(.*?)\n<!-- authors:end -->", (REPO / "README.md").read_text(), re.S)
+    assert block, "README.md lacks the authors block; paste `python -m densepolicy.authors` between the markers"
+    assert block.group(1).strip() == markdown().strip(), "stale: regenerate it with `python -m densepolicy.authors`"

@@ -8,6 +8,7 @@ action dimension 10 and T = 16. `python -m densepolicy.paramcount` prints the RE
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 from torch import nn
 
@@ -15,6 +16,8 @@ from . import paper
 from .config import PolicyConfig
 from .policy import Policy
 
+PAPER_PARAMS = Path(__file__).resolve().parents[2] / "params-paper.yaml"
+METAWORLD_SIZES = {"action": (4,), "agent_pos": (4,), "state": (39,)}
 # HuggingFace BertConfig defaults the authors' BertModel inherits but never uses for actions.
 BERT_VOCAB, BERT_MAX_POSITIONS, BERT_TOKEN_TYPES = 30522, 512, 2
 
@@ -121,6 +124,26 @@ def markdown() -> str:
     lines += ["", f"Dense as a HuggingFace BertModel: {ours:,} (ours)"]
     lines += [f"+ {count:,} {name}" for name, count in extra.items()]
     lines.append(f"= {ours + sum(extra.values()):,} parameters, the paper's {VARIANTS[0].paper_millions}M.")
+    return "\n".join(lines + ["", training_markdown()])
+
+
+# DP3's paper reports its policy at 255M parameters.
+DP3_REPORTED_MILLIONS = 255
+
+
+def training_markdown(params: Path = PAPER_PARAMS) -> str:
+    """Whole policies (encoder + head) at the paper profile's training settings, MetaWorld sizes."""
+    from .settings import load_settings
+
+    settings = load_settings(params)
+    lines = [
+        "| Variant (params-paper.yaml, MetaWorld) | Parameters | of which the encoder | Reported |",
+        "|---|---:|---:|---|",
+    ]
+    for variant, reported in (("dense-pointcloud", "-"), ("diffusion-pointcloud", f"DP3: {DP3_REPORTED_MILLIONS}M")):
+        policy = Policy(settings.policy_config(variant, METAWORLD_SIZES))
+        total, encoder = n_params(policy), n_params(policy.encoder)
+        lines.append(f"| `{variant}` | {total / 1e6:.2f}M ({total:,}) | {encoder / 1e6:.3f}M | {reported} |")
     return "\n".join(lines)
 
 

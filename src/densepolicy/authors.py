@@ -1,0 +1,66 @@
+"""The settings the authors state for simulation, each with where it comes from.
+
+The paper profile (params-paper.yaml) must hold every value here (tests/test_params.py), and the
+README's table of them is generated from this list (`python -m densepolicy.authors`).
+"""
+
+from __future__ import annotations
+
+ISSUES = "the authors' answers, DensePolicy GitHub issues #1 and #2"
+DP3 = "DP3's dp3.yaml (YanjieZe/3D-Diffusion-Policy)"
+RUNNER = "DP3's runner executes action_pred[:, To-1 : To-1+Ta]: with T = 4, n_action_steps 4 executes 3"
+BERT = "BertConfig(hidden_size=256, num_attention_heads=8, intermediate_size=1024, num_hidden_layers=4)"
+
+# (key path in params-paper.yaml, value, source)
+SETTINGS: tuple[tuple[str, object, str], ...] = (
+    ("policy.horizon", 4, f"{ISSUES}; {DP3}"),
+    ("policy.n_obs_steps", 2, f"{ISSUES}; {DP3}"),
+    ("policy.n_action_steps", 3, RUNNER),
+    ("policy.d_model", 256, f"{ISSUES}: {BERT}"),
+    ("policy.condition", "flattened", f"{ISSUES}: DP3's 128-d per-step feature flattened over To, (B, 1, 256)"),
+    ("policy.proprio_hidden", [64, 64], f"{DP3}: state_mlp_size (64, 64)"),
+    ("train.epochs", 3000, f"{ISSUES}; {DP3}: num_epochs 3000"),
+    ("train.batch_size", 128, f"{ISSUES}; {DP3}"),
+    ("train.eval_every", 200, f"{DP3}: rollout_every 200"),
+    ("train.seeds", [0, 1, 2], "the paper, Table 1: seeds 0, 1, 2"),
+    ("evaluate.episodes", 20, "the paper, section 4.1 (DP3's protocol: 20 episodes per test point)"),
+    ("evaluate.episode_length", 200, f"{DP3}: max_steps 200"),
+    ("demos.n_demos", 10, "the paper, section 4.1: 10 demonstrations per task"),
+    ("variants.dense-pointcloud.head.n_layers", 4, BERT),
+    ("variants.dense-pointcloud.head.n_heads", 8, BERT),
+    ("variants.dense-pointcloud.head.ffn_dim", 1024, BERT),
+    ("variants.dense-pointcloud.encoder.point_dims", [64, 128, 256], f"{DP3}: the DP3 encoder, 64-128-256"),
+    ("variants.dense-pointcloud.encoder.out_dim", 64, f"{DP3}: encoder_output_dim 64"),
+    ("variants.diffusion-pointcloud.head.down_dims", [512, 1024, 2048], f"{DP3}: down_dims"),
+    ("variants.diffusion-pointcloud.head.kernel_size", 5, f"{DP3}: kernel_size 5"),
+    ("variants.diffusion-pointcloud.head.n_groups", 8, f"{DP3}: n_groups 8"),
+    ("variants.diffusion-pointcloud.head.step_embed_dim", 128, f"{DP3}: diffusion_step_embed_dim 128"),
+    ("variants.diffusion-pointcloud.head.train_steps", 100, f"{DP3}: num_train_timesteps 100"),
+    ("variants.diffusion-pointcloud.head.inference_steps", 10, f"{DP3}: num_inference_steps 10"),
+    ("variants.diffusion-pointcloud.head.prediction_type", "sample", f"{DP3}: prediction_type sample"),
+    ("variants.diffusion-pointcloud.head.beta_schedule", "squaredcos_cap_v2", f"{DP3}: beta_schedule"),
+    ("variants.diffusion-pointcloud.optim.lr", 1e-4, f"{DP3}: AdamW lr 1e-4"),
+    ("variants.diffusion-pointcloud.optim.betas", [0.95, 0.999], f"{DP3}: betas (0.95, 0.999)"),
+    ("variants.diffusion-pointcloud.optim.weight_decay", 1e-6, f"{DP3}: weight_decay 1e-6"),
+    ("variants.diffusion-pointcloud.optim.warmup_steps", 500, f"{DP3}: lr_warmup_steps 500, cosine"),
+    ("variants.diffusion-pointcloud.optim.ema", True, f"{DP3}: use_ema (power 0.75, max 0.9999: train.py)"),
+    ("variants.diffusion-pointcloud.encoder.out_dim", 64, f"{DP3}: encoder_output_dim 64"),
+)  # fmt: skip
+
+
+def lookup(params: dict, path: str):
+    """The value at a dotted key path (variant names contain dashes, never dots)."""
+    value = params
+    for key in path.split("."):
+        value = value[key]
+    return value
+
+
+def markdown() -> str:
+    lines = ["| params-paper.yaml | value | source |", "|---|---|---|"]
+    lines += [f"| `{path}` | `{value}` | {source} |" for path, value, source in SETTINGS]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(markdown())
