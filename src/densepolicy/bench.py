@@ -1,8 +1,14 @@
 """Speed benchmarks on this machine.
 
     python -m densepolicy.bench obs [--task bin-picking-v3] [--steps 200]
+    python -m densepolicy.bench train --params params-paper.yaml --variant dense-pointcloud [--steps 3]
 
 `obs` times an environment step and each part of its observations along a scripted-expert rollout.
+`train` times training steps of a variant on a synthetic MetaWorld-sized store (10 demos of 200
+steps), the per-sample loop (one `dataset[i]` and `default_collate` per sample, a host sync per step)
+against the batched one (`dataset.batch`, sums on the device), side by side in one run, and the save
+of the full training state, which the old loop did after every epoch and the new one at test points
+and every `train.save_every_min` minutes.
 """
 
 from __future__ import annotations
@@ -54,13 +60,92 @@ def bench_obs(task: str, steps: int, env_settings: dict) -> dict[str, float]:
     return medians
 
 
+def bench_train(settings, variant: str, steps: int, root: Path) -> dict[str, float]:
+    """Median seconds per training step, per-sample loop and batched loop, alternating step by step."""
+    import tempfile
+
+    import torch
+
+    from .data import SequenceDataset
+    from .policy import Policy
+    from .store import write_store
+
+    rng = np.random.default_rng(0)
+    image, points = settings.demos.image_size, settings.demos.n_points
+
+    def episode(steps=200):
+        vectors = {"action": 4, "agent_pos": 4, "state": 39}
+        arrays = {key: rng.uniform(-1, 1, (steps, size)).astype(np.float32) for key, size in vectors.items()}
+        arrays["point_cloud"] = rng.normal(size=(steps, points, 3)).astype(np.float32)
+        arrays["image"] = rng.integers(0, 255, (steps, image, image, 3), dtype=np.uint8)
+        return arrays
+
+    episodes = [episode() for _ in range(10)]  # the paper's 10 demos of 200 steps
+    store = write_store(root / "bench.zarr", episodes, {"task": "bench"})
+    config = settings.policy_config(variant, {"action": (4,), "agent_pos": (4,), "state": (39,)})
+    policy = Policy(config)
+    dataset = SequenceDataset.for_policy(store, config)
+    policy.normalizer.fit(dataset.normalizer_data(policy.normalized_keys))
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-4, fused=True)
+    batch_size, state_file = settings.train.batch_size, Path(tempfile.mkdtemp(dir=root)) / "state.pt"
+
+    def step(batch, sync):
+        loss, _ = policy.compute_loss(batch)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        return float(loss) if sync else loss.detach()
+
+    def per_sample():
+        indices = torch.randperm(len(dataset))[:batch_size].tolist()
+        step(torch.utils.data.default_collate([dataset[i] for i in indices]), sync=True)
+
+    def batched():
+        step(dataset.batch(torch.randperm(len(dataset))[:batch_size]), sync=False)
+
+    def gather_per_sample():
+        torch.utils.data.default_collate([dataset[i] for i in torch.randperm(len(dataset))[:batch_size].tolist()])
+
+    def gather_batched():
+        dataset.batch(torch.randperm(len(dataset))[:batch_size])
+
+    policy.train()
+    per_sample(), batched()  # warm-up: AdamW's moments, allocator
+    seconds = {name: [] for name in ("per-sample step", "batched step", "per-sample data", "batched data")}
+    for _ in range(steps):
+        for name, fn in zip(seconds, (per_sample, batched, gather_per_sample, gather_batched)):
+            start = time.perf_counter()
+            fn()
+            seconds[name].append(time.perf_counter() - start)
+    medians = {name: float(np.median(values)) for name, values in seconds.items()}
+    start = time.perf_counter()
+    torch.save({"policy": policy.state_dict(), "optimizer": optimizer.state_dict()}, state_file)
+    medians["state save"] = time.perf_counter() - start
+    medians["state file MB"] = state_file.stat().st_size / 1e6
+    medians["steps per epoch"] = -(-len(dataset) // batch_size)
+    return medians
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("what", choices=["obs"])
+    parser.add_argument("what", choices=["obs", "train"])
+    parser.add_argument("--variant", default="dense-pointcloud")
     parser.add_argument("--task", default="bin-picking-v3")
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
     args = parser.parse_args(argv)
+    if args.what == "train":
+        import tempfile
+
+        runtime.setup(threads=1)
+        with tempfile.TemporaryDirectory() as root:
+            medians = bench_train(load_settings(args.params), args.variant, args.steps, Path(root))
+        print(f"{args.variant} ({args.params}): median over {args.steps} steps, 1 torch thread")
+        for name, value in medians.items():
+            print(f"  {name:<16} {value:8.3f}")
+        print(f"  per-sample / batched: step {medians['per-sample step'] / medians['batched step']:.2f}x, "
+              f"data {medians['per-sample data'] / medians['batched data']:.1f}x")  # fmt: skip
+        return
     runtime.setup(gl=True)
     medians = bench_obs(args.task, args.steps, load_settings(args.params).demo_settings(args.task).env_settings())
     print(f"{args.task}: median ms per step over {args.steps} steps")
