@@ -14,7 +14,7 @@ PROFILE  ?=
 # Prefer the venv's pinned uv so the lock does not depend on what is on PATH.
 UV       ?= $(firstword $(wildcard $(VENV)/bin/uv) $(shell command -v uv 2>/dev/null) uv)
 
-.PHONY: venv repro repro-serial profile-params machine test lint format lock clean-venv
+.PHONY: venv repro repro-serial profile-params machine test lint format lock clean-venv gpu-check
 
 venv: $(STAMP)
 
@@ -56,6 +56,12 @@ endif
 
 test: venv
 	MUJOCO_GL=$(MUJOCO_GL) $(VENV)/bin/python -m pytest -q
+
+# The device check (densepolicy/gpucheck.py): the profile stage on CUDA, training and evaluation speed of
+# every Table 1 variant at the paper settings, and the GPU-hours they imply; 8 minutes at most on one H100.
+# It writes results/profile/<gpu>.json and <gpu>-check.json: commit both.
+gpu-check: venv
+	MUJOCO_GL=$(MUJOCO_GL) timeout 480 $(VENV)/bin/python -m densepolicy.gpucheck
 
 # ruff's linter and formatter (settings in pyproject.toml); CI runs `make lint`, `make format` rewrites.
 lint: venv

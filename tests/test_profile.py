@@ -11,6 +11,8 @@ from densepolicy.paramcount import n_params
 from densepolicy.profile import SMOKE_WIDTH, build, count_evaluations, device_name, main, write_json
 from densepolicy.profiled import HEADS, selected_heads
 
+from conftest import tiny_params
+
 PARAMS = Path(__file__).resolve().parents[1] / "params.yaml"
 
 # Figure 2b at T = 128, written out here so that the test does not share the formula it checks.
@@ -107,3 +109,28 @@ def test_head_selection_names_unknown_heads_and_keeps_the_ratios_heads():
 def test_which_device_names_the_device_the_stage_would_profile(capsys):
     assert main(["--which-device", "--device", "cpu"]) is None
     assert capsys.readouterr().out.strip() == device_name(torch.device("cpu"))
+
+
+def test_the_device_check_runs_in_smoke_mode_and_writes_its_budget(tmp_path):
+    import subprocess
+    import sys
+
+    (tmp_path / "params.yaml").write_text(json.dumps(tiny_params(epochs=4, eval_every=2)))
+    args = ["--device", "cpu", "--smoke", "--params", "params.yaml", "--out", "out"]
+    done = subprocess.run(
+        [sys.executable, "-m", "densepolicy.gpucheck", *args], cwd=tmp_path, capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    (check,) = (tmp_path / "out").glob("*-check.json")
+    result = json.loads(check.read_text())
+    assert (
+        result["smoke"]
+        and result["demos"] == "synthetic"
+        and set(result["variants"]) == {"dense-state", "diffusion-state"}
+    )
+    for measured in result["variants"].values():
+        assert measured["fp32"]["steps_per_s"] > 0 and measured["bf16"]["steps_per_s"] > 0
+        assert measured["evaluation"]["test_point_s"] > 0
+    budget = result["budget"]
+    assert budget["test_points_per_run"] == 2 and budget["paper_profile_gpu_hours"] > 0
+    assert (tmp_path / "out" / result["profile_file"]).is_file()
