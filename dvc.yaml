@@ -148,7 +148,8 @@ stages:
       - src/densepolicy/envs
     params:
       - scale
-      - evaluate
+      - evaluate.episodes
+      - evaluate.episode_length
       - adroit
       - demos.seed
       - demos.camera

@@ -121,6 +121,8 @@ evaluate:
   # Seeded episodes of the `eval` split per test point (paper: 20), each at most episode_length steps (DP3: 200).
   episodes: 2
   episode_length: 100
+  # Processes running the episodes in parallel (results identical for any number); not tracked by DVC.
+  workers: 1
 
 # `python -m densepolicy.sweep --backend slurm` (make repro SWEEP='--backend slurm'): each run is one task of
 # a submitit job array with these resources; its flags override them, null leaves one to the cluster's default.

@@ -143,3 +143,19 @@ def test_a_sampling_policy_evaluates_the_same_on_every_rerun():
     torch.manual_seed(123)  # whatever ran before
     assert torch.equal(first, actions_of_episode(0))
     assert not torch.equal(first, actions_of_episode(1))
+
+
+def test_episodes_in_worker_processes_give_the_serial_successes(trained):
+    import dataclasses
+
+    run, params = trained
+    serial = evaluate_run(
+        run, dataclasses.replace(params, evaluate=dataclasses.replace(params.evaluate, episodes=3)), progress=False
+    )
+    video = run.video.read_bytes()
+    parallel_settings = dataclasses.replace(
+        params, evaluate=dataclasses.replace(params.evaluate, episodes=3, workers=2)
+    )
+    parallel = evaluate_run(run, parallel_settings, progress=False)
+    assert [p["successes"] for p in parallel["test_points"]] == [p["successes"] for p in serial["test_points"]]
+    assert run.video.read_bytes() == video, "the same episode is recorded"

@@ -94,7 +94,7 @@ def bench_train(settings, variant: str, steps: int, root: Path) -> dict[str, flo
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
-        return float(loss) if sync else loss.detach()
+        return float(loss.detach()) if sync else loss.detach()
 
     def per_sample():
         indices = torch.randperm(len(dataset))[:batch_size].tolist()

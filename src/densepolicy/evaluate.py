@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import time
 from collections import deque
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import imageio.v3 as iio
@@ -75,13 +77,58 @@ def evaluate_policy(
     """Success over `episodes` evaluation episodes; with `frames`, episode 0's RGB frames are appended to it."""
     policy.eval()
     keys = tuple(dict.fromkeys((*policy.obs_keys, *(("image",) if frames is not None else ()))))
-    successes, timings = [], []
     with make_env(task, obs_keys=keys, **env_settings) as env:
-        for k in tqdm(range(episodes), desc=f"{task} eval", leave=False, disable=not progress):
-            success, ms = run_episode(policy, env, k, frames if k == 0 else None)
-            successes.append(success)
-            timings += ms
+        episodes_ = tqdm(range(episodes), desc=f"{task} eval", leave=False, disable=not progress)
+        return _test_point([run_episode(policy, env, k, frames if k == 0 else None) for k in episodes_])
+
+
+# A worker process's simulator and the policy it last loaded (evaluate.workers > 1).
+_WORKER: dict = {}
+
+
+def _start_worker(task: str, env_settings: dict) -> None:
+    runtime.setup(gl=True, threads=1)
+    _WORKER.update(task=task, env_settings=env_settings)
+
+
+def _episode_in_worker(path: str, k: int) -> tuple[bool, list[float]]:
+    if _WORKER.get("path") != path:
+        policy = load_policy(path)
+        if _WORKER.get("keys") != policy.obs_keys:
+            if "env" in _WORKER:
+                _WORKER["env"].close()
+            _WORKER["env"] = make_env(_WORKER["task"], obs_keys=policy.obs_keys, **_WORKER["env_settings"])
+        _WORKER.update(path=path, policy=policy, keys=policy.obs_keys)
+    return run_episode(_WORKER["policy"], _WORKER["env"], k)
+
+
+def _test_point(outcomes: list[tuple[bool, list[float]]]) -> dict:
+    successes = [success for success, _ in outcomes]
+    timings = [ms for _, times in outcomes for ms in times]
     return {"success_rate": float(np.mean(successes)), "successes": successes, "inference_ms": float(np.mean(timings))}
+
+
+def evaluate_in_parallel(checkpoints: list[Path], task: str, episodes: int, env_settings: dict, workers: int,
+                         frames: list, progress: bool = True) -> list[dict]:  # fmt: skip
+    """Every (checkpoint, episode) on `workers` spawned processes; the video episode (the last
+    checkpoint's episode 0) here meanwhile. Each episode seeds its own sampling noise, so the
+    outcomes are those of a serial evaluation."""
+    context = multiprocessing.get_context("spawn")  # each worker opens its own GL context
+    jobs = [(path, k) for path in checkpoints for k in range(episodes)]
+    recorded = (checkpoints[-1], 0)
+    with ProcessPoolExecutor(
+        workers, mp_context=context, initializer=_start_worker, initargs=(task, env_settings)
+    ) as pool:
+        futures = {
+            pool.submit(_episode_in_worker, str(path), k): (path, k) for path, k in jobs if (path, k) != recorded
+        }
+        policy = load_policy(recorded[0])
+        keys = tuple(dict.fromkeys((*policy.obs_keys, "image")))
+        with make_env(task, obs_keys=keys, **env_settings) as env:
+            outcomes = {recorded: run_episode(policy, env, 0, frames)}
+        for future in tqdm(as_completed(futures), total=len(futures), desc=f"{task} eval", disable=not progress):
+            outcomes[futures[future]] = future.result()
+    return [_test_point([outcomes[path, k] for k in range(episodes)]) for path in checkpoints]
 
 
 def write_video(frames: list, path: Path, fps: int = 20) -> None:
@@ -124,12 +171,16 @@ def evaluate_run(run: Run, settings: Settings, progress: bool = True) -> dict:
             raise ValueError(f"{error}; retrain the run (`dvc repro train@{run.stage}`)") from None
         check_is_variant(config, run, settings, str(path))
         check_fits_task(config, run.task, settings, str(path))
-    env_settings, points, frames = settings.env_settings(run.task), [], []
-    for path in tqdm(checkpoints, desc=run.name, disable=not progress):
+    env_settings, frames, workers = settings.env_settings(run.task), [], settings.evaluate.workers
+    if workers > 1:
+        results = evaluate_in_parallel(checkpoints, run.task, episodes, env_settings, workers, frames, progress)
+    else:
         # The video is the final test point's first episode, recorded while it is evaluated.
-        record = frames if path == checkpoints[-1] else None
-        result = evaluate_policy(load_policy(path), run.task, episodes, env_settings, record, progress)
-        points.append({"epoch": int(path.stem.split("_")[1]), **result})
+        results = []
+        for path in tqdm(checkpoints, desc=run.name, disable=not progress):
+            record = frames if path == checkpoints[-1] else None
+            results.append(evaluate_policy(load_policy(path), run.task, episodes, env_settings, record, progress))
+    points = [{"epoch": int(path.stem.split("_")[1]), **result} for path, result in zip(checkpoints, results)]
     write_video(frames, run.video)
     rates = [point["success_rate"] for point in points]
     metrics = {

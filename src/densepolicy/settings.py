@@ -217,6 +217,9 @@ class EvaluateSettings:
     """Episodes per test point (paper: 20)."""
     episode_length: int = field(metadata=at_least(1))
     """Steps per MetaWorld episode at most (DP3: 200); suites scored at their last step keep their own."""
+    workers: int = field(default=1, metadata=at_least(1))
+    """Worker processes that run a run's evaluation episodes in parallel (each with its own simulator and
+    one torch thread); the successes are the same for any number."""
 
 
 @dataclass(frozen=True)
