@@ -61,6 +61,10 @@ THREADS = {"local-pool": max(1, len(os.sched_getaffinity(0)) // 2), "submitit-lo
 
 @pytest.fixture
 def pipeline(tmp_path, monkeypatch):
+    # Nothing from the user running the tests: their home, git configuration, DVC analytics.
+    monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.setenv("GIT_CONFIG_NOSYSTEM", "1")
+    monkeypatch.setenv("DVC_NO_ANALYTICS", "1")
     for command in (["git", "init", "-q"], [sys.executable, "-m", "dvc", "init", "-q"]):
         subprocess.run(command, cwd=tmp_path, check=True)
     (tmp_path / "step.py").write_text(STEP)

@@ -1,6 +1,7 @@
 """Training runs: resume after a kill equals an uninterrupted run, seeds are reproducible, bad input stops early."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ from safetensors.torch import load_file
 from densepolicy import Policy
 from densepolicy.runs import Run
 from densepolicy.settings import parse_settings
-from densepolicy.train import _save_policy, checkpoint_epochs, train
+from densepolicy.train import _save_policy, checkpoint_epochs, train, warmup_cosine
 
 from conftest import TASK, tiny_config, tiny_params, tiny_settings
 
@@ -180,3 +181,23 @@ def test_bf16_autocast_trains_on_the_cpu(workdir):
     run = Run("dense-state", TASK, 0, workdir)
     train(run, tiny_settings(epochs=2, precision="bf16"), progress=False)
     assert all(np.isfinite(loss) for loss in losses(run)) and len(losses(run)) == 2
+
+
+def test_the_learning_rate_warms_up_then_falls_along_a_half_cosine_and_the_log_records_it(workdir):
+    parameter = torch.nn.Parameter(torch.zeros(1))
+    optimizer = torch.optim.SGD([parameter], lr=2.0)
+    schedule = warmup_cosine(optimizer, warmup_steps=4, total_steps=24)
+    rates = [schedule.get_last_lr()[0]]
+    for _ in range(24):
+        optimizer.step()
+        schedule.step()
+        rates.append(schedule.get_last_lr()[0])
+    assert rates[0] == 0.0 and rates[2] == pytest.approx(1.0) and rates[4] == pytest.approx(2.0)
+    assert rates[14] == pytest.approx(1.0) and rates[24] == pytest.approx(0.0, abs=1e-12)  # halfway, the end
+    # A run logs the rate after each epoch's last step.
+    run = Run("dense-state", TASK, 0, workdir)
+    train(run, tiny_settings(epochs=3), progress=False)
+    log = [json.loads(line) for line in run.train_log.read_text().splitlines()]
+    steps, total, warmup = log[0]["step"], log[-1]["step"], 2  # tiny_params: warmup_steps 2
+    expected = [0.5 * (1 + math.cos(math.pi * (r["step"] - warmup) / (total - warmup))) * 1e-3 for r in log]
+    assert [r["lr"] for r in log] == pytest.approx(expected) and steps * 3 == total

@@ -45,7 +45,7 @@ LOG_TAIL_LINES = 20
 # Children must find the venv's `python` and `dvc` first, as `make repro` arranges for `dvc repro`;
 # their OpenMP waits passively (runtime.setup), set before their torch loads.
 CHILD_PATH = os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])
-CHILD_ENV = {"PATH": CHILD_PATH, "OMP_WAIT_POLICY": "PASSIVE"}
+CHILD_ENV = {"PATH": CHILD_PATH, "OMP_WAIT_POLICY": "PASSIVE", "DVC_NO_ANALYTICS": "1"}
 
 
 @dataclass(frozen=True)
