@@ -42,8 +42,9 @@ def test_a_run_is_evaluated_at_every_test_point_with_a_video(trained):
     assert saved["top5_success"] == pytest.approx(top_k_mean([p["success_rate"] for p in saved["test_points"]]))
     assert all(len(p["successes"]) == params.evaluate.episodes for p in saved["test_points"])
     frames = iio.imread(run.video)
-    # An unsuccessful 12-step episode: the first observation and one frame per step.
-    assert frames.shape[0] == 1 + params.evaluate.episode_length or saved["video_success"]
+    # The first observation and one frame per step: all 12 steps unless the episode succeeded earlier.
+    length = params.evaluate.episode_length
+    assert frames.shape[0] == 1 + length if not saved["video_success"] else 2 <= frames.shape[0] <= 1 + length
     assert frames.shape[-1] == 3 and frames.std() > 0
 
 
