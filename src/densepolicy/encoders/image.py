@@ -42,7 +42,8 @@ class ImageEncoder(nn.Module):
         span = torch.arange(self.crop, device=images.device)
         rows, cols = (tops[:, None] + span)[:, :, None], (lefts[:, None] + span)[:, None, :]
         index = torch.arange(len(images), device=images.device)[:, None, None]
-        return images[index, :, rows, cols].permute(0, 3, 1, 2)
+        # Contiguous, as the per-image slices were: a channels-last stride would pick other conv kernels.
+        return images[index, :, rows, cols].permute(0, 3, 1, 2).contiguous()
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         tokens = []
