@@ -6,6 +6,7 @@
 
 The store (`densepolicy.store`) follows Diffusion Policy's replay buffer, with a manifest of its
 arrays' hashes that every read verifies.
+
 Each suite brings its expert (`envs.SUITES`): MetaWorld's scripted policies, whose episodes end at
 the first success, and the Adroit planning experts (densepolicy.experts), whose episodes run their
 full length and count if they succeed at the last step (DP3's Adroit protocol). Only successful
