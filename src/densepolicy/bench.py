@@ -60,32 +60,18 @@ def bench_obs(task: str, steps: int, env_settings: dict) -> dict[str, float]:
     return medians
 
 
-def bench_train(settings, variant: str, steps: int, root: Path) -> dict[str, float]:
+def bench_train(settings, variant: str, task: str, steps: int, root: Path) -> dict[str, float]:
     """Median seconds per training step, per-sample loop and batched loop, alternating step by step."""
     import tempfile
 
     import torch
 
-    from .data import SequenceDataset
-    from .policy import Policy
-    from .store import write_store
+    from .store import array_shapes, synthetic_store
+    from .train import fitted_policy
 
-    rng = np.random.default_rng(0)
-    image, points = settings.demos.image_size, settings.demos.n_points
-
-    def episode(steps=200):
-        vectors = {"action": 4, "agent_pos": 4, "state": 39}
-        arrays = {key: rng.uniform(-1, 1, (steps, size)).astype(np.float32) for key, size in vectors.items()}
-        arrays["point_cloud"] = rng.normal(size=(steps, points, 3)).astype(np.float32)
-        arrays["image"] = rng.integers(0, 255, (steps, image, image, 3), dtype=np.uint8)
-        return arrays
-
-    episodes = [episode() for _ in range(10)]  # the paper's 10 demos of 200 steps
-    store = write_store(root / "bench.zarr", episodes, {"task": "bench"})
-    config = settings.policy_config(variant, {"action": (4,), "agent_pos": (4,), "state": (39,)})
-    policy = Policy(config)
-    dataset = SequenceDataset.for_policy(store, config)
-    policy.normalizer.fit(dataset.normalizer_data(policy.normalized_keys))
+    store = synthetic_store(root / "bench.zarr", settings.task_shapes(task), task)  # the paper's 10 demos of 200 steps
+    config = settings.policy_config(variant, array_shapes(store))
+    policy, dataset = fitted_policy(config, store, torch.device("cpu"))
     optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-4, fused=True)
     batch_size, state_file = settings.train.batch_size, Path(tempfile.mkdtemp(dir=root)) / "state.pt"
 
@@ -139,7 +125,7 @@ def main(argv=None) -> None:
 
         runtime.setup(threads=1)
         with tempfile.TemporaryDirectory() as root:
-            medians = bench_train(load_settings(args.params), args.variant, args.steps, Path(root))
+            medians = bench_train(load_settings(args.params), args.variant, args.task, args.steps, Path(root))
         print(f"{args.variant} ({args.params}): median over {args.steps} steps, 1 torch thread")
         for name, value in medians.items():
             print(f"  {name:<16} {value:8.3f}")

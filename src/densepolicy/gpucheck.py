@@ -29,34 +29,19 @@ import numpy as np
 import torch
 
 from . import profile, runtime
-from .data import SequenceDataset
-from .policy import Policy
 from .runs import Layout
 from .settings import Settings, load_settings
-from .store import array_shapes, write_store
-from .train import checkpoint_epochs
+from .store import array_shapes, synthetic_store
+from .train import checkpoint_epochs, fitted_policy
 
 TABLE_1_VARIANTS = ("dense-pointcloud", "diffusion-pointcloud", "dense-image", "diffusion-image")
 SMOKE = {"steps": 2, "episodes": 1, "episode_length": 10}
 
 
-def synthetic_store(path: Path, settings: Settings, task: str) -> Path:
-    """10 demos of 200 random steps with the task's sizes: timing needs shapes, not skill."""
-    shapes, rng = settings.task_shapes(task), np.random.default_rng(0)
-
-    def episode():
-        keys = ("action", "agent_pos", "state", "point_cloud")
-        arrays = {key: rng.uniform(-1, 1, (200, *shapes[key])).astype(np.float32) for key in keys}
-        arrays["image"] = rng.integers(0, 255, (200, *shapes["image"]), dtype=np.uint8)
-        return arrays
-
-    return write_store(path, [episode() for _ in range(10)], {"task": task, "synthetic": True})
-
-
 def demo_store(settings: Settings, task: str, layout: Layout, scratch: Path, smoke: bool) -> tuple[Path, str]:
     """(the task's store, where it came from): the project's, made here, or synthetic (always in smoke runs)."""
     if smoke:
-        return synthetic_store(scratch / "synthetic.zarr", settings, task), "synthetic"
+        return synthetic_store(scratch / "synthetic.zarr", settings.task_shapes(task), task), "synthetic"
     if layout.demo_store(task).is_dir():
         return layout.demo_store(task), "project"
     try:
@@ -68,17 +53,13 @@ def demo_store(settings: Settings, task: str, layout: Layout, scratch: Path, smo
     except Exception as error:  # no GL on the device machine, or no expert success: time on random data
         reason = f"{type(error).__name__}: {error}"
         print(f"  demos for {task} could not be made here ({reason}); timing on a synthetic store")
-        return synthetic_store(scratch / "synthetic.zarr", settings, task), "synthetic"
+        return synthetic_store(scratch / "synthetic.zarr", settings.task_shapes(task), task), "synthetic"
 
 
 def time_training(settings: Settings, variant: str, store: Path, steps: int, precision: str, device) -> dict:
-    config = settings.policy_config(variant, array_shapes(store))
     torch.manual_seed(0)
-    policy = Policy(config).to(device)
-    dataset = SequenceDataset.for_policy(store, config)
-    policy.normalizer.fit(dataset.normalizer_data(policy.normalized_keys))
-    policy.to(device).train()
-    dataset.to(device)
+    policy, dataset = fitted_policy(settings.policy_config(variant, array_shapes(store)), store, device)
+    policy.train()
     optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-4, fused=True)
     autocast = {"device_type": device.type, "dtype": torch.bfloat16, "enabled": precision == "bf16"}
     batch = settings.train.batch_size
@@ -110,11 +91,8 @@ def time_evaluation(settings: Settings, variant: str, store: Path, task: str, ep
     """One test point's episodes with an untrained policy (the cost is the same), scaled to evaluate.episodes."""
     from .evaluate import evaluate_policy
 
-    config = settings.policy_config(variant, array_shapes(store))
-    policy = Policy(config)
-    dataset = SequenceDataset.for_policy(store, config)
-    policy.normalizer.fit(dataset.normalizer_data(policy.normalized_keys))
-    policy = policy.to(device).eval()
+    policy, _ = fitted_policy(settings.policy_config(variant, array_shapes(store)), store, device)
+    policy.eval()
     start = time.perf_counter()
     evaluate_policy(policy, task, episodes, settings.env_settings(task), progress=False)
     seconds = time.perf_counter() - start

@@ -77,19 +77,27 @@ def build(cls: type, data, path: str = ""):
         data = {}
     if not isinstance(data, Mapping):
         fail(path or cls.__name__, f"expected a mapping of {', '.join(_field_names(cls))}, got {_shown(data)}")
+    values, hints = convert_fields(cls, data, path), field_types(cls)
+    for field in dataclasses.fields(cls):
+        missing = field.default is dataclasses.MISSING and field.default_factory is dataclasses.MISSING
+        if field.init and field.name not in values and missing:
+            fail(_join(path, field.name), f"missing; expected {describe(hints[field.name], field.metadata)}")
+    return cls(**values)
+
+
+def convert_fields(cls: type, data: Mapping, path: str = "") -> dict:
+    """The keys `data` has, each checked as the field of dataclass `cls` it names (unknown keys fail);
+    the absent ones are left out: a layer of settings that others complete."""
     fields = {field.name: field for field in dataclasses.fields(cls) if field.init}
     unknown = sorted(set(data) - set(fields), key=str)
     if unknown:
         fail(_join(path, unknown[0]), f"unknown key; expected one of {', '.join(fields)}")
     hints = field_types(cls)
-    values = {}
-    for name, field in fields.items():
-        key = _join(path, name)
-        if name in data:
-            values[name] = convert(hints[name], data[name], key, field.metadata)
-        elif field.default is dataclasses.MISSING and field.default_factory is dataclasses.MISSING:
-            fail(key, f"missing; expected {describe(hints[name], field.metadata)}")
-    return cls(**values)
+    return {
+        name: convert(hints[name], data[name], _join(path, name), field.metadata)
+        for name, field in fields.items()
+        if name in data
+    }
 
 
 def convert(hint, value, path: str, meta: Mapping = types.MappingProxyType({})):

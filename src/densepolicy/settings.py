@@ -29,8 +29,8 @@ from .schema import (
     build,
     choices,
     convert,
+    convert_fields,
     fail,
-    field_types,
     fraction,
     nonempty,
     positive,
@@ -91,11 +91,7 @@ def _partial_demo_settings(data, path: str) -> dict:
     """Some DemoSettings keys, each checked under its own path (a layer of `demos` + suite sections)."""
     if not isinstance(data, dict):
         fail(path, f"expected a mapping of some of {', '.join(_DEMO_KEYS)}, got {data!r}")
-    unknown = sorted(set(data) - set(_DEMO_KEYS), key=str)
-    if unknown:
-        fail(f"{path}.{unknown[0]}", f"unknown key; expected one of {', '.join(_DEMO_KEYS)}")
-    hints, meta = field_types(DemoSettings), {f.name: f.metadata for f in fields(DemoSettings)}
-    values = {key: convert(hints[key], value, f"{path}.{key}", meta[key]) for key, value in data.items()}
+    values = convert_fields(DemoSettings, data, path)
     if "crop_box" in values:
         _check_crop_box(values["crop_box"], f"{path}.crop_box")
     return values
@@ -389,21 +385,14 @@ def parse_settings(params, where: str = "params.yaml") -> Settings:
     policy = params["policy"]
     if not isinstance(policy, dict):
         fail("policy", f"expected a mapping of some of {', '.join(POLICY_KEYS)}")
-    unknown = sorted(set(policy) - set(POLICY_KEYS), key=str)
-    if unknown:
-        fail(
-            f"policy.{unknown[0]}",
-            f"unknown key; expected one of {', '.join(POLICY_KEYS)} (the rest comes from the variant and the demos)",
-        )
+    _check_policy_keys(policy, "policy")
 
     variants = params["variants"]
     if not isinstance(variants, dict) or not variants:
         fail("variants", "expected a non-empty mapping of variant name -> {method, modality, head, encoder, optim}")
     variants = {str(name): build(VariantSettings, value, f"variants.{name}") for name, value in variants.items()}
     for name, variant in variants.items():
-        unknown = sorted(set(variant.policy) - set(POLICY_KEYS), key=str)
-        if unknown:
-            fail(f"variants.{name}.policy.{unknown[0]}", f"unknown key; expected one of {', '.join(POLICY_KEYS)}")
+        _check_policy_keys(variant.policy, f"variants.{name}.policy")
         build(METHOD_SPECS[variant.method].config, variant.head, f"variants.{name}.head")
         build(MODALITY_SPECS[variant.modality].config, variant.encoder, f"variants.{name}.encoder")
 
@@ -416,6 +405,14 @@ def parse_settings(params, where: str = "params.yaml") -> Settings:
     )  # fmt: skip
     _check_grid(settings)
     return settings
+
+
+def _check_policy_keys(policy: dict, path: str) -> None:
+    """Values are checked with the rest of a run's PolicyConfig (`_check_grid`); the keys here."""
+    unknown = sorted(set(policy) - set(POLICY_KEYS), key=str)
+    if unknown:
+        expected = f"expected one of {', '.join(POLICY_KEYS)} (the rest comes from the variant and the demos)"
+        fail(f"{path}.{unknown[0]}", f"unknown key; {expected}")
 
 
 _SECTION_CONTENT = {

@@ -47,6 +47,20 @@ def write_store(path: str | Path, episodes: list[dict], attrs: dict) -> Path:
     return Path(path)
 
 
+def synthetic_store(path: str | Path, shapes: dict[str, tuple[int, ...]], task: str) -> Path:
+    """10 demos of 200 random steps with the given per-step shapes (`Settings.task_shapes`): for
+    timing, which needs the sizes, not the skill."""
+    rng = np.random.default_rng(0)
+
+    def episode():
+        keys = ("action", "agent_pos", "state", "point_cloud")
+        arrays = {key: rng.uniform(-1, 1, (200, *shapes[key])).astype(np.float32) for key in keys}
+        arrays["image"] = rng.integers(0, 255, (200, *shapes["image"]), dtype=np.uint8)
+        return arrays
+
+    return write_store(path, [episode() for _ in range(10)], {"task": task, "synthetic": True})
+
+
 def _stage_hint(path: Path) -> str:
     from .envs import suite_of
 

@@ -42,6 +42,15 @@ if TYPE_CHECKING:
 EMA_POWER, EMA_MAX_DECAY = 0.75, 0.9999
 
 
+def fitted_policy(config, store: Path, device: torch.device) -> tuple[Policy, SequenceDataset]:
+    """A new policy with its normalizer fitted on the store's data, and the store's windows, both on `device`."""
+    policy = Policy(config).to(device)
+    dataset = SequenceDataset.for_policy(store, config)
+    policy.normalizer.fit(dataset.normalizer_data(policy.normalized_keys))
+    policy.to(device)  # again: the fitted statistics are new buffers
+    return policy, dataset.to(device)
+
+
 def warmup_cosine(optimizer, warmup_steps: int, total_steps: int) -> torch.optim.lr_scheduler.LambdaLR:
     """Linear warm-up to the base rate, then a half cosine to zero at the last step (as diffusers' and the authors')."""
 
@@ -99,11 +108,7 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
         torch.backends.cuda.matmul.allow_tf32 = torch.backends.cudnn.allow_tf32 = schedule.precision == "bf16"
 
     seed_everything(run.seed)
-    policy = Policy(config).to(device)
-    dataset = SequenceDataset.for_policy(run.demo_store, config)
-    policy.normalizer.fit(dataset.normalizer_data(policy.normalized_keys))
-    policy.to(device)  # again: the fitted statistics are new buffers
-    dataset.to(device)
+    policy, dataset = fitted_policy(config, run.demo_store, device)
     autocast = {"device_type": device.type, "dtype": torch.bfloat16, "enabled": schedule.precision == "bf16"}
     batch_size = schedule.batch_size
     batches_per_epoch = -(-len(dataset) // batch_size)
