@@ -5,13 +5,23 @@ demos:
   max_attempts: 50
   episode_length: 200
   seed: 0
+  # DP3's MetaWorld observations (its metaworld_wrapper.py and task yamls): corner2 moved to (0.6, 0.295,
+  # 0.8), znear 0.1 / zfar 1.5 of the model's extent, 128 x 128 depth, the cloud in the frame its generator
+  # returns (corner2's camera axes, envs/observations.py) rotated by Rx(61.4) . Ry(-7), cropped there,
+  # farthest-point-sampled to 512 (the task yamls' shape; its demo script's default is 1024), and 9-d
+  # agent_pos (hand xyz, right and left finger xyz). On the paper's tasks 2600-5200 of the 16384 pixels
+  # survive the crop, and the table with them only at its edges (README, "Observations").
   camera: corner2
+  camera_pos: [0.6, 0.295, 0.8]
+  depth_clip: [0.1, 1.5]
   image_size: 84
   depth_size: 128
   n_points: 512
-  # World-frame workspace (metres): objects, gripper and arm above the table top (z = 0). With the
-  # table in, its surface takes most of the 512 points and a 4 cm object gets one or two.
-  crop_box: [[-0.6, 0.2, 0.005], [0.6, 1.0, 0.6]]
+  cloud_frame: camera
+  cloud_rotation: [61.4, -7.0, 0.0]
+  pixel_centres: false
+  crop_box: [[-0.5, -1.5, -0.795], [1.0, -0.4, 100.0]]
+  proprio: hand_fingers
 
 # Adroit Door and Pen (gymnasium-robotics) in DP3's setting. Their demos come from the planning experts
 # in densepolicy/experts (inverse kinematics + MPPI on the simulator's state), not from the paper's VRL3
@@ -23,6 +33,14 @@ adroit:
   episode_length: 200
   depth_size: 84
   max_attempts: 30
+  # Our world-frame clouds from the model's cameras and Adroit's only agent_pos, the hand's joint angles:
+  # DP3's Adroit transform (Rx(45), +1 m in z) is not replicated, so DP3's MetaWorld settings are reset here.
+  cloud_frame: world
+  cloud_rotation: [0.0, 0.0, 0.0]
+  pixel_centres: true
+  camera_pos: null
+  depth_clip: null
+  proprio: null
   # planner: MPPI rollouts per step, horizon and knot spacing in env steps, knot noise (normalised
   # actions), softmax temperature (costs scaled best = 0, median = 1), mujoco.rollout threads.
   adroit-door:

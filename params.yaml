@@ -6,12 +6,21 @@ demos:
   episode_length: 200
   seed: 0
   camera: corner2
+  # The model's own corner2 pose and clipping planes (params-paper.yaml: DP3's).
+  camera_pos: null
+  depth_clip: null
   image_size: 48
   depth_size: 128
   n_points: 512
   # World-frame workspace (metres): objects, gripper and arm above the table top (z = 0). With the
   # table in, its surface takes most of the 512 points and a 4 cm object gets one or two.
+  cloud_frame: world
+  cloud_rotation: [0.0, 0.0, 0.0]
+  pixel_centres: true
   crop_box: [[-0.6, 0.2, 0.005], [0.6, 1.0, 0.6]]
+  # agent_pos: null is each suite's first form, for MetaWorld hand_gripper (hand xyz + gripper opening,
+  # 4-d); hand_fingers is DP3's hand + right and left finger xyz (9-d). The adroit section inherits it.
+  proprio: null
 
 # Adroit Door and Pen (gymnasium-robotics) in DP3's setting. Their demos come from the planning experts
 # in densepolicy/experts (inverse kinematics + MPPI on the simulator's state), not from the paper's VRL3
@@ -23,6 +32,14 @@ adroit:
   episode_length: 200
   depth_size: 84
   max_attempts: 30
+  # Our world-frame clouds from the model's cameras, whatever `demos` says for MetaWorld (DP3's Adroit
+  # transform is not replicated), and Adroit's only agent_pos, the hand's joint angles (hand_joints).
+  cloud_frame: world
+  cloud_rotation: [0.0, 0.0, 0.0]
+  pixel_centres: true
+  camera_pos: null
+  depth_clip: null
+  proprio: null
   # planner: MPPI rollouts per step, horizon and knot spacing in env steps, knot noise (normalised
   # actions), softmax temperature (costs scaled best = 0, median = 1), mujoco.rollout threads.
   adroit-door:

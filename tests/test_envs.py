@@ -136,3 +136,68 @@ def test_torch_compiler_stack_can_load_after_the_first_rendered_frame():
     )
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0 and done.stdout.strip().endswith("ok"), done.stderr[-2000:]
+
+
+# DP3's MetaWorld observations (params-paper.yaml, demos): its wrapper's camera, clipping and crop.
+DP3_OBSERVATIONS = {
+    "camera": "corner2", "camera_pos": (0.6, 0.295, 0.8), "depth_clip": (0.1, 1.5), "depth_size": 128,
+    "cloud_frame": "camera", "cloud_rotation": (61.4, -7.0, 0.0), "pixel_centres": False,
+    "crop_box": ((-0.5, -1.5, -0.795), (1.0, -0.4, 100.0)), "n_points": 512, "proprio": "hand_fingers",
+}  # fmt: skip
+
+
+def dp3_generator_points(model, depth: np.ndarray) -> np.ndarray:
+    """DP3's `PointCloudGenerator.generateCroppedPointCloud` + `MetaWorldEnv.get_point_cloud` crop, written
+    out from their source: Open3D's pinhole (u, v at integer pixels, centre W / 2) on a top-first depth frame,
+    then the transform it builds from camera index 0 of the model (cam_mat0[0], body_pos[cam_bodyid[0]])
+    times a 180-degree turn about x, then rows times Rx(61.4) . Ry(-7), then the strict crop."""
+    size = depth.shape[0]
+    f = size / (2 * np.tan(np.deg2rad(model.cam_fovy[2]) / 2))
+    v, u = np.mgrid[:size, :size]
+    camera = np.stack([(u - size / 2) * depth / f, (v - size / 2) * depth / f, depth], -1).reshape(-1, 3)
+    c2w = model.cam_mat0[0].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
+    points = camera @ c2w.T + model.body_pos[model.cam_bodyid[0]]
+    a, b = np.deg2rad(61.4), np.deg2rad(-7.0)
+    rx = np.array([[1, 0, 0], [0, np.cos(a), np.sin(a)], [0, -np.sin(a), np.cos(a)]])
+    ry = np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])
+    points = points @ (rx @ ry).T
+    keep = np.all(points > [-0.5, -1.5, -0.795], axis=1) & np.all(points < [1.0, -0.4, 100.0], axis=1)
+    return points[keep]
+
+
+def test_dp3_observations_are_dp3s_generator_cloud_and_nine_d_agent_pos():
+    with MetaWorldEnv("hammer-v3", **DP3_OBSERVATIONS) as env:
+        obs, _ = env.reset(0)
+        model, data, cloud = env.env.model, env.env.data, env.cameras["point_cloud"]
+        assert np.allclose(data.cam_xpos[cloud.camera_id], (0.6, 0.295, 0.8))
+        assert np.isclose(model.vis.map.znear, 0.1) and np.isclose(model.vis.map.zfar, 1.5)
+        depth = cloud.render_depth(data)
+        ours, theirs = cloud.points_in_box(depth, data), dp3_generator_points(model, depth)
+        assert 2000 < len(ours) == len(theirs) and np.allclose(ours, theirs, atol=1e-9)
+        assert obs["point_cloud"].shape == (512, 3) and np.isin(obs["point_cloud"], ours.astype(np.float32)).all()
+        fingers = [env.env._get_site_pos(site) for site in ("rightEndEffector", "leftEndEffector")]
+        assert np.allclose(obs["agent_pos"], np.concatenate([env.env.get_endeff_pos(), *fingers]), atol=1e-6)
+        assert obs["agent_pos"].shape == (9,) and obs["agent_pos"].dtype == np.float32
+        # DP3's crop plane lies at the table top: it drops most of the table, not all (a strip stays).
+        rays = pixel_rays(model.cam_fovy[cloud.camera_id], 128)  # where the pixels' surfaces are
+        world = unproject(depth, rays, data.cam_xpos[cloud.camera_id], data.cam_xmat[cloud.camera_id].reshape(3, 3))
+        on_table = np.abs(world[:, 2]) < 0.005
+        kept = cloud.in_box(cloud.frame_points(depth, data))
+        assert on_table.sum() > 3000 and (on_table & kept).sum() < 0.15 * on_table.sum()
+
+
+def test_rotation_is_dp3s_row_convention_and_unknown_frames_and_proprio_are_errors():
+    from densepolicy.envs.observations import rotation_xyz
+
+    assert np.allclose(rotation_xyz((90, 0, 0)) @ [0, 1, 0], [0, 0, -1])  # DP3's Rx: (0, 1, 0) @ R.T -> (0, 0, -1)
+    assert np.allclose(rotation_xyz((30, -20, 10)) @ rotation_xyz((30, -20, 10)).T, np.eye(3))
+    with pytest.raises(ValueError, match="^cloud_frame: unknown value 'robot'"):
+        MetaWorldEnv("reach-v3", obs_keys=("point_cloud",), cloud_frame="robot")
+    with pytest.raises(ValueError, match="^proprio: unknown value 'joints'; expected one of hand_gripper, hand_fingers"):
+        MetaWorldEnv("reach-v3", obs_keys=("agent_pos",), proprio="joints")
+
+
+def test_pixel_corners_shift_every_ray_by_half_a_pixel():
+    centres, corners = pixel_rays(60.0, 4), pixel_rays(60.0, 4, pixel_centres=False)
+    focal = 2 / np.tan(np.deg2rad(30))
+    assert np.allclose(centres[:, 0] - corners[:, 0], 0.5 / focal) and np.allclose(corners[0, :2], [-2 / focal, 2 / focal])

@@ -162,12 +162,12 @@ class PuckEnv(MujocoEnv):
     """A puck pushed to a goal drawn per episode; success within 3 cm. Stops at the first success."""
 
     def __init__(self, task, *, seed=0, episode_length=30, obs_keys=OBS_KEYS, camera="above", image_size=16,
-                 depth_size=16, crop_box=((-1, -1, -1), (1, 1, 1)), n_points=32):  # fmt: skip
+                 depth_size=16, crop_box=((-1, -1, -1), (1, 1, 1)), n_points=32, proprio=None, **cloud):  # fmt: skip
         super().__init__(obs_keys)
         self.seed, self.episode_length = seed, episode_length
         self.model = mujoco.MjModel.from_xml_string(TOY_XML)
         self._data = mujoco.MjData(self.model)
-        self._add_cameras(self.model, camera, image_size, depth_size, crop_box, n_points)
+        self._add_cameras(self.model, camera, image_size, depth_size, crop_box, n_points, **cloud)
         self.goal, self.steps = np.zeros(2), 0
 
     @property
@@ -216,7 +216,7 @@ def toy_suite(monkeypatch):
     env, expert, dims = (
         f"{__name__}:PuckEnv",
         f"{__name__}:puck_expert",
-        {"*": {"action": 2, "agent_pos": 2, "state": 4}},
+        {"*": {"action": 2, "agent_pos": {"puck_xy": 2}, "state": 4}},
     )
     suite = Suite("toy", ("toy-puck",), "toy", env, expert, scored_at_last_step=False, dims=dims)
     monkeypatch.setitem(SUITES, "toy", suite)

@@ -9,6 +9,8 @@ from __future__ import annotations
 ISSUES = "the authors' answers, DensePolicy GitHub issues #1 and #2"
 DP3 = "DP3's dp3.yaml (YanjieZe/3D-Diffusion-Policy)"
 RUNNER = "DP3's runner executes action_pred[:, To-1 : To-1+Ta]: with T = 4, n_action_steps 4 executes 3"
+WRAPPER = "DP3's MetaWorld wrapper (diffusion_policy_3d/env/metaworld/metaworld_wrapper.py)"
+TASK_YAML = "DP3's MetaWorld task yamls (config/task/metaworld_*.yaml): shape_meta"
 BERT = "BertConfig(hidden_size=256, num_attention_heads=8, intermediate_size=1024, num_hidden_layers=4)"
 
 # (key path in params-paper.yaml, value, source)
@@ -26,6 +28,17 @@ SETTINGS: tuple[tuple[str, object, str], ...] = (
     ("evaluate.episodes", 20, "the paper, section 4.1 (DP3's protocol: 20 episodes per test point)"),
     ("evaluate.episode_length", 200, f"{DP3}: max_steps 200"),
     ("demos.n_demos", 10, "the paper, section 4.1: 10 demonstrations per task"),
+    ("demos.episode_length", 200, f"{WRAPPER}: episode_length 200"),
+    ("demos.camera", "corner2", f"{WRAPPER}: cam_names ['corner2']"),
+    ("demos.camera_pos", [0.6, 0.295, 0.8], f"{WRAPPER}: cam_pos[2] = [0.6, 0.295, 0.8]"),
+    ("demos.depth_clip", [0.1, 1.5], f"{WRAPPER}: vis.map znear 0.1, zfar 1.5"),
+    ("demos.depth_size", 128, f"{WRAPPER}: image_size 128"),
+    ("demos.cloud_frame", "camera", "DP3's PointCloudGenerator: the extrinsics of camera 0, identity at the origin"),
+    ("demos.cloud_rotation", [61.4, -7.0, 0.0], f"{WRAPPER}: pc_transform Rx(61.4) . Ry(-7), p @ R.T"),
+    ("demos.pixel_centres", False, "DP3's PointCloudGenerator: Open3D's pinhole, pixel (u, v) at u, v, centre at W / 2"),
+    ("demos.crop_box", [[-0.5, -1.5, -0.795], [1.0, -0.4, 100.0]], f"{WRAPPER}: TASK_BOUDNS default"),
+    ("demos.n_points", 512, f"{TASK_YAML} point_cloud [512, 3] (its demo script's default: 1024)"),
+    ("demos.proprio", "hand_fingers", f"{WRAPPER}: get_robot_state, hand + right + left finger xyz; {TASK_YAML} agent_pos [9]"),
     ("variants.dense-pointcloud.head.n_layers", 4, BERT),
     ("variants.dense-pointcloud.head.n_heads", 8, BERT),
     ("variants.dense-pointcloud.head.ffn_dim", 1024, BERT),

@@ -1,9 +1,13 @@
-"""Speed benchmarks on this machine.
+"""Speed benchmarks on this machine, and what a point cloud holds.
 
     python -m densepolicy.bench obs [--task bin-picking-v3] [--steps 200]
     python -m densepolicy.bench train --params params-paper.yaml --variant dense-pointcloud [--steps 3]
+    python -m densepolicy.bench cloud --params params-paper.yaml [--task hammer-v3] [--steps 200]
 
 `obs` times an environment step and each part of its observations along a scripted-expert rollout.
+`cloud` follows a scripted-expert rollout of a MetaWorld task and counts, per step, the depth pixels
+that survive the crop and how many of them, and of the sampled points, lie on the table top (world
+z within 5 mm of 0), whichever frame the crop is in.
 `train` times training steps of a variant on a synthetic MetaWorld-sized store (10 demos of 200
 steps), the per-sample loop (one `dataset[i]` and `default_collate` per sample, a host sync per step)
 against the batched one (`dataset.batch`, sums on the device), side by side in one run, and the save
@@ -60,6 +64,38 @@ def bench_obs(task: str, steps: int, env_settings: dict) -> dict[str, float]:
     return medians
 
 
+TABLE_TOP_Z = 0.005  # metres: MetaWorld's table top is the plane z = 0
+
+
+def cloud_contents(task: str, steps: int, env_settings: dict) -> dict[str, dict[str, float]]:
+    """Per-step counts along an expert rollout (median, min, max): pixels in the crop, table pixels in it,
+    table points among the sampled ones."""
+    from .envs.metaworld import MetaWorldEnv
+    from .envs.observations import pixel_rays, sample, unproject
+
+    counts = defaultdict(list)
+    with MetaWorldEnv(task, obs_keys=("point_cloud",), **env_settings) as env:
+        env.reset(0)
+        cloud, data = env.cameras["point_cloud"], env.env.data
+        # Where each pixel's surface really is: rays through pixel centres, whatever the cloud's convention.
+        rays = pixel_rays(env.env.model.cam_fovy[cloud.camera_id], cloud.size)
+        for _ in range(steps):
+            depth = cloud.render_depth(data)
+            world = unproject(depth, rays, data.cam_xpos[cloud.camera_id], data.cam_xmat[cloud.camera_id].reshape(3, 3))
+            in_box = cloud.in_box(cloud.frame_points(depth, data))
+            on_table = np.abs(world[:, 2]) < TABLE_TOP_Z
+            # The observation's points: FPS picks by distances, which a rigid change of frame keeps (the
+            # half-pixel difference of the rays aside).
+            sampled = sample(world[in_box], cloud.n_points)
+            counts["pixels in crop"].append(int(in_box.sum()))
+            counts["table pixels in crop"].append(int((in_box & on_table).sum()))
+            counts[f"table points of {cloud.n_points} sampled"].append(int((np.abs(sampled[:, 2]) < TABLE_TOP_Z).sum()))
+            counts["pixels"].append(depth.size)
+            if env.step(env.expert_action(), observe=False)[3]:
+                break
+    return {name: {"median": float(np.median(v)), "min": min(v), "max": max(v)} for name, v in counts.items()}
+
+
 def bench_train(settings, variant: str, task: str, steps: int, root: Path) -> dict[str, float]:
     """Median seconds per training step, per-sample loop and batched loop, alternating step by step."""
     import tempfile
@@ -114,7 +150,7 @@ def bench_train(settings, variant: str, task: str, steps: int, root: Path) -> di
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("what", choices=["obs", "train"])
+    parser.add_argument("what", choices=["obs", "train", "cloud"])
     parser.add_argument("--variant", default="dense-pointcloud")
     parser.add_argument("--task", default="bin-picking-v3")
     parser.add_argument("--steps", type=int, default=200)
@@ -133,6 +169,12 @@ def main(argv=None) -> None:
               f"data {medians['per-sample data'] / medians['batched data']:.1f}x")  # fmt: skip
         return
     runtime.setup(gl=True)
+    if args.what == "cloud":
+        env_settings = load_settings(args.params).demo_settings(args.task).env_settings()
+        print(f"{args.task} ({args.params}): per step of an expert rollout, median [min, max]")
+        for name, stats in cloud_contents(args.task, args.steps, env_settings).items():
+            print(f"  {name:<24} {stats['median']:7.0f} [{stats['min']}, {stats['max']}]")
+        return
     medians = bench_obs(args.task, args.steps, load_settings(args.params).demo_settings(args.task).env_settings())
     print(f"{args.task}: median ms per step over {args.steps} steps")
     for name, ms in medians.items():

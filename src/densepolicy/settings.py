@@ -21,7 +21,7 @@ from pathlib import Path
 import yaml
 
 from .config import METHOD_SPECS, MODALITY_SPECS, PolicyConfig
-from .envs import SUITES, Suite, suite_of
+from .envs import CLOUD_FRAMES, SUITES, Suite, suite_of
 from .profiled import selected_heads
 from .schema import (
     SettingsError,
@@ -64,16 +64,38 @@ class DemoSettings:
     n_points: int = field(metadata=at_least(1))
     """Points per cloud after farthest-point sampling (DP3's MetaWorld tasks: 512)."""
     crop_box: tuple[tuple[float, float, float], tuple[float, float, float]]
-    """((x, y, z) min, (x, y, z) max) of the kept points, world frame, metres."""
+    """((x, y, z) min, (x, y, z) max) of the kept points, metres, in `cloud_frame` after `cloud_rotation`."""
+    cloud_frame: str = field(default="world", metadata=choices(*CLOUD_FRAMES))
+    """world: the simulation's frame; camera: the camera's own axes (x right, y up, z back), the frame
+    DP3's point-cloud generator returns in MetaWorld (`envs/observations.py`)."""
+    cloud_rotation: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Degrees about x, y, z: points become `p @ R.T`, R = Rx . Ry . Rz, before the crop (DP3: 61.4, -7, 0)."""
+    pixel_centres: bool = True
+    """Unproject through pixel centres; false: through pixel corners, as DP3's generator (Open3D) does
+    (`envs.observations.pixel_rays`: it decides which table pixels DP3's crop keeps)."""
+    camera_pos: tuple[float, float, float] | None = None
+    """A new position of `camera`, metres (DP3 moves corner2 to 0.6, 0.295, 0.8); null: the model's."""
+    depth_clip: tuple[float, float] | None = None
+    """(znear, zfar) of the camera as fractions of the model's extent (MuJoCo `vis.map`; DP3: 0.1, 1.5);
+    null: the model's."""
+    proprio: str | None = None
+    """Which `agent_pos` the suite makes (its `dims`; MetaWorld: hand_gripper, 4-d, or DP3's hand_fingers,
+    9-d); null: the suite's first."""
     expert: dict | None = None
     """The expert's own settings, checked by the suite's expert factory (MetaWorld's take none)."""
 
     def __post_init__(self) -> None:
         _check_crop_box(self.crop_box, "demos.crop_box")
+        _check_depth_clip(self.depth_clip, "demos.depth_clip")
 
     def env_settings(self) -> dict:
         """The keyword arguments every suite's environment takes."""
         return {key: getattr(self, key) for key in ENV_SETTINGS}
+
+
+def _check_depth_clip(clip, path: str) -> None:
+    if clip is not None and not 0 < clip[0] < clip[1]:
+        fail(path, f"expected (znear, zfar) with 0 < znear < zfar, got {list(clip)}")
 
 
 def _check_crop_box(box, path: str) -> None:
@@ -83,7 +105,10 @@ def _check_crop_box(box, path: str) -> None:
 
 
 # What an environment is built from; the rest of DemoSettings is the demos stage's own.
-ENV_SETTINGS = ("seed", "episode_length", "camera", "image_size", "depth_size", "crop_box", "n_points")
+ENV_SETTINGS = (
+    "seed", "episode_length", "camera", "image_size", "depth_size", "crop_box", "n_points",
+    "cloud_frame", "cloud_rotation", "pixel_centres", "camera_pos", "depth_clip", "proprio",
+)  # fmt: skip
 _DEMO_KEYS = tuple(f.name for f in fields(DemoSettings))
 
 
@@ -94,6 +119,8 @@ def _partial_demo_settings(data, path: str) -> dict:
     values = convert_fields(DemoSettings, data, path)
     if "crop_box" in values:
         _check_crop_box(values["crop_box"], f"{path}.crop_box")
+    if "depth_clip" in values:
+        _check_depth_clip(values["depth_clip"], f"{path}.depth_clip")
     return values
 
 
@@ -303,8 +330,14 @@ class Settings:
     def demo_settings(self, task: str) -> DemoSettings:
         """`demos`, and for a task of an overlaying suite its section's shared keys and then its own."""
         suite = suite_of(task)
-        if suite.section == "demos":
-            return self.demos
+        settings = self.demos if suite.section == "demos" else self._overlaid_demo_settings(task, suite)
+        forms = suite.proprio_forms(task)
+        if settings.proprio is not None and settings.proprio not in forms:
+            where = "demos" if suite.section == "demos" else suite.section
+            fail(f"{where}.proprio", f"unknown value {settings.proprio!r} for {task}; expected one of {', '.join(forms)}")
+        return settings
+
+    def _overlaid_demo_settings(self, task: str, suite: Suite) -> DemoSettings:
         if suite.name not in self.suites:
             fail(suite.section, f"missing section in params.yaml (the demo settings of {task})")
         section = self.suites[suite.name]
@@ -333,7 +366,7 @@ class Settings:
     def task_shapes(self, task: str) -> dict[str, tuple[int, ...]]:
         """Per-step shapes of the task's actions and observations, as its environment makes them."""
         demo = self.demo_settings(task)
-        return suite_of(task).array_shapes(task, demo.image_size, demo.n_points)
+        return suite_of(task).array_shapes(task, demo.image_size, demo.n_points, demo.proprio)
 
     def variant(self, name: str) -> VariantSettings:
         if name not in self.variants:

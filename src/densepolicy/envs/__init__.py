@@ -32,6 +32,10 @@ METAWORLD_TASKS = (
 )  # fmt: skip
 
 
+# The frames a point cloud can be in (`envs.observations`).
+CLOUD_FRAMES = ("world", "camera")
+
+
 @dataclass(frozen=True)
 class Suite:
     """One environment suite: what the pipeline needs to know to make demos of its tasks and evaluate them."""
@@ -48,9 +52,10 @@ class Suite:
     scored_at_last_step: bool
     """Episode semantics. True: an episode runs the suite's own `episode_length` and scores its last
     step (DP3's Adroit protocol); False: it stops at the first success, within `evaluate.episode_length`."""
-    dims: Mapping[str, Mapping[str, int]]
-    """task (or `*` for every task) -> sizes of `action`, `agent_pos` and `state`: what a demo store and
-    a policy for the task must have, checked before any environment exists."""
+    dims: Mapping[str, Mapping]
+    """task (or `*` for every task) -> sizes of `action` and `state`, and `agent_pos`: proprio form ->
+    size (the first form is the default; `demos.proprio` picks one). What a demo store and a policy for
+    the task must have, checked before any environment exists."""
     expert_settings: str | None = None
     """`module:Class` of the settings dataclass its expert takes (`<section>.<task>.expert`), checked
     with params.yaml; None: the expert takes none."""
@@ -60,11 +65,25 @@ class Suite:
     """task -> what the environment's `start_difficulty()` measures; the demos stage reports how the
     kept demos' starts compare with the failed and the evaluation ones (empty: not measured)."""
 
-    def array_shapes(self, task: str, image_size: int, n_points: int) -> dict[str, tuple[int, ...]]:
+    def proprio_forms(self, task: str) -> tuple[str, ...]:
+        return tuple(self._dims(task)["agent_pos"])
+
+    def array_shapes(
+        self, task: str, image_size: int, n_points: int, proprio: str | None = None
+    ) -> dict[str, tuple[int, ...]]:
         """Per-step shapes of the task's observations and actions, as environments and stores hold them."""
-        dims = self.dims.get(task) or self.dims["*"]
-        low_dim = {key: (dims[key],) for key in ("action", "agent_pos", "state")}
-        return {**low_dim, "image": (image_size, image_size, 3), "point_cloud": (n_points, 3)}
+        dims = self._dims(task)
+        agent_pos = dims["agent_pos"][proprio or self.proprio_forms(task)[0]]
+        return {
+            "action": (dims["action"],),
+            "agent_pos": (agent_pos,),
+            "state": (dims["state"],),
+            "image": (image_size, image_size, 3),
+            "point_cloud": (n_points, 3),
+        }
+
+    def _dims(self, task: str) -> Mapping:
+        return self.dims.get(task) or self.dims["*"]
 
     def make_env(self, task: str, **settings):
         return resolve(self.env)(task, **settings)
@@ -77,14 +96,14 @@ SUITES: dict[str, Suite] = {
     "metaworld": Suite(
         "metaworld", METAWORLD_TASKS, "demos", "densepolicy.envs.metaworld:MetaWorldEnv",
         "densepolicy.experts:scripted_expert", scored_at_last_step=False,
-        dims={"*": {"action": 4, "agent_pos": 4, "state": 39}},
+        dims={"*": {"action": 4, "agent_pos": {"hand_gripper": 4, "hand_fingers": 9}, "state": 39}},
     ),
     "adroit": Suite(
         "adroit", ("adroit-door", "adroit-pen"), "adroit", "densepolicy.envs.adroit:AdroitEnv",
         "densepolicy.experts.adroit:make_adroit_expert", scored_at_last_step=True, demos_stage="adroit_demos",
         expert_settings="densepolicy.experts.settings:AdroitExpertSettings",
-        dims={"adroit-door": {"action": 28, "agent_pos": 24, "state": 39},
-              "adroit-pen": {"action": 24, "agent_pos": 24, "state": 45}},
+        dims={"adroit-door": {"action": 28, "agent_pos": {"hand_joints": 24}, "state": 39},
+              "adroit-pen": {"action": 24, "agent_pos": {"hand_joints": 24}, "state": 45}},
         start_difficulty={
             "adroit-door": "distance from the palm to the handle at the start (m)",
             "adroit-pen": "rotation from the pen's axis to the target's at the start (degrees)",
@@ -115,4 +134,4 @@ def make_env(task: str, **settings):
     return suite_of(task).make_env(task, **settings)
 
 
-__all__ = ["METAWORLD_TASKS", "SUITES", "Suite", "all_tasks", "check_task", "make_env", "suite_of"]
+__all__ = ["CLOUD_FRAMES", "METAWORLD_TASKS", "SUITES", "Suite", "all_tasks", "check_task", "make_env", "suite_of"]

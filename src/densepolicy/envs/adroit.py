@@ -36,6 +36,7 @@ from .base import OBS_KEYS, SPLITS, MujocoEnv, check_episode
 DOOR_OPEN_RAD = 1.4
 PEN_ALIGNED_COS = 0.95
 PEN_DROP_Z = 0.075
+PROPRIO = "hand_joints"  # the only agent_pos form (SUITES["adroit"].dims)
 
 
 @dataclass(frozen=True)
@@ -122,10 +123,14 @@ class AdroitEnv(MujocoEnv):
         depth_size: int = 84,
         crop_box=((-1.0, -1.0, 0.0), (1.0, 1.0, 1.0)),
         n_points: int = 512,
+        proprio: str | None = None,
+        **cloud,
     ):
         super().__init__(obs_keys)
         if task not in TASKS:
             raise ValueError(f"task: unknown Adroit task {task!r}; expected one of {', '.join(TASKS)}")
+        if proprio not in (None, PROPRIO):
+            raise ValueError(f"proprio: unknown value {proprio!r}; Adroit has only {PROPRIO}")
         self.task, self.seed, self.episode_length, spec = task, seed, episode_length, TASKS[task]
         self.env = _gymnasium_robotics_env(spec.env_class)
         # Same joints, bodies and actuators plus one camera and some sensors: the environment's
@@ -140,7 +145,7 @@ class AdroitEnv(MujocoEnv):
                 (mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, name), name) for name in spec.tracked_sites
             )
         }
-        self._add_cameras(model, camera or spec.camera, image_size, depth_size, crop_box, n_points)
+        self._add_cameras(model, camera or spec.camera, image_size, depth_size, crop_box, n_points, **cloud)
         self.steps, self.state, self.episode_seed = 0, None, None
 
     @property

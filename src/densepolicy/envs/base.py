@@ -7,7 +7,8 @@ manager come from here. Observations, each optional:
     state        (D,) float32       the suite's own low-dimensional observation
     agent_pos    (P,) float32       proprioception
     image        (H, W, 3) uint8    RGB from `camera`, upright
-    point_cloud  (N, 3) float32     world-frame xyz from `camera`'s depth, cropped and FPS-sampled
+    point_cloud  (N, 3) float32     xyz from `camera`'s depth, in `cloud_frame` rotated by `cloud_rotation`,
+                                    cropped and FPS-sampled (`envs.observations`)
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from .observations import PointCloudCamera, RGBCamera
+from .observations import PointCloudCamera, RGBCamera, camera_id
 
 OBS_KEYS = ("state", "agent_pos", "image", "point_cloud")
 SPLITS = ("demo", "eval")
@@ -59,12 +60,28 @@ class MujocoEnv:
         crop_box,
         n_points: int,
         rotate_180: bool = False,
+        camera_pos=None,
+        depth_clip=None,
+        cloud_frame: str = "world",
+        cloud_rotation=(0.0, 0.0, 0.0),
+        pixel_centres: bool = True,
     ) -> None:
-        """Renderers for the camera observations in obs_keys (only those: each costs a GL context)."""
+        """Renderers for the camera observations in obs_keys (only those: each costs a GL context).
+
+        camera_pos: a new position of `camera` (metres, in its parent body's frame); depth_clip: (znear,
+        zfar) as fractions of the model's extent (MuJoCo's `vis.map`), which also bound the depth frames;
+        None keeps the model's own. Both change the model, as DP3's MetaWorld wrapper does.
+        """
+        if camera_pos is not None:
+            model.cam_pos[camera_id(model, camera)] = camera_pos
+        if depth_clip is not None:
+            model.vis.map.znear, model.vis.map.zfar = depth_clip
         if "image" in self.obs_keys:
             self.cameras["image"] = RGBCamera(model, camera, image_size, rotate_180=rotate_180)
         if "point_cloud" in self.obs_keys:
-            self.cameras["point_cloud"] = PointCloudCamera(model, camera, depth_size, crop_box, n_points)
+            self.cameras["point_cloud"] = PointCloudCamera(
+                model, camera, depth_size, crop_box, n_points, cloud_frame, cloud_rotation, pixel_centres
+            )
 
     def observe(self) -> dict[str, np.ndarray]:
         obs = self.low_dim_obs()

@@ -8,8 +8,11 @@ always starts from the same state, in any process.
 Observations (see `envs.base`):
     state        (39,) float32  MetaWorld's observation: hand xyz, gripper opening, object poses
                                 (this and the previous step), goal xyz
-    agent_pos    (4,)  float32  hand (end-effector body) xyz in metres, world frame, and gripper
-                                opening: finger distance / 0.1 m clipped to [0, 1] (= state[:4])
+    agent_pos    `proprio`, world frame, metres:
+                 hand_gripper  (4,)  hand (end-effector body) xyz and gripper opening: finger distance
+                                     / 0.1 m clipped to [0, 1] (= state[:4])
+                 hand_fingers  (9,)  hand xyz, then the right and the left finger sites' xyz: DP3's
+                                     `agent_pos` (its MetaWorld wrapper's `get_robot_state`)
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ TASKS = SUITES["metaworld"].tasks
 VARIATIONS_PER_SEED = 50  # metaworld's _N_GOALS: MT1 draws this many distinct starts per seed
 # The MuJoCo camera `corner2` has an upside-down orientation in MetaWorld's XML.
 _ROTATED_CAMERAS = ("corner2",)
+PROPRIO = ("hand_gripper", "hand_fingers")
 
 
 def episode_seed(split: str, k: int, seed: int = 0) -> tuple[int, int]:
@@ -51,7 +55,8 @@ class MetaWorldEnv(MujocoEnv):
 
     `info["success"]` is MetaWorld's success flag; the episode is over (`terminated`) at the first
     success, or `truncated` after `episode_length` steps. Its outcome is `info["success"]` at its last step.
-    crop_box: ((x_min, y_min, z_min), (x_max, y_max, z_max)), world frame, metres.
+    crop_box: ((x_min, y_min, z_min), (x_max, y_max, z_max)), metres, in the cloud's frame; the other
+    camera settings are `MujocoEnv._add_cameras`'s.
     """
 
     def __init__(
@@ -66,16 +71,19 @@ class MetaWorldEnv(MujocoEnv):
         depth_size: int = 128,
         crop_box=((-0.6, 0.2, 0.005), (0.6, 1.0, 0.6)),
         n_points: int = 512,
+        proprio: str | None = None,
+        **cloud,
     ):
         super().__init__(obs_keys)
         if task not in TASKS:
             raise ValueError(f"task: unknown MetaWorld task {task!r}; expected one of {', '.join(TASKS)}")
-        self.task, self.seed = task, seed
+        if proprio not in (None, *PROPRIO):
+            raise ValueError(f"proprio: unknown value {proprio!r}; expected one of {', '.join(PROPRIO)}")
+        self.task, self.seed, self.proprio = task, seed, proprio or PROPRIO[0]
         self.env = metaworld.env_dict.ALL_V3_ENVIRONMENTS[task]()
         self.env.max_path_length = episode_length
-        self._add_cameras(
-            self.env.model, camera, image_size, depth_size, crop_box, n_points, rotate_180=camera in _ROTATED_CAMERAS
-        )
+        rotate_180 = camera in _ROTATED_CAMERAS
+        self._add_cameras(self.env.model, camera, image_size, depth_size, crop_box, n_points, rotate_180, **cloud)
         self.expert = ENV_POLICY_MAP[task]()
         self.state = None
 
@@ -104,7 +112,11 @@ class MetaWorldEnv(MujocoEnv):
 
     def low_dim_obs(self) -> dict[str, np.ndarray]:
         state = self.state.astype(np.float32)
-        return {"state": state, "agent_pos": state[:4]}
+        if self.proprio == "hand_gripper":
+            return {"state": state, "agent_pos": state[:4]}
+        env = self.env
+        fingers = (env._get_site_pos("rightEndEffector"), env._get_site_pos("leftEndEffector"))
+        return {"state": state, "agent_pos": np.concatenate([env.get_endeff_pos(), *fingers]).astype(np.float32)}
 
     def _close_simulation(self) -> None:
         self.env.close()
