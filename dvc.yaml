@@ -1,68 +1,80 @@
+# Every stage is keyed by the profile (params.yaml `scale`) and writes under data/<scale>/, runs/<scale>/
+# and results/<scale>/, so each profile's stages have their own entries in dvc.lock and one profile's
+# rerun never touches another's results (densepolicy/runs.py). Wall-clock figures (results/<scale>/timings/)
+# are written by the stages but are not DVC outputs: dvc.lock holds results only, and a rerun that
+# reproduces them leaves it unchanged.
 stages:
   demos:
-    foreach: ${demos.tasks}
-    do:
-      cmd: python -m densepolicy.demos --task ${item}
-      deps:
-        - src/densepolicy/demos.py
-        - src/densepolicy/store.py
-        - src/densepolicy/atomic.py
-        - src/densepolicy/runs.py
-        - src/densepolicy/runtime.py
-        - src/densepolicy/schema.py
-        - src/densepolicy/settings.py
-        - src/densepolicy/envs/__init__.py
-        - src/densepolicy/envs/base.py
-        - src/densepolicy/envs/metaworld.py
-        - src/densepolicy/envs/observations.py
-        - src/densepolicy/experts/__init__.py
-      params:
-        - demos.n_demos
-        - demos.max_attempts
-        - demos.episode_length
-        - demos.seed
-        - demos.camera
-        - demos.image_size
-        - demos.depth_size
-        - demos.n_points
-        - demos.crop_box
-      outs:
-        - data/demos/${item}.zarr
-      metrics:
-        - results/demos/${item}.json:
-            cache: false
+    matrix:
+      scale: ["${scale}"]
+      task: ${demos.tasks}
+    cmd: python -m densepolicy.demos --task ${item.task}
+    deps:
+      - src/densepolicy/demos.py
+      - src/densepolicy/store.py
+      - src/densepolicy/atomic.py
+      - src/densepolicy/runs.py
+      - src/densepolicy/runtime.py
+      - src/densepolicy/schema.py
+      - src/densepolicy/settings.py
+      - src/densepolicy/envs/__init__.py
+      - src/densepolicy/envs/base.py
+      - src/densepolicy/envs/metaworld.py
+      - src/densepolicy/envs/observations.py
+      - src/densepolicy/experts/__init__.py
+    params:
+      - demos.n_demos
+      - demos.max_attempts
+      - demos.episode_length
+      - demos.seed
+      - demos.camera
+      - demos.camera_pos
+      - demos.depth_clip
+      - demos.image_size
+      - demos.depth_size
+      - demos.n_points
+      - demos.cloud_frame
+      - demos.cloud_rotation
+      - demos.pixel_centres
+      - demos.crop_box
+      - demos.proprio
+    outs:
+      - data/${item.scale}/demos/${item.task}.zarr
+    metrics:
+      - results/${item.scale}/demos/${item.task}.json:
+          cache: false
   adroit_demos:
-    foreach: ${adroit.tasks}
-    do:
-      cmd: python -m densepolicy.demos --task ${item}
-      deps:
-        - src/densepolicy/demos.py
-        - src/densepolicy/store.py
-        - src/densepolicy/atomic.py
-        - src/densepolicy/runs.py
-        - src/densepolicy/runtime.py
-        - src/densepolicy/schema.py
-        - src/densepolicy/settings.py
-        - src/densepolicy/envs/__init__.py
-        - src/densepolicy/envs/base.py
-        - src/densepolicy/envs/adroit.py
-        - src/densepolicy/envs/observations.py
-        - src/densepolicy/experts
-      params:
-        - demos.n_demos
-        - demos.seed
-        - demos.image_size
-        - demos.n_points
-        - adroit.episode_length
-        - adroit.depth_size
-        - adroit.max_attempts
-        - adroit.${item}
-      outs:
-        - data/demos/${item}.zarr
-      metrics:
-        - results/demos/${item}.json:
-            cache: false
+    matrix:
+      scale: ["${scale}"]
+      task: ${adroit.tasks}
+    cmd: python -m densepolicy.demos --task ${item.task}
+    deps:
+      - src/densepolicy/demos.py
+      - src/densepolicy/store.py
+      - src/densepolicy/atomic.py
+      - src/densepolicy/runs.py
+      - src/densepolicy/runtime.py
+      - src/densepolicy/schema.py
+      - src/densepolicy/settings.py
+      - src/densepolicy/envs/__init__.py
+      - src/densepolicy/envs/base.py
+      - src/densepolicy/envs/adroit.py
+      - src/densepolicy/envs/observations.py
+      - src/densepolicy/experts
+    params:
+      - demos.n_demos
+      - demos.seed
+      - demos.image_size
+      - demos.n_points
+      - adroit
+    outs:
+      - data/${item.scale}/demos/${item.task}.zarr
+    metrics:
+      - results/${item.scale}/demos/${item.task}.json:
+          cache: false
   profile:
+    matrix:
+      scale: ["${scale}"]
     cmd: python -m densepolicy.profile
     # Timings belong to the machine that ran them: the stage depends on .machine, the name of the device
     # it profiles (written by `make repro`), so it reruns on another machine and is up to date on this one;
@@ -72,6 +84,7 @@ stages:
       - src/densepolicy/profile.py
       - src/densepolicy/profiled.py
       - src/densepolicy/atomic.py
+      - src/densepolicy/runs.py
       - src/densepolicy/runtime.py
       - src/densepolicy/schema.py
       - src/densepolicy/settings.py
@@ -85,17 +98,18 @@ stages:
       - profile
     outs:
       # One <device>.json per machine; persist keeps the other machines' files.
-      - results/profile:
+      - results/${item.scale}/profile:
           cache: false
           persist: true
   train:
     matrix:
+      scale: ["${scale}"]
       variant: ${train.variants}
       task: ${train.tasks}
       seed: ${train.seeds}
     cmd: python -m densepolicy.train --variant ${item.variant} --task ${item.task} --seed ${item.seed}
     deps:
-      - data/demos/${item.task}.zarr
+      - data/${item.scale}/demos/${item.task}.zarr
       - src/densepolicy/train.py
       - src/densepolicy/atomic.py
       - src/densepolicy/runs.py
@@ -110,29 +124,30 @@ stages:
       - src/densepolicy/heads
       - src/densepolicy/encoders
     params:
-      - scale
       - policy
       - variants.${item.variant}
       - train.epochs
       - train.eval_every
       - train.batch_size
       - train.precision
+      - train.threads
     # persist: a run replaces its outputs itself, only once it has finished (a failed or killed
-    # run leaves the previous ones in place and resumes from .scratch/).
+    # run leaves the previous ones in place and resumes from .scratch/<scale>/).
     outs:
-      - runs/${item.variant}/${item.task}/seed${item.seed}/checkpoints:
+      - runs/${item.scale}/${item.variant}/${item.task}/seed${item.seed}/checkpoints:
           persist: true
-      - results/runs/${item.variant}/${item.task}/seed${item.seed}/train_log.jsonl:
+      - results/${item.scale}/runs/${item.variant}/${item.task}/seed${item.seed}/train_log.jsonl:
           cache: false
           persist: true
   evaluate:
     matrix:
+      scale: ["${scale}"]
       variant: ${train.variants}
       task: ${train.tasks}
       seed: ${train.seeds}
     cmd: python -m densepolicy.evaluate --variant ${item.variant} --task ${item.task} --seed ${item.seed}
     deps:
-      - runs/${item.variant}/${item.task}/seed${item.seed}/checkpoints
+      - runs/${item.scale}/${item.variant}/${item.task}/seed${item.seed}/checkpoints
       - src/densepolicy/evaluate.py
       - src/densepolicy/metrics.py
       - src/densepolicy/atomic.py
@@ -147,27 +162,34 @@ stages:
       - src/densepolicy/encoders
       - src/densepolicy/envs
     params:
-      - scale
       - evaluate.episodes
       - evaluate.episode_length
       - adroit
       - demos.seed
       - demos.camera
+      - demos.camera_pos
+      - demos.depth_clip
       - demos.image_size
       - demos.depth_size
-      - demos.crop_box
       - demos.n_points
+      - demos.cloud_frame
+      - demos.cloud_rotation
+      - demos.pixel_centres
+      - demos.crop_box
+      - demos.proprio
     outs:
-      - runs/${item.variant}/${item.task}/seed${item.seed}/rollout.mp4:
+      - runs/${item.scale}/${item.variant}/${item.task}/seed${item.seed}/rollout.mp4:
           persist: true
     metrics:
-      - results/runs/${item.variant}/${item.task}/seed${item.seed}/eval.json:
+      - results/${item.scale}/runs/${item.variant}/${item.task}/seed${item.seed}/eval.json:
           cache: false
           persist: true
   aggregate:
+    matrix:
+      scale: ["${scale}"]
     cmd: python -m densepolicy.aggregate
     deps:
-      - results/runs
+      - results/${item.scale}/runs
       - src/densepolicy/aggregate.py
       - src/densepolicy/metrics.py
       - src/densepolicy/atomic.py
@@ -175,43 +197,44 @@ stages:
       - src/densepolicy/schema.py
       - src/densepolicy/settings.py
     params:
-      - scale
       - train.variants
       - train.tasks
       - train.seeds
+      - evaluate.episodes
     outs:
-      - results/table_sim.csv:
+      - results/${item.scale}/table_sim.csv:
           cache: false
-      - results/curves.csv:
+      - results/${item.scale}/curves.csv:
           cache: false
 
   notebooks:
-    foreach: [table_sim, fig_ablation, fig_inference, fig_training_efficiency, table_real, demos]
-    do:
-      # densepolicy.render checks the notebook's inputs, runs it with papermill (ipykernel's python3
-      # kernelspec: .venv's python under `make repro`; kernel started in notebooks/, as JupyterLab does),
-      # renders it to HTML and swaps results/figures/${item}/ in whole.
-      cmd: python -m densepolicy.render ${item}
-      deps:
-        - notebooks/${item}.ipynb
-        - src/densepolicy/render.py
-        - src/densepolicy/atomic.py
-        - src/densepolicy/plots.py
-        - src/densepolicy/paper.py
-        - results/table_sim.csv
-        - results/curves.csv
-        - results/profile
-        - results/demos
-      outs:
-        # PNGs and the executed notebook as HTML, committed to git. persist: DVC leaves the committed
-        # figures in place until the render has succeeded and swapped the new ones in.
-        - results/figures/${item}:
-            cache: false
-            persist: true
-
+    matrix:
+      scale: ["${scale}"]
+      notebook: [table_sim, fig_ablation, fig_inference, fig_training_efficiency, table_real, demos]
+    # densepolicy.render checks the notebook's inputs, runs it with papermill (ipykernel's python3
+    # kernelspec: .venv's python under `make repro`; kernel started in notebooks/, as JupyterLab does),
+    # renders it to HTML and swaps results/<scale>/figures/<notebook>/ in whole.
+    cmd: python -m densepolicy.render ${item.notebook}
+    deps:
+      - notebooks/${item.notebook}.ipynb
+      - src/densepolicy/render.py
+      - src/densepolicy/atomic.py
+      - src/densepolicy/plots.py
+      - src/densepolicy/paper.py
+      - results/${item.scale}/table_sim.csv
+      - results/${item.scale}/curves.csv
+      - results/${item.scale}/profile
+      - results/${item.scale}/demos
+    outs:
+      # PNGs and the executed notebook as HTML, committed to git. persist: DVC leaves the committed
+      # figures in place until the render has succeeded and swapped the new ones in.
+      - results/${item.scale}/figures/${item.notebook}:
+          cache: false
+          persist: true
+# The CPU evidence profile's curves (`dvc plots show`).
 plots:
   - running_top5_by_test_point:
       template: linear
       x: test_point
       y:
-        results/curves.csv: running_top5
+        results/cpu/curves.csv: running_top5

@@ -146,6 +146,8 @@ train:
   precision: fp32
   # Minutes between full-state saves besides every test point (resume after a kill); not tracked by DVC.
   save_every_min: 10
+  # Torch threads per run (null: one per core); a CPU run's last bits depend on it.
+  threads: null
 
 evaluate:
   # Seeded episodes of the `eval` split per test point (paper: 20), each at most episode_length steps (DP3: 200).

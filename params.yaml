@@ -73,9 +73,10 @@ profile:
   # 2 threads against 42 ms at 1, at load average 3.6 on 2 cores). Batch-1 passes are memory-bound anyway.
   threads: 1
 
-# Which profile these settings are: `cpu` (this file, smoke scale, about 30 minutes on 2 cores)
-# or `paper` (params-paper.yaml, the paper's protocol). Every result file records it.
-scale: cpu
+# Which profile these settings are: `quick` (this file, the default, minutes on 2 cores), `cpu`
+# (params-cpu.yaml, the CPU evidence) or `paper` (params-paper.yaml, the paper's protocol). It names the
+# folders of the profile's files (data/quick/, runs/quick/, results/quick/); every result file records it.
+scale: quick
 
 # PolicyConfig fields shared by every run (T = horizon, To = n_obs_steps, Ta = n_action_steps).
 policy:
@@ -133,6 +134,8 @@ train:
   precision: fp32
   # Minutes between full-state saves besides every test point (resume after a kill); not tracked by DVC.
   save_every_min: 10
+  # Torch threads per run: one run per core.
+  threads: 1
 
 evaluate:
   # Seeded episodes of the `eval` split per test point (paper: 20), each at most episode_length steps (DP3: 200).

@@ -1,8 +1,8 @@
 """Stage `aggregate`: the per-run evaluations of params.yaml's `train` grid -> the tables the notebooks plot.
 
-    results/table_sim.csv   per variant x task: mean and std over seeds of the top-5 success (the
+    results/<scale>/table_sim.csv   per variant x task: mean and std over seeds of the top-5 success (the
                             paper's Table 1 metric) and of the final success, in percent
-    results/curves.csv      per run and test point: success and the running top-5 mean so far
+    results/<scale>/curves.csv      per run and test point: success and the running top-5 mean so far
                             (the paper's ablation figure)
 
 Standard deviations are over seeds with ddof=0 (numpy's default, as DP3 reports).
@@ -66,7 +66,6 @@ def table(evaluations: list[dict], settings: Settings) -> pd.DataFrame:
                 "seed": ev["seed"],
                 "top5": 100 * ev["top5_success"],
                 "final": 100 * ev["final_success"],
-                "inference_ms": ev["inference_ms"],
             }
             for ev in evaluations
         ]
@@ -79,7 +78,6 @@ def table(evaluations: list[dict], settings: Settings) -> pd.DataFrame:
             top5_std=("top5", lambda x: np.std(x)),
             final_mean=("final", "mean"),
             final_std=("final", lambda x: np.std(x)),
-            inference_ms=("inference_ms", "mean"),
         )
         .reset_index()
     )
@@ -100,9 +98,9 @@ def main(argv=None) -> None:
     parser.add_argument("--params", default="params.yaml")
     args = parser.parse_args(argv)
     runtime.setup()
-    layout = Layout()
     try:
         settings = load_settings(args.params)
+        layout = Layout.of(settings)
         evaluations = load_evaluations(grid(settings, layout))
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None

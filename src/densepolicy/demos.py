@@ -87,8 +87,9 @@ def collect(task: str, settings: DemoSettings, progress: bool = True) -> tuple[l
         "mean_length": round(float(np.mean([len(e["action"]) for e in episodes])), 1),
         # Kept demos whose recorded actions, replayed open-loop from the same start, succeed again.
         "replays_succeeding": replayed,
-        "seconds": round(time.perf_counter() - start, 1),
     }
+    # The stage's wall time goes to its timings file (generate), apart from the summary.
+    summary["seconds"] = round(time.perf_counter() - start, 1)
     return episodes, kept, summary
 
 
@@ -146,7 +147,9 @@ def generate(task: str, settings: DemoSettings, layout: Layout = Layout(), progr
         "versions": {name: version(name) for name in packages},
     }
     write_store(layout.demo_store(task), episodes, attrs)
+    timing = {"task": task, "seconds": summary.pop("seconds")}
     write_text(layout.demo_summary(task), json.dumps(summary, indent=2) + "\n")
+    write_text(layout.demo_timing(task), json.dumps(timing) + "\n")
     return summary
 
 
@@ -165,14 +168,15 @@ def main(argv=None) -> None:
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
     parser.add_argument("--figure", action="store_true", help="plot the stored demos instead of generating them")
     args = parser.parse_args(argv)
-    if args.figure:
-        runtime.setup(plots=True)
-        print(figure(args.task))
-        return
-    runtime.setup(gl=True)
     try:
-        settings = load_settings(args.params).demo_settings(args.task)
-        print(json.dumps(generate(args.task, settings)))
+        settings = load_settings(args.params)
+        layout = Layout.of(settings)
+        if args.figure:
+            runtime.setup(plots=True)
+            print(figure(args.task, layout))
+            return
+        runtime.setup(gl=True)
+        print(json.dumps(generate(args.task, settings.demo_settings(args.task), layout)))
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None
 

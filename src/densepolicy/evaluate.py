@@ -34,7 +34,7 @@ from .encoders import policy_layout
 from .envs import make_env
 from .metrics import top_k_mean
 from .policy import Policy, load_policy, saved_config
-from .runs import Run, check_run
+from .runs import Layout, Run, check_run
 from .settings import Settings, load_settings
 
 
@@ -183,14 +183,16 @@ def evaluate_run(run: Run, settings: Settings, progress: bool = True) -> dict:
     points = [{"epoch": int(path.stem.split("_")[1]), **result} for path, result in zip(checkpoints, results)]
     write_video(frames, run.video)
     rates = [point["success_rate"] for point in points]
+    # Milliseconds per inference go to their own file: the results stay the same on a rerun, timings do not.
+    timings = [{"epoch": point["epoch"], "inference_ms": round(point.pop("inference_ms"), 3)} for point in points]
     metrics = {
         "variant": run.variant, "task": run.task, "seed": run.seed, "scale": settings.scale,
         "episodes": episodes, "top5_success": top_k_mean(rates), "final_success": rates[-1],
-        "inference_ms": float(np.mean([point["inference_ms"] for point in points])),
         "video_success": points[-1]["successes"][0],
         "test_points": points,
     }  # fmt: skip
     write_text(run.evaluation, json.dumps(metrics, indent=1))
+    write_text(run.eval_timing, json.dumps({"run": run.name, "test_points": timings}, indent=1))
     return metrics
 
 
@@ -226,7 +228,7 @@ def main(argv=None) -> None:
         elif args.variant is None or args.seed is None:
             parser.error("give --variant and --seed (a pipeline run) or --checkpoint")
         else:
-            metrics = evaluate_run(Run(args.variant, args.task, args.seed), settings)
+            metrics = evaluate_run(Run(args.variant, args.task, args.seed, Layout.of(settings)), settings)
             top5, final = metrics["top5_success"], metrics["final_success"]
             print(f"{args.variant}/{args.task}/seed{args.seed}: top-5 success {top5:.2f}, final {final:.2f}")
     except (ValueError, FileNotFoundError) as error:

@@ -4,7 +4,7 @@
     python -m densepolicy.gpucheck --device cpu --smoke    seconds: tiny heads, a few steps (the tests)
 
 1. The `profile` stage's measurements on the device (batch-1 latency of every head, the horizon
-   sweep, parameter counts): results/profile/<device>.json, which the inference notebook reads.
+   sweep, parameter counts): results/<scale>/profile/<device>.json, which the inference notebook reads.
 2. For every Table 1 variant at the paper settings, on one task's demos (made here if the store is
    missing; a synthetic store of the same sizes where the simulator cannot run): `--steps` training
    steps in fp32 and in bf16, giving steps per second and peak GPU memory; then the wall time of one
@@ -12,7 +12,7 @@
 3. GPU-hours for the whole paper profile (tasks x seeds x variants, all epochs and test points) and
    for one Table 1 column, extrapolated from those.
 
-Writes results/profile/<device>-check.json and prints a summary.
+Writes results/<scale>/profile/<device>-check.json and prints a summary.
 """
 
 from __future__ import annotations
@@ -121,7 +121,7 @@ def budget(settings: Settings, variants: dict) -> dict:
 
 
 def check(settings: Settings, device: torch.device, smoke: bool, steps: int, episodes: int, out: Path) -> dict:
-    layout, task = Layout(), settings.train.tasks[0]
+    layout, task = Layout.of(settings), settings.train.tasks[0]
     print(f"gpucheck on {profile.device_name(device)}: profile stage", flush=True)
     profile_settings = dataclasses.replace(settings.profile, **profile.SMOKE_SETTINGS) if smoke else settings.profile
     result = profile.profile(profile_settings, device, smoke)
@@ -157,20 +157,21 @@ def main(argv=None) -> Path:
     parser.add_argument("--params", type=Path, default=Path("params-paper.yaml"))
     parser.add_argument("--steps", type=int, default=200, help="timed training steps per variant and precision")
     parser.add_argument("--episodes", type=int, default=4, help="evaluation episodes timed per variant")
-    parser.add_argument("--out", type=Path, default=Path("results/profile"))
+    parser.add_argument("--out", type=Path, help="default: the profile's results/<scale>/profile")
     args = parser.parse_args(argv)
     runtime.setup()
     try:
         settings = load_settings(args.params)
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None
+    out = args.out or Layout.of(settings).profiles
     steps, episodes = (SMOKE["steps"], SMOKE["episodes"]) if args.smoke else (args.steps, args.episodes)
     if args.smoke:
         evaluate = dataclasses.replace(settings.evaluate, episode_length=SMOKE["episode_length"])
         settings = dataclasses.replace(settings, evaluate=evaluate)
-    result = check(settings, torch.device(args.device), args.smoke, steps, episodes, args.out)
+    result = check(settings, torch.device(args.device), args.smoke, steps, episodes, out)
     print(json.dumps(result["budget"], indent=1))
-    return args.out / f"{result['profile_file'].removesuffix('.json')}-check.json"
+    return out / f"{result['profile_file'].removesuffix('.json')}-check.json"
 
 
 if __name__ == "__main__":

@@ -5,7 +5,7 @@
 Reproduces the paper's Figure "Inference time & number of parameters of action heads" (the head
 alone on given observation features, batch 1, in the profiling configuration of `paramcount`)
 and measures its Figure 2b: the sequential network evaluations per inference, counted with
-forward hooks, for T = 4 ... 128. Writes results/profile/<device>.json, one file per machine.
+forward hooks, for T = 4 ... 128. Writes results/<scale>/profile/<device>.json, one file per machine.
 `--smoke` shrinks every head and repeat count so that the tests run in seconds.
 """
 
@@ -29,6 +29,7 @@ from .config import METHOD_SPECS
 from .paramcount import bert_equivalent, head_parameters, profiling_config
 from .policy import Policy
 from .profiled import ProfiledHead, selected_heads
+from .runs import Layout
 from .settings import ProfileSettings, load_settings
 
 PAPER_HORIZON = 16
@@ -297,7 +298,7 @@ def main(argv=None) -> Path | None:
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--smoke", action="store_true", help="tiny heads and few repeats, for tests")
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
-    parser.add_argument("--out", type=Path, default=Path("results/profile"))
+    parser.add_argument("--out", type=Path, help="default: the profile's results/<scale>/profile")
     parser.add_argument(
         "--which-device", action="store_true", help="print the name of the device it would profile, and stop"
     )
@@ -307,9 +308,10 @@ def main(argv=None) -> Path | None:
         print(device_name(torch.device(args.device)))
         return None
     try:
-        settings = load_settings(args.params).profile
+        all_settings = load_settings(args.params)
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None
+    settings, out = all_settings.profile, args.out or Layout.of(all_settings).profiles
     if args.smoke:
         settings = dataclasses.replace(settings, **SMOKE_SETTINGS)
     if settings.threads:
@@ -317,7 +319,7 @@ def main(argv=None) -> Path | None:
     device = torch.device(args.device)
     result = profile(settings, device, args.smoke)
     slug = re.sub(r"[^a-z0-9]+", "-", result["device_name"].lower()).strip("-")
-    path = args.out / f"{slug}{'-smoke' if args.smoke else ''}.json"
+    path = out / f"{slug}{'-smoke' if args.smoke else ''}.json"
     write_json(path, result)
     print(table(result))
     print(f"wrote {path}")

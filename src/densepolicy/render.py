@@ -4,7 +4,7 @@
 
 Its inputs are checked first: a notebook whose results files are missing stops in one line naming
 the file and the stage that makes it, and the committed figures stay as they are (in JupyterLab the
-same notebook explains what is missing instead). The output folder, results/figures/<name>/, is
+same notebook explains what is missing instead). The output folder, results/<scale>/figures/<name>/, is
 written as a temporary sibling and swapped in whole at the end.
 """
 
@@ -19,15 +19,16 @@ from . import runtime
 from .atomic import replacing
 from .runs import Layout
 from .schema import fail
+from .settings import load_settings
 
-# Each notebook -> the results it reads (relative to the project root) and the stage that writes them.
+# Each notebook -> the results it reads (relative to the profile's results/<scale>/) and the stage that writes them.
 NOTEBOOK_INPUTS: dict[str, tuple[tuple[str, str], ...]] = {
-    "table_sim": (("results/table_sim.csv", "aggregate"),),
-    "fig_ablation": (("results/curves.csv", "aggregate"),),
-    "fig_inference": (("results/profile", "profile"),),
-    "fig_training_efficiency": (("results/curves.csv", "aggregate"),),
+    "table_sim": (("table_sim.csv", "aggregate"),),
+    "fig_ablation": (("curves.csv", "aggregate"),),
+    "fig_inference": (("profile", "profile"),),
+    "fig_training_efficiency": (("curves.csv", "aggregate"),),
     "table_real": (),
-    "demos": (("results/demos", "demos"),),
+    "demos": (("demos", "demos"),),
 }
 
 
@@ -35,14 +36,14 @@ def check_inputs(name: str, layout: Layout) -> None:
     if name not in NOTEBOOK_INPUTS:
         fail("notebook", f"unknown notebook {name!r}; expected one of {', '.join(NOTEBOOK_INPUTS)}")
     for relative, stage in NOTEBOOK_INPUTS[name]:
-        path = layout.root / relative
+        path = layout.results / relative
         if not path.exists() or (path.is_dir() and not any(path.glob("*.json"))):
             fail(str(path), f"missing, and notebook {name} reads it; run `dvc repro {stage}` first")
 
 
 def render(name: str, layout: Layout) -> Path:
-    """Execute notebooks/<name>.ipynb (kernel started in notebooks/, as JupyterLab does) into
-    results/figures/<name>/: its PNGs and <name>.html."""
+    """Execute notebooks/<name>.ipynb (kernel started in notebooks/, as JupyterLab does) on the profile's
+    results into results/<scale>/figures/<name>/: its PNGs and <name>.html."""
     import nbformat
     import papermill
     from nbconvert import HTMLExporter
@@ -54,7 +55,7 @@ def render(name: str, layout: Layout) -> Path:
         executed = staging / f"{name}.ipynb"
         # python3: ipykernel's own kernelspec, which starts this interpreter (the venv's, under make).
         # Paths relative to notebooks/, as the notebooks' own defaults, so the page is the same on any machine.
-        results_dir, figures_dir = (os.path.relpath(path, notebooks) for path in (layout.root / "results", staging))
+        results_dir, figures_dir = (os.path.relpath(path, notebooks) for path in (layout.results, staging))
         papermill.execute_notebook(
             notebooks / f"{name}.ipynb", executed, kernel_name="python3", cwd=notebooks, progress_bar=False,
             parameters={"results_dir": results_dir, "figures_dir": figures_dir},
@@ -72,10 +73,11 @@ def render(name: str, layout: Layout) -> Path:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("notebook", help=f"one of {', '.join(NOTEBOOK_INPUTS)}")
+    parser.add_argument("--params", default="params.yaml")
     args = parser.parse_args(argv)
     runtime.setup()
-    layout = Layout()
     try:
+        layout = Layout.of(load_settings(args.params))
         check_inputs(args.notebook, layout)
     except ValueError as error:
         raise SystemExit(f"error: {error}") from None

@@ -1,15 +1,17 @@
-"""One run = variant x task x seed, and every path of the project, derived from one root.
+"""One run = variant x task x seed, and every path of the project, derived from one root and profile.
 
 A variant (params.yaml `variants`) names a method, a modality, the head and encoder settings and
 the optimizer, so that DVC tracks exactly the settings each run depends on. Paths, under `root`
-(the repository, where DVC runs every stage):
+(the repository, where DVC runs every stage), each profile (params `scale`) in its own folders, so
+that the profiles' results live side by side and one never overwrites another's:
 
-    data/demos/<task>.zarr                        demo store (DVC-cached)
-    results/demos/<task>.json                     its summary (in git)
-    runs/<variant>/<task>/seed<s>/checkpoints/    saved policies, one per test point (DVC-cached)
-    runs/<variant>/<task>/seed<s>/rollout.mp4     the final test point's first evaluation episode
-    results/runs/<variant>/<task>/seed<s>/        train_log.jsonl, eval.json (small, in git)
-    .scratch/<variant>/<task>/seed<s>/            resume state of an unfinished run (never an output)
+    data/<scale>/demos/<task>.zarr                        demo store (DVC-cached)
+    results/<scale>/demos/<task>.json                     its summary (in git)
+    runs/<scale>/<variant>/<task>/seed<s>/checkpoints/    saved policies, one per test point (DVC-cached)
+    runs/<scale>/<variant>/<task>/seed<s>/rollout.mp4     the final test point's first evaluation episode
+    results/<scale>/runs/<variant>/<task>/seed<s>/        train_log.jsonl, eval.json (small, in git)
+    results/<scale>/timings/...                           wall-clock figures, apart from the results
+    .scratch/<scale>/<variant>/<task>/seed<s>/            resume state of an unfinished run (never an output)
 """
 
 from __future__ import annotations
@@ -23,31 +25,52 @@ from .settings import Settings
 
 @dataclass(frozen=True)
 class Layout:
-    """Where the pipeline's files live under one project root."""
+    """Where one profile's files live under one project root ("" scale: no profile folders, for tests)."""
 
     root: Path = Path(".")
+    scale: str = ""
+
+    @classmethod
+    def of(cls, settings: Settings, root: Path = Path(".")) -> Layout:
+        return cls(root, settings.scale)
+
+    @property
+    def results(self) -> Path:
+        return self.root / "results" / self.scale
+
+    @property
+    def runs(self) -> Path:
+        return self.root / "runs" / self.scale
+
+    @property
+    def timings(self) -> Path:
+        """Wall-clock figures (demo, epoch and inference times): they change on every rerun, results do not."""
+        return self.results / "timings"
 
     def demo_store(self, task: str) -> Path:
-        return self.root / "data" / "demos" / f"{task}.zarr"
+        return self.root / "data" / self.scale / "demos" / f"{task}.zarr"
 
     def demo_summary(self, task: str) -> Path:
-        return self.root / "results" / "demos" / f"{task}.json"
+        return self.results / "demos" / f"{task}.json"
+
+    def demo_timing(self, task: str) -> Path:
+        return self.timings / "demos" / f"{task}.json"
 
     @property
     def figures(self) -> Path:
-        return self.root / "results" / "figures"
+        return self.results / "figures"
 
     @property
     def table_sim(self) -> Path:
-        return self.root / "results" / "table_sim.csv"
+        return self.results / "table_sim.csv"
 
     @property
     def curves(self) -> Path:
-        return self.root / "results" / "curves.csv"
+        return self.results / "curves.csv"
 
     @property
     def profiles(self) -> Path:
-        return self.root / "results" / "profile"
+        return self.results / "profile"
 
 
 @dataclass(frozen=True)
@@ -63,15 +86,25 @@ class Run:
 
     @property
     def checkpoint_dir(self) -> Path:
-        return self.layout.root / "runs" / self.name / "checkpoints"
+        return self.layout.runs / self.name / "checkpoints"
 
     @property
     def video(self) -> Path:
-        return self.layout.root / "runs" / self.name / "rollout.mp4"
+        return self.layout.runs / self.name / "rollout.mp4"
 
     @property
     def result_dir(self) -> Path:
-        return self.layout.root / "results" / "runs" / self.name
+        return self.layout.results / "runs" / self.name
+
+    @property
+    def train_timing(self) -> Path:
+        """Seconds per epoch, one JSON line each (the training log holds no wall-clock figure)."""
+        return self.layout.timings / "runs" / self.name / "train.jsonl"
+
+    @property
+    def eval_timing(self) -> Path:
+        """Milliseconds per inference, per test point."""
+        return self.layout.timings / "runs" / self.name / "eval.json"
 
     @property
     def train_log(self) -> Path:
@@ -83,7 +116,7 @@ class Run:
 
     @property
     def scratch_dir(self) -> Path:
-        return self.layout.root / ".scratch" / self.name
+        return self.layout.root / ".scratch" / self.layout.scale / self.name
 
     @property
     def demo_store(self) -> Path:
@@ -91,8 +124,9 @@ class Run:
 
     @property
     def stage(self) -> str:
-        """The suffix of its DVC stages: train@<stage>, evaluate@<stage>."""
-        return f"{self.variant}-{self.task}-{self.seed}"
+        """The suffix of its DVC stages: train@<stage>, evaluate@<stage> (dvc.yaml's matrix keys, in order)."""
+        prefix = f"{self.layout.scale}-" if self.layout.scale else ""
+        return f"{prefix}{self.variant}-{self.task}-{self.seed}"
 
 
 def grid(settings: Settings, layout: Layout = Layout()) -> list[Run]:

@@ -15,6 +15,7 @@ registry (`envs.SUITES`), head and encoder settings against the method and modal
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -219,6 +220,9 @@ class TrainSettings:
     save_every_min: float = field(default=10.0, metadata=at_least(0))
     """Minutes between two saves of the full training state (besides every test point); 0: every
     epoch. A killed run resumes from its last save to the same end state."""
+    threads: int | None = field(default=1, metadata=at_least(1))
+    """Torch intra-op threads of one run; null: torch's default, one per core. The sweep runs one run
+    per core, and a CPU run's losses depend on the thread count in their last bits."""
 
     def __post_init__(self) -> None:
         if self.eval_every > self.epochs:
@@ -429,8 +433,11 @@ def parse_settings(params, where: str = "params.yaml") -> Settings:
         build(METHOD_SPECS[variant.method].config, variant.head, f"variants.{name}.head")
         build(MODALITY_SPECS[variant.modality].config, variant.encoder, f"variants.{name}.encoder")
 
+    scale = convert(str, params["scale"], "scale")
+    if not re.fullmatch(r"[a-z0-9][a-z0-9_-]*", scale):
+        fail("scale", f"expected a profile name of lower-case letters, digits, - and _ (it names folders), got {scale!r}")
     settings = Settings(
-        scale=convert(str, params["scale"], "scale"), demos=demo_settings, demo_tasks=demo_tasks, suites=suites,
+        scale=scale, demos=demo_settings, demo_tasks=demo_tasks, suites=suites,
         policy=dict(policy), variants=variants, train=build(TrainSettings, params["train"], "train"),
         evaluate=build(EvaluateSettings, params["evaluate"], "evaluate"),
         profile=build(ProfileSettings, params["profile"], "profile"),
@@ -449,7 +456,7 @@ def _check_policy_keys(policy: dict, path: str) -> None:
 
 
 _SECTION_CONTENT = {
-    "scale": "expected the profile's name (cpu, paper, ...)",
+    "scale": "expected the profile's name (quick, cpu, paper, ...)",
     "demos": "expected `tasks` and the demo settings (n_demos, max_attempts, episode_length, seed, camera, ...)",
     "policy": f"expected the PolicyConfig fields every run shares ({', '.join(POLICY_KEYS)})",
     "variants": "expected variant name -> {method, modality, head, encoder, optim}",

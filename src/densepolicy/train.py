@@ -32,7 +32,7 @@ from . import runtime
 from .atomic import replacing, write_text
 from .data import SequenceDataset
 from .policy import Policy
-from .runs import Run, check_run
+from .runs import Layout, Run, check_run
 from .settings import OptimizerSettings, Settings, TrainSettings, load_settings
 from .store import array_shapes, check_shapes, manifest
 
@@ -121,7 +121,7 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
     scratch, state_path = run.scratch_dir, run.scratch_dir / "state.pt"
     fingerprint = _fingerprint(config.to_dict(), schedule, optim, run.demo_store)
     trainable = {"policy": policy, "optimizer": optimizer, "schedule": lr_schedule, "ema": ema}
-    start_epoch, log = _resume(run, state_path, fingerprint, trainable, device)
+    start_epoch, log, timings = _resume(run, state_path, fingerprint, trainable, device)
     if start_epoch < schedule.epochs:
         (scratch / "checkpoints").mkdir(parents=True, exist_ok=True)
 
@@ -157,42 +157,45 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
             "step": (epoch + 1) * batches_per_epoch,
             "lr": lr_schedule.get_last_lr()[0],
             **means,
-            "seconds": time.perf_counter() - started,
         }
         log.append(record)
+        timings.append({"epoch": epoch + 1, "seconds": round(time.perf_counter() - started, 3)})
         bar.set_postfix(loss=f"{record['loss']:.4f}")
         if epoch + 1 in test_points:
             _save_policy(policy, ema, scratch / "checkpoints" / f"epoch_{epoch + 1:05d}.safetensors")
         # The full state (at DP3's size about 4 GB with AdamW's moments and EMA) at every test point and
         # every save_every_min minutes; a kill loses at most that much training, never its reproducibility.
         if epoch + 1 in test_points or time.monotonic() - last_save >= 60 * schedule.save_every_min:
-            _save_state(state_path, fingerprint, epoch + 1, log, trainable, device)
+            _save_state(state_path, fingerprint, epoch + 1, log, timings, trainable, device)
             last_save = time.monotonic()
         if stop_after_epoch is not None and epoch + 1 >= stop_after_epoch:
             return None
-    return _publish(run, scratch, log)
+    return _publish(run, scratch, log, timings)
 
 
-def _save_state(path: Path, fingerprint: str, epoch: int, log: list[dict], trainable: dict, device) -> None:
+def _save_state(
+    path: Path, fingerprint: str, epoch: int, log: list[dict], timings: list[dict], trainable: dict, device
+) -> None:
     states = {name: part.state_dict() if part is not None else None for name, part in trainable.items()}
     rng = {
         "torch_rng": torch.get_rng_state(),
         "cuda_rng": torch.cuda.get_rng_state_all() if device.type == "cuda" else [],
     }
-    _atomic_torch_save({"fingerprint": fingerprint, "epoch": epoch, "log": log, **states, **rng}, path)
+    saved = {"fingerprint": fingerprint, "epoch": epoch, "log": log, "timings": timings, **states, **rng}
+    _atomic_torch_save(saved, path)
 
 
 def _resume(
     run: Run, state_path: Path, fingerprint: str, trainable: dict, device: torch.device
-) -> tuple[int, list[dict]]:
-    """Load an interrupted run's state into `trainable` in place; (epochs done, log so far), (0, []) if none."""
+) -> tuple[int, list[dict], list[dict]]:
+    """Load an interrupted run's state into `trainable` in place; (epochs done, log and timings so far)."""
     if not state_path.is_file():
-        return 0, []
+        return 0, [], []
     state = torch.load(state_path, weights_only=True)
     if state["fingerprint"] != fingerprint:
         print(f"{run.name}: settings changed since the interrupted run; starting over")
         shutil.rmtree(state_path.parent)
-        return 0, []
+        return 0, [], []
     for name, part in trainable.items():
         if part is not None:
             part.load_state_dict(state[name])
@@ -200,7 +203,7 @@ def _resume(
     if device.type == "cuda":
         torch.cuda.set_rng_state_all(state["cuda_rng"])
     print(f"{run.name}: resuming after epoch {state['epoch']}")
-    return state["epoch"], state["log"]
+    return state["epoch"], state["log"], state["timings"]
 
 
 def _save_policy(policy: Policy, ema: EMAModel | None, path: Path) -> None:
@@ -213,7 +216,7 @@ def _save_policy(policy: Policy, ema: EMAModel | None, path: Path) -> None:
     ema.restore(policy.parameters())
 
 
-def _publish(run: Run, scratch: Path, log: list[dict]) -> Path:
+def _publish(run: Run, scratch: Path, log: list[dict], timings: list[dict]) -> Path:
     """Swap the finished checkpoints into place and write the log; only now are old outputs replaced.
 
     Two outputs cannot change in one step: a kill between them leaves the scratch state of the
@@ -224,6 +227,7 @@ def _publish(run: Run, scratch: Path, log: list[dict]) -> Path:
         with replacing(run.checkpoint_dir) as staged:
             os.replace(finished, staged)
     write_text(run.train_log, "".join(json.dumps(record) + "\n" for record in log))
+    write_text(run.train_timing, "".join(json.dumps(record) + "\n" for record in timings))
     shutil.rmtree(scratch)
     return run.checkpoint_dir
 
@@ -235,9 +239,10 @@ def main(argv=None) -> None:
     parser.add_argument("--seed", type=int, required=True)
     parser.add_argument("--params", default="params.yaml")
     args = parser.parse_args(argv)
-    runtime.setup()
     try:
-        train(Run(args.variant, args.task, args.seed), load_settings(args.params))
+        settings = load_settings(args.params)
+        runtime.setup(threads=settings.train.threads)
+        train(Run(args.variant, args.task, args.seed, Layout.of(settings)), settings)
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None
 

@@ -1,0 +1,62 @@
+"""Train and evaluate a profile's runs in the background, one run per worker, each run's evaluation right
+after its own training, seed by seed so that whole table cells finish first.
+
+    nohup .venv/bin/python scripts/background-runs.py params-cpu.yaml -j 2 > .scratch/background.log 2>&1 &
+
+A run whose eval.json exists is skipped; a killed run resumes from its saved state (`train`), so the
+same command continues where the last session stopped. It runs the stage commands of dvc.yaml with
+`--params`; afterwards `make repro PROFILE=<scale>` (or `dvc commit` of the finished stages, with the
+profile's file copied over params.yaml) records them in dvc.lock.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+from densepolicy.runs import Layout, Run
+from densepolicy.settings import load_settings
+
+
+def pending_runs(params: Path) -> list[Run]:
+    settings = load_settings(params)
+    train, layout = settings.train, Layout.of(settings)
+    runs = [Run(v, t, s, layout) for s in train.seeds for t in train.tasks for v in train.variants]
+    return [run for run in runs if not run.evaluation.is_file()]
+
+
+def run_one(run: Run, params: Path, logs: Path) -> str:
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OMP_WAIT_POLICY": "PASSIVE"}
+    env.setdefault("MUJOCO_GL", "egl")
+    log = logs / f"{run.stage}.log"
+    started = time.monotonic()
+    with log.open("a") as out:
+        for stage in ("train", "evaluate"):
+            command = [sys.executable, "-m", f"densepolicy.{stage}", "--variant", run.variant, "--task", run.task]
+            command += ["--seed", str(run.seed), "--params", str(params)]
+            if subprocess.run(command, stdout=out, stderr=subprocess.STDOUT, env=env).returncode:
+                return f"FAILED {run.name} in {stage} (log: {log})"
+    return f"done {run.name} in {(time.monotonic() - started) / 60:.1f} min"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("params", type=Path)
+    parser.add_argument("-j", "--jobs", type=int, default=os.cpu_count())
+    args = parser.parse_args()
+    runs = pending_runs(args.params)
+    logs = Path(".scratch") / "background-logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    print(f"{len(runs)} pending runs of {args.params}, {args.jobs} at a time; logs in {logs}/", flush=True)
+    with ThreadPoolExecutor(args.jobs) as pool:
+        for message in pool.map(lambda run: run_one(run, args.params, logs), runs):
+            print(time.strftime("%H:%M:%S"), message, flush=True)
+
+
+if __name__ == "__main__":
+    main()
