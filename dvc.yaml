@@ -101,7 +101,7 @@ stages:
       - results/${item.scale}/profile:
           cache: false
           persist: true
-  train:
+  train: &train
     matrix:
       scale: ["${scale}"]
       variant: ${train.variants}
@@ -139,7 +139,7 @@ stages:
       - results/${item.scale}/runs/${item.variant}/${item.task}/seed${item.seed}/train_log.jsonl:
           cache: false
           persist: true
-  evaluate:
+  evaluate: &evaluate
     matrix:
       scale: ["${scale}"]
       variant: ${train.variants}
@@ -184,6 +184,21 @@ stages:
       - results/${item.scale}/runs/${item.variant}/${item.task}/seed${item.seed}/eval.json:
           cache: false
           persist: true
+  # The extra grid (train.extra_variants x train.extra_tasks x seeds): the same stages on other matrices.
+  train_extra:
+    <<: *train
+    matrix:
+      scale: ["${scale}"]
+      variant: ${train.extra_variants}
+      task: ${train.extra_tasks}
+      seed: ${train.seeds}
+  evaluate_extra:
+    <<: *evaluate
+    matrix:
+      scale: ["${scale}"]
+      variant: ${train.extra_variants}
+      task: ${train.extra_tasks}
+      seed: ${train.seeds}
   aggregate:
     matrix:
       scale: ["${scale}"]
@@ -200,6 +215,8 @@ stages:
       - train.variants
       - train.tasks
       - train.seeds
+      - train.extra_variants
+      - train.extra_tasks
       - evaluate.episodes
     outs:
       - results/${item.scale}/table_sim.csv:

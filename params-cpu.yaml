@@ -155,6 +155,10 @@ train:
   save_every_min: 10
   # Torch threads per run: one run per core.
   threads: 1
+  # The second grid: 2-D Dense against Diffusion Policy, and the ablation (generation order, expansion
+  # rule, condition form) beside 3D Dense of the main grid, on Hammer, 3 seeds.
+  extra_variants: [dense-image, diffusion-image, next_token-pointcloud, next_chunk-pointcloud, dense_linear-pointcloud, dense_per_step-pointcloud]
+  extra_tasks: [hammer-v3]
 
 evaluate:
   # Seeded episodes of the `eval` split per test point (paper: 20), each at most episode_length steps (DP3: 200).

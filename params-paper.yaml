@@ -134,9 +134,8 @@ variants:
   dense_per_step-pointcloud: {method: dense, modality: pointcloud, head: *dense_head, encoder: *pointcloud_encoder, optim: *dense_optim, policy: {condition: per_step}}
 
 train:
-  variants: [dense-pointcloud, diffusion-pointcloud, dense-image, diffusion-image, act-image, next_token-pointcloud, next_chunk-pointcloud, dense_linear-pointcloud, dense_cross-pointcloud, dense_per_step-pointcloud]
-  # Door is also the paper's ablation task (with Bin Picking, Shelf Place and Box Close): the next_token
-  # and next_chunk variants run on every task listed here.
+  # Table 1: the four methods on the paper's nine simulated tasks (DexArt's assets are not public).
+  variants: [dense-pointcloud, diffusion-pointcloud, dense-image, diffusion-image]
   tasks: [adroit-door, adroit-pen, bin-picking-v3, box-close-v3, hammer-v3, peg-insert-side-v3, disassemble-v3, shelf-place-v3, reach-v3]
   seeds: [0, 1, 2]
   epochs: 3000
@@ -148,6 +147,10 @@ train:
   save_every_min: 10
   # Torch threads per run (null: one per core); a CPU run's last bits depend on it.
   threads: null
+  # The ablation (section 4.3) on the paper's four ablation tasks: generation order (next-token, next-chunk),
+  # and beyond the paper the expansion rule, the conditioning and the condition form; ACT (not in Table 1) too.
+  extra_variants: [act-image, next_token-pointcloud, next_chunk-pointcloud, dense_linear-pointcloud, dense_cross-pointcloud, dense_per_step-pointcloud]
+  extra_tasks: [adroit-door, bin-picking-v3, shelf-place-v3, box-close-v3]
 
 evaluate:
   # Seeded episodes of the `eval` split per test point (paper: 20), each at most episode_length steps (DP3: 200).

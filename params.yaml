@@ -136,6 +136,10 @@ train:
   save_every_min: 10
   # Torch threads per run: one run per core.
   threads: 1
+  # A second grid, extra_variants x extra_tasks x seeds (stages train_extra@, evaluate_extra@), for
+  # variants not run on every task; empty here.
+  extra_variants: []
+  extra_tasks: []
 
 evaluate:
   # Seeded episodes of the `eval` split per test point (paper: 20), each at most episode_length steps (DP3: 200).

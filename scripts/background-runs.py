@@ -19,20 +19,22 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from densepolicy.runs import Layout, Run
+from densepolicy.runs import Layout, Run, grid
 from densepolicy.settings import load_settings
 
 
 def pending_runs(params: Path) -> list[Run]:
+    """The grid's runs without an eval.json: the main grid seed by seed and task by task (every variant of a
+    cell together), then the extra grid the same way."""
     settings = load_settings(params)
-    train, layout = settings.train, Layout.of(settings)
-    runs = [Run(v, t, s, layout) for s in train.seeds for t in train.tasks for v in train.variants]
+    runs = grid(settings, Layout.of(settings))
+    tasks = list(dict.fromkeys(run.task for run in runs))
+    runs.sort(key=lambda run: (run.extra, run.seed, tasks.index(run.task)))  # stable: variants in params order
     return [run for run in runs if not run.evaluation.is_file()]
 
 
 def run_one(run: Run, params: Path, logs: Path) -> str:
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "OMP_WAIT_POLICY": "PASSIVE"}
-    env.setdefault("MUJOCO_GL", "egl")
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OMP_WAIT_POLICY": "PASSIVE", "MUJOCO_GL": "egl"}
     log = logs / f"{run.stage}.log"
     started = time.monotonic()
     with log.open("a") as out:

@@ -193,11 +193,15 @@ def test_rotation_is_dp3s_row_convention_and_unknown_frames_and_proprio_are_erro
     assert np.allclose(rotation_xyz((30, -20, 10)) @ rotation_xyz((30, -20, 10)).T, np.eye(3))
     with pytest.raises(ValueError, match="^cloud_frame: unknown value 'robot'"):
         MetaWorldEnv("reach-v3", obs_keys=("point_cloud",), cloud_frame="robot")
-    with pytest.raises(ValueError, match="^proprio: unknown value 'joints'; expected one of hand_gripper, hand_fingers"):
+    with pytest.raises(
+        ValueError, match="^proprio: unknown value 'joints'; expected one of hand_gripper, hand_fingers"
+    ):
         MetaWorldEnv("reach-v3", obs_keys=("agent_pos",), proprio="joints")
 
 
 def test_pixel_corners_shift_every_ray_by_half_a_pixel():
     centres, corners = pixel_rays(60.0, 4), pixel_rays(60.0, 4, pixel_centres=False)
     focal = 2 / np.tan(np.deg2rad(30))
-    assert np.allclose(centres[:, 0] - corners[:, 0], 0.5 / focal) and np.allclose(corners[0, :2], [-2 / focal, 2 / focal])
+    assert np.allclose(centres[:, 0] - corners[:, 0], 0.5 / focal) and np.allclose(
+        corners[0, :2], [-2 / focal, 2 / focal]
+    )

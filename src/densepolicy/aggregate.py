@@ -29,7 +29,7 @@ def load_evaluations(runs: list[Run]) -> list[dict]:
     if missing:
         run = missing[0]
         raise FileNotFoundError(
-            f"{run.evaluation}: missing; run `dvc repro evaluate@{run.stage}`"
+            f"{run.evaluation}: missing; run `dvc repro {run.evaluate_stage}`"
             f" ({len(missing)} of {len(runs)} evaluations missing)"
         )
     return [json.loads(run.evaluation.read_text()) for run in runs]

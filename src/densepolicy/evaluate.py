@@ -34,7 +34,7 @@ from .encoders import policy_layout
 from .envs import make_env
 from .metrics import top_k_mean
 from .policy import Policy, load_policy, saved_config
-from .runs import Layout, Run, check_run
+from .runs import Run, check_run, run_of
 from .settings import Settings, load_settings
 
 
@@ -151,7 +151,7 @@ def check_is_variant(config: PolicyConfig, run: Run, settings: Settings, where: 
         if value != expected[key]:
             raise ValueError(
                 f"{where}: saved with {key}={value!r}, but variant {run.variant} has {key}={expected[key]!r}; "
-                f"retrain it (`dvc repro train@{run.stage}`)"
+                f"retrain it (`dvc repro {run.train_stage}`)"
             )
 
 
@@ -161,14 +161,14 @@ def evaluate_run(run: Run, settings: Settings, progress: bool = True) -> dict:
     checkpoints = sorted(run.checkpoint_dir.glob("epoch_*.safetensors"))
     if not checkpoints:
         raise FileNotFoundError(
-            f"{run.checkpoint_dir}: no checkpoints; train the run first (`dvc repro train@{run.stage}`)"
+            f"{run.checkpoint_dir}: no checkpoints; train the run first (`dvc repro {run.train_stage}`)"
         )
     # Every checkpoint's header, before any environment exists: readable, the variant's, the task's.
     for path in checkpoints:
         try:
             config = saved_config(path)
         except ValueError as error:
-            raise ValueError(f"{error}; retrain the run (`dvc repro train@{run.stage}`)") from None
+            raise ValueError(f"{error}; retrain the run (`dvc repro {run.train_stage}`)") from None
         check_is_variant(config, run, settings, str(path))
         check_fits_task(config, run.task, settings, str(path))
     env_settings, frames, workers = settings.env_settings(run.task), [], settings.evaluate.workers
@@ -228,7 +228,7 @@ def main(argv=None) -> None:
         elif args.variant is None or args.seed is None:
             parser.error("give --variant and --seed (a pipeline run) or --checkpoint")
         else:
-            metrics = evaluate_run(Run(args.variant, args.task, args.seed, Layout.of(settings)), settings)
+            metrics = evaluate_run(run_of(settings, args.variant, args.task, args.seed), settings)
             top5, final = metrics["top5_success"], metrics["final_success"]
             print(f"{args.variant}/{args.task}/seed{args.seed}: top-5 success {top5:.2f}, final {final:.2f}")
     except (ValueError, FileNotFoundError) as error:

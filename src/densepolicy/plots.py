@@ -480,7 +480,7 @@ def rollout_video(results_dir: str | Path, runs_dir: str | Path, variant: str, t
 
     video = Path(runs_dir) / variant / task / f"seed{seed}" / "rollout.mp4"
     if not video.is_file():
-        return missing(video, f"dvc pull {video} (or dvc repro evaluate@{variant}-{task}-{seed})")
+        return missing(video, f"dvc pull {video} (or `dvc repro` its evaluate stage)")
     evaluation = Path(results_dir) / "runs" / variant / task / f"seed{seed}" / "eval.json"
     outcome = json.loads(evaluation.read_text())["video_success"] if evaluation.is_file() else None
     caption = {True: "succeeded", False: "failed", None: "outcome unknown (no eval.json)"}[outcome]

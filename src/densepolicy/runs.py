@@ -79,6 +79,8 @@ class Run:
     task: str
     seed: int
     layout: Layout = field(default=Layout(), compare=False)
+    extra: bool = False
+    """In the second grid (`train.extra_variants`): its stages are train_extra@ and evaluate_extra@."""
 
     @property
     def name(self) -> str:
@@ -124,15 +126,30 @@ class Run:
 
     @property
     def stage(self) -> str:
-        """The suffix of its DVC stages: train@<stage>, evaluate@<stage> (dvc.yaml's matrix keys, in order)."""
+        """The suffix of its DVC stages (dvc.yaml's matrix keys, in order)."""
         prefix = f"{self.layout.scale}-" if self.layout.scale else ""
         return f"{prefix}{self.variant}-{self.task}-{self.seed}"
 
+    @property
+    def train_stage(self) -> str:
+        return f"train{'_extra' if self.extra else ''}@{self.stage}"
+
+    @property
+    def evaluate_stage(self) -> str:
+        return f"evaluate{'_extra' if self.extra else ''}@{self.stage}"
+
+
+def run_of(settings: Settings, variant: str, task: str, seed: int, root: Path = Path(".")) -> Run:
+    """The run of a profile's grid (or of its extra grid) with these arguments."""
+    return Run(variant, task, seed, Layout.of(settings, root), extra=variant in settings.train.extra_variants)
+
 
 def grid(settings: Settings, layout: Layout = Layout()) -> list[Run]:
-    """Every run of the training grid, in params order."""
+    """Every run of the training grids (the main one, then the extra one), in params order."""
     train = settings.train
-    return [Run(v, t, s, layout) for v in train.variants for t in train.tasks for s in train.seeds]
+    main = [Run(v, t, s, layout) for v in train.variants for t in train.tasks for s in train.seeds]
+    extra = [Run(v, t, s, layout, True) for v in train.extra_variants for t in train.extra_tasks for s in train.seeds]
+    return main + extra
 
 
 def check_run(settings: Settings, run: Run) -> None:

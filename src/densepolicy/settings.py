@@ -223,6 +223,11 @@ class TrainSettings:
     threads: int | None = field(default=1, metadata=at_least(1))
     """Torch intra-op threads of one run; null: torch's default, one per core. The sweep runs one run
     per core, and a CPU run's losses depend on the thread count in their last bits."""
+    extra_variants: tuple[str, ...] = ()
+    """A second grid, extra_variants x extra_tasks x seeds, for variants not run on every task (the
+    paper's ablation on its four ablation tasks); none of them is in `variants`."""
+    extra_tasks: tuple[str, ...] = ()
+    """The tasks of the second grid (empty exactly when extra_variants is)."""
 
     def __post_init__(self) -> None:
         if self.eval_every > self.epochs:
@@ -230,10 +235,16 @@ class TrainSettings:
                 "train.eval_every",
                 f"{self.eval_every} is larger than train.epochs={self.epochs}; no test point would be saved",
             )
-        for name in ("variants", "tasks", "seeds"):
+        for name in ("variants", "tasks", "seeds", "extra_variants", "extra_tasks"):
             values = getattr(self, name)
             if len(set(values)) < len(values):
                 fail(f"train.{name}", f"lists {next(v for v in values if values.count(v) > 1)!r} twice")
+        if bool(self.extra_variants) != bool(self.extra_tasks):
+            empty = "extra_tasks" if self.extra_variants else "extra_variants"
+            fail(f"train.{empty}", "expected a non-empty list: the extra grid needs variants and tasks")
+        both = [name for name in self.extra_variants if name in self.variants]
+        if both:
+            fail("train.extra_variants", f"{both[0]!r} is also in train.variants; a variant is in one grid")
 
 
 @dataclass(frozen=True)
@@ -338,7 +349,10 @@ class Settings:
         forms = suite.proprio_forms(task)
         if settings.proprio is not None and settings.proprio not in forms:
             where = "demos" if suite.section == "demos" else suite.section
-            fail(f"{where}.proprio", f"unknown value {settings.proprio!r} for {task}; expected one of {', '.join(forms)}")
+            fail(
+                f"{where}.proprio",
+                f"unknown value {settings.proprio!r} for {task}; expected one of {', '.join(forms)}",
+            )
         return settings
 
     def _overlaid_demo_settings(self, task: str, suite: Suite) -> DemoSettings:
@@ -435,7 +449,9 @@ def parse_settings(params, where: str = "params.yaml") -> Settings:
 
     scale = convert(str, params["scale"], "scale")
     if not re.fullmatch(r"[a-z0-9][a-z0-9_-]*", scale):
-        fail("scale", f"expected a profile name of lower-case letters, digits, - and _ (it names folders), got {scale!r}")
+        fail(
+            "scale", f"expected a profile name of lower-case letters, digits, - and _ (it names folders), got {scale!r}"
+        )
     settings = Settings(
         scale=scale, demos=demo_settings, demo_tasks=demo_tasks, suites=suites,
         policy=dict(policy), variants=variants, train=build(TrainSettings, params["train"], "train"),
@@ -470,18 +486,20 @@ _SECTION_CONTENT = {
 def _check_grid(settings: Settings) -> None:
     """The training grid refers to known variants and to tasks with demos; every variant builds."""
     train = settings.train
-    for name in train.variants:
-        if name not in settings.variants:
-            fail("train.variants", f"unknown variant {name!r}; expected some of {', '.join(settings.variants)}")
+    for key in ("variants", "extra_variants"):
+        for name in getattr(train, key):
+            if name not in settings.variants:
+                fail(f"train.{key}", f"unknown variant {name!r}; expected some of {', '.join(settings.variants)}")
     with_demos = settings.tasks_with_demos()
-    for task in _task_list(train.tasks, "train.tasks"):
-        if task not in with_demos:
-            fail("train.tasks", f"{task!r} has no demos stage; add it to `{suite_of(task).section}.tasks`")
+    for key in ("tasks", "extra_tasks"):
+        for task in _task_list(getattr(train, key), f"train.{key}") if getattr(train, key) else ():
+            if task not in with_demos:
+                fail(f"train.{key}", f"{task!r} has no demos stage; add it to `{suite_of(task).section}.tasks`")
     for task in with_demos:
         settings.check_expert(task)
     # Cross-field rules (heads divide d_model, the UNet's levels divide the horizon, ...) with
     # placeholder dimensions: the store sets only action, proprio and state sizes.
-    for name in train.variants:
+    for name in (*train.variants, *train.extra_variants):
         shapes = {"action": (1,), "agent_pos": (1,), "state": (1,)}
         try:
             settings.policy_config(name, shapes)

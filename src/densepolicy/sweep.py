@@ -39,7 +39,7 @@ from . import runtime
 from .schema import build
 from .settings import SweepSettings, load_settings
 
-SWEPT_GROUPS = ("demos", "adroit_demos", "train", "evaluate")
+SWEPT_GROUPS = ("demos", "adroit_demos", "train", "evaluate", "train_extra", "evaluate_extra")
 LOG_DIR = Path(".scratch") / "sweep"
 LOG_TAIL_LINES = 20
 # Children must find the venv's `python` and `dvc` first, as `make repro` arranges for `dvc repro`;

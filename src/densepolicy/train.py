@@ -32,7 +32,7 @@ from . import runtime
 from .atomic import replacing, write_text
 from .data import SequenceDataset
 from .policy import Policy
-from .runs import Layout, Run, check_run
+from .runs import Run, check_run, run_of
 from .settings import OptimizerSettings, Settings, TrainSettings, load_settings
 from .store import array_shapes, check_shapes, manifest
 
@@ -242,7 +242,7 @@ def main(argv=None) -> None:
     try:
         settings = load_settings(args.params)
         runtime.setup(threads=settings.train.threads)
-        train(Run(args.variant, args.task, args.seed, Layout.of(settings)), settings)
+        train(run_of(settings, args.variant, args.task, args.seed), settings)
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None
 
