@@ -35,8 +35,10 @@ $(STAMP): environment.lock
 JOBS     ?= $(shell nproc)
 SWEEP    ?= --backend local -j $(JOBS)
 
+# --allow-missing: runs committed on another machine (metrics in git, stage in dvc.lock, checkpoints
+# absent) are not recomputed; demos are remade only where a pending run needs them.
 repro: venv profile-params machine
-	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/python -m densepolicy.sweep $(SWEEP)
+	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/python -m densepolicy.sweep --allow-missing $(SWEEP)
 
 repro-serial: venv profile-params machine
 	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/dvc repro

@@ -114,9 +114,11 @@ encoders:
   pointcloud: &pointcloud_encoder {point_dims: [64, 128], out_dim: 64}
   state: &state_encoder {hidden: [256, 256]}
 # AdamW; cosine schedule after `warmup_steps` of linear warm-up; `ema`: evaluate EMA weights.
+# CPU budget: 40 warm-up steps (DP3: 500, 3% of its 15000 steps at 3000 epochs; here 3% of the about 1100
+# to 2000 steps of a run; 500 would be half of a Hammer run, measured: 3D Dense then reached 10% at epoch 100).
 optimizers:
-  dense: &dense_optim {lr: 3.0e-4, betas: [0.95, 0.999], weight_decay: 1.0e-6, warmup_steps: 500, ema: false}
-  diffusion: &diffusion_optim {lr: 1.0e-4, betas: [0.95, 0.999], weight_decay: 1.0e-6, warmup_steps: 500, ema: true}
+  dense: &dense_optim {lr: 3.0e-4, betas: [0.95, 0.999], weight_decay: 1.0e-6, warmup_steps: 40, ema: false}
+  diffusion: &diffusion_optim {lr: 1.0e-4, betas: [0.95, 0.999], weight_decay: 1.0e-6, warmup_steps: 40, ema: true}
   act: &act_optim {lr: 1.0e-5, betas: [0.9, 0.999], weight_decay: 1.0e-4, warmup_steps: 0, ema: false}
 
 # A variant = method x modality with its head, encoder and optimizer; runs are variant x task x seed.

@@ -120,8 +120,9 @@ variants:
   diffusion-pointcloud: {method: diffusion, modality: pointcloud, head: *dp3_head, encoder: *pointcloud_encoder, optim: *diffusion_optim}
   dense-image: {method: dense, modality: image, head: *dense_head, encoder: *image_encoder, optim: *dense_optim}
   diffusion-image: {method: diffusion, modality: image, head: *dp_head, encoder: *image_encoder, optim: *diffusion_optim}
-  # ACT as the ACT paper runs it (hidden 512, its own tokens per step); it is not in Table 1.
-  act-image: {method: act, modality: image, head: *act_head, encoder: *image_encoder, optim: *act_optim, policy: {d_model: 512, condition: per_step}}
+  # ACT as the ACT paper runs it (Zhao et al. 2023, its hyperparameter table): chunk 100 from the current
+  # observation, executed whole (no temporal ensembling here), hidden 512, its own tokens; not in Table 1.
+  act-image: {method: act, modality: image, head: *act_head, encoder: *image_encoder, optim: *act_optim, policy: {horizon: 100, n_obs_steps: 1, n_action_steps: 100, d_model: 512, condition: per_step}}
   dense-state: {method: dense, modality: state, head: *dense_head, encoder: *state_encoder, optim: *dense_optim}
   diffusion-state: {method: diffusion, modality: state, head: *dp_head, encoder: *state_encoder, optim: *diffusion_optim}
   # The paper's ablation (section 4.3): generation order, on the Dense encoder's width and depth.

@@ -1,5 +1,5 @@
 """Train and evaluate a profile's runs in the background, one run per worker, each run's evaluation right
-after its own training, seed by seed so that whole table cells finish first.
+after its own training, task by task and every seed of a task together, so whole table cells finish first.
 
     nohup .venv/bin/python scripts/background-runs.py params-cpu.yaml -j 2 > .scratch/background.log 2>&1 &
 
@@ -24,12 +24,12 @@ from densepolicy.settings import load_settings
 
 
 def pending_runs(params: Path) -> list[Run]:
-    """The grid's runs without an eval.json: the main grid seed by seed and task by task (every variant of a
-    cell together), then the extra grid the same way."""
+    """The grid's runs without an eval.json: the main grid task by task, seed by seed (the variants of a
+    cell side by side), then the extra grid the same way."""
     settings = load_settings(params)
     runs = grid(settings, Layout.of(settings))
     tasks = list(dict.fromkeys(run.task for run in runs))
-    runs.sort(key=lambda run: (run.extra, run.seed, tasks.index(run.task)))  # stable: variants in params order
+    runs.sort(key=lambda run: (run.extra, tasks.index(run.task), run.seed))  # stable: variants in params order
     return [run for run in runs if not run.evaluation.is_file()]
 
 

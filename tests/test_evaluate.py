@@ -37,7 +37,13 @@ def test_a_run_is_evaluated_at_every_test_point_with_a_video(trained):
     saved = json.loads(run.evaluation.read_text())
     assert saved == metrics
     assert [p["epoch"] for p in saved["test_points"]] == [1, 2]
-    assert {"top5_success", "final_success", "inference_ms", "episodes", "scale", "video_success"} <= saved.keys()
+    assert {"top5_success", "final_success", "episodes", "scale", "video_success"} <= saved.keys()
+    # No wall-clock figure among the results: they are in the run's timings file.
+    assert "inference_ms" not in saved and all("inference_ms" not in point for point in saved["test_points"])
+    timing = json.loads(run.eval_timing.read_text())
+    assert [p["epoch"] for p in timing["test_points"]] == [1, 2] and timing["seconds"] > 0
+    assert all(p["inference_ms"] > 0 for p in timing["test_points"])
+    assert all(p["env_steps"] >= params.evaluate.episodes for p in saved["test_points"])
     assert saved["final_success"] == saved["test_points"][-1]["success_rate"]
     assert saved["top5_success"] == pytest.approx(top_k_mean([p["success_rate"] for p in saved["test_points"]]))
     assert all(len(p["successes"]) == params.evaluate.episodes for p in saved["test_points"])
@@ -82,16 +88,13 @@ def test_evaluating_an_untrained_run_names_the_stage_to_run(workdir):
 
 def write_eval(run: Run, rates: list[float]) -> None:
     run.result_dir.mkdir(parents=True, exist_ok=True)
-    points = [
-        {"epoch": 10 * (i + 1), "success_rate": r, "successes": [], "inference_ms": 1.0} for i, r in enumerate(rates)
-    ]
+    points = [{"epoch": 10 * (i + 1), "success_rate": r, "successes": [], "env_steps": 10} for i, r in enumerate(rates)]
     metrics = {
         "variant": run.variant,
         "task": run.task,
         "seed": run.seed,
         "top5_success": top_k_mean(rates),
         "final_success": rates[-1],
-        "inference_ms": 1.0,
         "test_points": points,
     }
     run.evaluation.write_text(json.dumps(metrics))

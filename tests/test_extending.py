@@ -263,8 +263,8 @@ def test_a_suite_task_outside_its_section_is_named(toy_suite):
 
 def test_every_notebook_is_a_stage_and_every_stage_a_notebook():
     """Adding a figure: a notebook in notebooks/ (with a `parameters` cell), its name in dvc.yaml's
-    `notebooks` foreach, and its PNGs in tests/test_notebooks.py's FIGURES (which runs it on fixtures)."""
+    `notebooks` matrix, and its PNGs in tests/test_notebooks.py's FIGURES (which runs it on fixtures)."""
     from test_notebooks import FIGURES
 
-    stages = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]["notebooks"]["foreach"]
+    stages = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]["notebooks"]["matrix"]["notebook"]
     assert sorted(stages) == sorted(p.stem for p in (REPO / "notebooks").glob("*.ipynb")) == sorted(FIGURES)

@@ -57,7 +57,7 @@ def fake_evaluation(variant: str, task: str, seed: int, rng) -> dict:
     points = [{"epoch": epoch, "success_rate": rate} for epoch, rate in enumerate(rates, 1)]
     return {
         "variant": variant, "task": task, "seed": seed, "top5_success": float(np.mean(rates)),
-        "final_success": rates[-1], "inference_ms": 5.0, "test_points": points,
+        "final_success": rates[-1], "test_points": points,
     }  # fmt: skip
 
 
@@ -83,7 +83,6 @@ def fixture_results(tmp_path_factory) -> Path:
             "attempts": 2,
             "expert_success_rate": 1.0,
             "mean_length": 17.5,
-            "seconds": 1.0,
         }
         (results / "demos").mkdir(parents=True, exist_ok=True)
         (results / "demos" / f"{task}.json").write_text(json.dumps(summary))
@@ -167,7 +166,8 @@ def test_renders_its_figures(name, executed):
 def test_table_sim_shows_ours_beside_the_paper_and_not_run(executed):
     text = text_of(executed["table_sim", "fixture"][1])
     assert "paper: 47 ± 10" in text  # 3D Dense, Bin Picking: not run by the fixture
-    assert "ours: not run" in text and "(2/11 tasks)" in text and "Scale `cpu`: smoke-scale" in text
+    assert "ours: not run" in text and "(2/11 tasks)" in text
+    assert "Scale `quick`: 2 of the paper's 3000 epochs (0.1%), 2 evaluation episodes" in text and "smoke scale" in text
 
 
 def test_demos_embeds_the_video_and_says_how_to_make_the_rest(executed):

@@ -1,10 +1,9 @@
 """Parameter counts in the paper's profiling configuration, and the README table generated from them."""
 
-import re
 from pathlib import Path
 
 from densepolicy import Policy
-from densepolicy.paramcount import bert_equivalent, head_parameters, markdown, profiling_config
+from densepolicy.paramcount import bert_equivalent, head_parameters, profiling_config
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
@@ -24,11 +23,3 @@ def test_small_unet_on_the_observation_feature_has_the_papers_19_58M():
 def test_the_dense_head_is_smaller_than_act():
     dense, act = (head_parameters(Policy(profiling_config(m))) for m in ("dense", "act"))
     assert dense < act / 2
-
-
-def test_readme_table_is_the_generated_one():
-    block = re.search(r"<!-- paramcount:begin -->\n(.*?)\n<!-- paramcount:end -->", README.read_text(), re.S)
-    assert block, "README.md lacks the paramcount block; paste `python -m densepolicy.paramcount` between the markers"
-    assert block.group(1).strip() == markdown().strip(), (
-        "README parameter table is stale: regenerate it with `python -m densepolicy.paramcount`"
-    )

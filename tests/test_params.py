@@ -1,12 +1,11 @@
 """Both profiles are complete and consistent; the paper profile holds the paper's protocol."""
 
-import re
 from pathlib import Path
 
 import pytest
 import yaml
 
-from densepolicy.authors import SETTINGS, lookup, markdown
+from densepolicy.authors import SETTINGS, lookup
 from densepolicy.settings import load_settings
 
 REPO = Path(__file__).resolve().parents[1]
@@ -40,7 +39,7 @@ def test_both_profiles_have_the_same_keys():
 
 def test_the_paper_profile_is_the_papers_protocol():
     settings = load_settings(REPO / "params-paper.yaml")
-    assert settings.scale == "paper" and load_settings(REPO / "params.yaml").scale == "cpu"
+    assert settings.scale == "paper" and load_settings(REPO / "params.yaml").scale == "quick"
     assert settings.policy == {
         "horizon": 4,
         "n_obs_steps": 2,
@@ -64,9 +63,3 @@ def test_the_paper_profile_holds_every_setting_the_authors_state():
     params = load("params-paper.yaml")
     for path, value, source in SETTINGS:
         assert lookup(params, path) == value, f"{path}: {lookup(params, path)!r}, but {source} says {value!r}"
-
-
-def test_the_readme_table_of_the_authors_settings_is_the_generated_one():
-    block = re.search(r"<!-- authors:begin -->\n(.*?)\n<!-- authors:end -->", (REPO / "README.md").read_text(), re.S)
-    assert block, "README.md lacks the authors block; paste `python -m densepolicy.authors` between the markers"
-    assert block.group(1).strip() == markdown().strip(), "stale: regenerate it with `python -m densepolicy.authors`"

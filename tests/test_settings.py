@@ -61,7 +61,7 @@ CASES = {
     "proprio of another suite": (lambda p: p["adroit"].update(proprio="hand_fingers"), r"^adroit\.proprio: unknown value 'hand_fingers' for adroit-door; expected one of hand_joints$"),
     "profile head": (lambda p: p["profile"].update(heads=["dense", "dp4"]), r"^profile\.heads: unknown head 'dp4'"),
     "sweep memory": (lambda p: p["sweep"].update(mem_gb=0), r"^sweep\.mem_gb: expected a number > 0 or null, got 0$"),
-    "not a mapping": (lambda p: p.update(train=[1, 2]), r"^train: expected a mapping of variants, tasks, seeds, epochs, eval_every, batch_size, precision, save_every_min, got \[1, 2\]$"),
+    "not a mapping": (lambda p: p.update(train=[1, 2]), r"^train: expected a mapping of variants, tasks, seeds, epochs, eval_every, batch_size, precision, save_every_min, threads, extra_variants, extra_tasks, got \[1, 2\]$"),
 }  # fmt: skip
 
 

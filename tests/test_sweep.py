@@ -156,3 +156,45 @@ def test_a_failed_run_is_reported_the_others_finish_and_a_rerun_retries_only_it(
     assert sorted(calls(pipeline)) == ["evaluate@b", "train@b"]
     assert pending_status(pipeline) == set()
     assert f"evaluate threads={THREADS[backend]}" in (pipeline / "out" / "evaluate-b.txt").read_text()
+
+
+def fresh_clone(root) -> None:
+    """What a clone on another machine has: the git files, none of the DVC-cached outputs."""
+    for path in (root / "out").glob("train-*"):
+        path.unlink()
+    subprocess.run(["rm", "-rf", str(root / "inputs"), str(root / ".dvc" / "cache")], check=True)
+
+
+def test_with_allow_missing_committed_runs_are_not_redone_and_missing_inputs_only_where_a_run_needs_them(pipeline):
+    # As in the project: inputs/ made by a stage (the demos), cached training outputs (the checkpoints),
+    # evaluations in git (cache: false), and train@<run> reading its own params (its variant's).
+    (pipeline / "inputs").rename(pipeline / "seeds")
+    text = PIPELINE.replace(
+        "      - inputs/${item.run}.txt\n",
+        "      - inputs/${item.run}.txt\n    params:\n      - knobs.yaml:\n          - ${item.run}\n",
+    ).replace(
+        "      - out/evaluate-${item.run}.txt\n", "      - out/evaluate-${item.run}.txt:\n          cache: false\n"
+    )
+    (pipeline / "dvc.yaml").write_text(
+        text + "  prepare:\n    cmd: cp -r seeds inputs\n    deps: [seeds]\n    outs: [inputs]\n"
+    )
+    (pipeline / "knobs.yaml").write_text(json.dumps({"a": 1, "b": 1}))
+    assert sweep.main(BACKENDS["local-pool"]) == 0 and pending_status(pipeline) == set()
+    fresh_clone(pipeline)
+    with Repo(pipeline) as repo:
+        assert {stage.name for wave in sweep.find_pending(repo).waves for stage in wave} == ALL_RUNS
+        plan = sweep.find_pending(repo, allow_missing=True)
+        assert plan.waves == [] and plan.upstream == []
+    # One run's settings change: only it and what reads it run, and the inputs it needs are remade first.
+    (pipeline / "knobs.yaml").write_text(json.dumps({"a": 1, "b": 2}))
+    with Repo(pipeline) as repo:
+        plan = sweep.find_pending(repo, allow_missing=True)
+    assert [[stage.name for stage in wave] for wave in plan.waves] == [["train@b"], ["evaluate@b"]]
+    assert plan.upstream == ["prepare"]
+    (pipeline / "calls.txt").unlink()
+    assert sweep.main([*BACKENDS["local-pool"], "--allow-missing"]) == 0
+    assert sorted(calls(pipeline)) == ["evaluate@b", "train@b"]
+    # `dvc repro --allow-missing` afterwards reran aggregate; train@a stays committed and absent.
+    assert "train threads" in (pipeline / "total.txt").read_text() and not (pipeline / "out" / "train-a.txt").exists()
+    with Repo(pipeline) as repo, repo.lock:
+        assert not [stage for stage in repo.index.stages if stage.changed(allow_missing=True)]

@@ -90,7 +90,10 @@ def test_a_checkpoint_is_saved_at_every_test_point_and_at_the_end(workdir):
         "epoch_00003.safetensors",
     ]
     log = [json.loads(line) for line in run.train_log.read_text().splitlines()]
-    assert [r["epoch"] for r in log] == [1, 2, 3] and {"loss", "lr", "step", "seconds"} <= log[0].keys()
+    assert [r["epoch"] for r in log] == [1, 2, 3] and set(log[0]) == {"epoch", "step", "lr", "loss", "mse"}
+    # Wall-clock seconds per epoch live apart from the log, which a rerun reproduces.
+    timings = [json.loads(line) for line in run.train_timing.read_text().splitlines()]
+    assert [t["epoch"] for t in timings] == [1, 2, 3] and all(t["seconds"] > 0 for t in timings)
 
 
 def test_ema_weights_are_the_ones_saved_and_training_weights_are_restored(tmp_path):

@@ -6,6 +6,11 @@
                             (the paper's ablation figure)
 
 Standard deviations are over seeds with ddof=0 (numpy's default, as DP3 reports).
+
+    python -m densepolicy.aggregate --params params-cpu.yaml --markdown
+
+prints the README's table instead: the profile's finished runs so far (each cell says over how many
+seeds) beside the paper's Table 1, without writing anything.
 """
 
 from __future__ import annotations
@@ -85,7 +90,44 @@ def table(evaluations: list[dict], settings: Settings) -> pd.DataFrame:
     out.insert(2, "modality", [settings.variant(v).modality for v in out["variant"]])
     out["scale"] = settings.scale
     out["episodes"] = settings.evaluate.episodes
+    out["epochs"] = settings.train.epochs
     return out.round(2)
+
+
+def markdown(settings: Settings, layout: Layout) -> str:
+    """Top-5 success of the profile's finished runs, mean ± std over the seeds done, beside Table 1."""
+    from . import paper
+
+    done = [run for run in grid(settings, layout) if run.evaluation.is_file()]
+    if not done:
+        return f"No run of profile `{settings.scale}` has finished yet."
+    frame = table(load_evaluations(done), settings)
+    tasks = list(dict.fromkeys(frame["task"]))
+    names = {variant: method for method, variant in paper.SIM_ROWS.items()}
+    header = ["variant"] + [
+        f"{paper.TASK_COLUMNS.get(task, task)} {side}" for task in tasks for side in ("(ours)", "(paper)")
+    ]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for variant in dict.fromkeys(frame["variant"]):
+        cells = []
+        for task in tasks:
+            row = frame[(frame["variant"] == variant) & (frame["task"] == task)]
+            ours = (
+                ""
+                if row.empty
+                else f"{row.top5_mean.iloc[0]:.0f} ± {row.top5_std.iloc[0]:.0f} ({row.seeds.iloc[0]} seeds)"
+            )
+            reported = paper.TABLE_SIM.get(names.get(variant, ""), {}).get(paper.TASK_COLUMNS.get(task, ""))
+            cells += [ours or "not yet", "-" if reported is None else f"{reported[0]} ± {reported[1]}"]
+        lines.append(f"| `{variant}` | " + " | ".join(cells) + " |")
+    train = settings.train
+    note = (
+        f"Profile `{settings.scale}`: {train.epochs} of the paper's 3000 epochs ({100 * train.epochs / 3000:.1f}%), "
+        f"{settings.evaluate.episodes} evaluation episodes per test point, test points every {train.eval_every} "
+        f"epochs ({train.epochs // train.eval_every}; the top-5 mean is over min(5, that many)); "
+        f"{len(done)} of {len(grid(settings, layout))} runs finished."
+    )
+    return "\n".join([note, "", *lines])
 
 
 def write_csv(frame: pd.DataFrame, path: Path) -> None:
@@ -96,11 +138,15 @@ def write_csv(frame: pd.DataFrame, path: Path) -> None:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--params", default="params.yaml")
+    parser.add_argument("--markdown", action="store_true", help="print the README's table of the finished runs")
     args = parser.parse_args(argv)
     runtime.setup()
     try:
         settings = load_settings(args.params)
         layout = Layout.of(settings)
+        if args.markdown:
+            print(markdown(settings, layout))
+            return
         evaluations = load_evaluations(grid(settings, layout))
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None

@@ -11,6 +11,7 @@ DP3 = "DP3's dp3.yaml (YanjieZe/3D-Diffusion-Policy)"
 RUNNER = "DP3's runner executes action_pred[:, To-1 : To-1+Ta]: with T = 4, n_action_steps 4 executes 3"
 WRAPPER = "DP3's MetaWorld wrapper (diffusion_policy_3d/env/metaworld/metaworld_wrapper.py)"
 TASK_YAML = "DP3's MetaWorld task yamls (config/task/metaworld_*.yaml): shape_meta"
+ACT = "the ACT paper (Zhao et al. 2023), its hyperparameter table"
 BERT = "BertConfig(hidden_size=256, num_attention_heads=8, intermediate_size=1024, num_hidden_layers=4)"
 
 # (key path in params-paper.yaml, value, source)
@@ -58,6 +59,16 @@ SETTINGS: tuple[tuple[str, object, str], ...] = (
     ("variants.diffusion-pointcloud.optim.warmup_steps", 500, f"{DP3}: lr_warmup_steps 500, cosine"),
     ("variants.diffusion-pointcloud.optim.ema", True, f"{DP3}: use_ema (power 0.75, max 0.9999: train.py)"),
     ("variants.diffusion-pointcloud.encoder.out_dim", 64, f"{DP3}: encoder_output_dim 64"),
+    ("variants.act-image.policy.horizon", 100, f"{ACT}: chunk size 100"),
+    ("variants.act-image.policy.n_obs_steps", 1, f"{ACT}: the current observation"),
+    ("variants.act-image.policy.d_model", 512, f"{ACT}: hidden dimension 512"),
+    ("variants.act-image.head.n_encoder_layers", 4, f"{ACT}: 4 encoder layers"),
+    ("variants.act-image.head.n_decoder_layers", 1, f"{ACT}: 7 decoder layers, of which its code uses the first"),
+    ("variants.act-image.head.n_heads", 8, f"{ACT}: 8 heads"),
+    ("variants.act-image.head.ffn_dim", 3200, f"{ACT}: feedforward dimension 3200"),
+    ("variants.act-image.head.latent_dim", 32, f"{ACT}: latent 32"),
+    ("variants.act-image.head.kl_weight", 10.0, f"{ACT}: beta 10"),
+    ("variants.act-image.optim.lr", 1e-5, f"{ACT}: learning rate 1e-5"),
 )  # fmt: skip
 
 

@@ -44,8 +44,8 @@ def policy_input(history, policy: Policy) -> dict[str, torch.Tensor]:
     return policy_layout(spec, {obs.key: np.stack([step[obs.key] for step in history])[None] for obs in spec})
 
 
-def run_episode(policy: Policy, env, k: int, frames: list | None = None) -> tuple[bool, list[float]]:
-    """Episode k of the eval split: (success, milliseconds per inference). Appends RGB frames if given."""
+def run_episode(policy: Policy, env, k: int, frames: list | None = None) -> tuple[bool, list[float], int]:
+    """Episode k of the eval split: (success, milliseconds per inference, env steps). Appends RGB frames if given."""
     cfg = policy.config
     # A sampling policy (diffusion noise) draws the same noise in episode k at every test point and in
     # every process, so an evaluation is as reproducible as the training it follows.
@@ -54,7 +54,7 @@ def run_episode(policy: Policy, env, k: int, frames: list | None = None) -> tupl
     if frames is not None:
         frames.append(obs["image"])
     history = deque([obs] * cfg.n_obs_steps, maxlen=cfg.n_obs_steps)
-    timings = []
+    timings, steps = [], 0
     while True:
         started = time.perf_counter()
         actions = policy.predict_action(policy_input(history, policy))["action"][0].cpu().numpy()
@@ -63,12 +63,13 @@ def run_episode(policy: Policy, env, k: int, frames: list | None = None) -> tupl
             # Only the observations the next inference will read are rendered.
             observe = frames is not None or i >= len(actions) - cfg.n_obs_steps
             obs, _, terminated, truncated, info = env.step(action, observe=observe)
+            steps += 1
             if observe:
                 history.append(obs)
                 if frames is not None:
                     frames.append(obs["image"])
             if terminated or truncated:
-                return bool(info["success"]), timings
+                return bool(info["success"]), timings, steps
 
 
 def evaluate_policy(
@@ -91,7 +92,7 @@ def _start_worker(task: str, env_settings: dict) -> None:
     _WORKER.update(task=task, env_settings=env_settings)
 
 
-def _episode_in_worker(path: str, k: int) -> tuple[bool, list[float]]:
+def _episode_in_worker(path: str, k: int) -> tuple[bool, list[float], int]:
     if _WORKER.get("path") != path:
         policy = load_policy(path)
         if _WORKER.get("keys") != policy.obs_keys:
@@ -102,10 +103,15 @@ def _episode_in_worker(path: str, k: int) -> tuple[bool, list[float]]:
     return run_episode(_WORKER["policy"], _WORKER["env"], k)
 
 
-def _test_point(outcomes: list[tuple[bool, list[float]]]) -> dict:
-    successes = [success for success, _ in outcomes]
-    timings = [ms for _, times in outcomes for ms in times]
-    return {"success_rate": float(np.mean(successes)), "successes": successes, "inference_ms": float(np.mean(timings))}
+def _test_point(outcomes: list[tuple[bool, list[float], int]]) -> dict:
+    successes = [success for success, _, _ in outcomes]
+    timings = [ms for _, times, _ in outcomes for ms in times]
+    return {
+        "success_rate": float(np.mean(successes)),
+        "successes": successes,
+        "env_steps": sum(steps for _, _, steps in outcomes),
+        "inference_ms": float(np.mean(timings)),
+    }
 
 
 def evaluate_in_parallel(checkpoints: list[Path], task: str, episodes: int, env_settings: dict, workers: int,
@@ -172,6 +178,7 @@ def evaluate_run(run: Run, settings: Settings, progress: bool = True) -> dict:
         check_is_variant(config, run, settings, str(path))
         check_fits_task(config, run.task, settings, str(path))
     env_settings, frames, workers = settings.env_settings(run.task), [], settings.evaluate.workers
+    started = time.perf_counter()
     if workers > 1:
         results = evaluate_in_parallel(checkpoints, run.task, episodes, env_settings, workers, frames, progress)
     else:
@@ -183,7 +190,9 @@ def evaluate_run(run: Run, settings: Settings, progress: bool = True) -> dict:
     points = [{"epoch": int(path.stem.split("_")[1]), **result} for path, result in zip(checkpoints, results)]
     write_video(frames, run.video)
     rates = [point["success_rate"] for point in points]
-    # Milliseconds per inference go to their own file: the results stay the same on a rerun, timings do not.
+    seconds = time.perf_counter() - started
+    # Milliseconds per inference and the wall time go to their own file: the results stay the same on a
+    # rerun, timings do not.
     timings = [{"epoch": point["epoch"], "inference_ms": round(point.pop("inference_ms"), 3)} for point in points]
     metrics = {
         "variant": run.variant, "task": run.task, "seed": run.seed, "scale": settings.scale,
@@ -192,7 +201,8 @@ def evaluate_run(run: Run, settings: Settings, progress: bool = True) -> dict:
         "test_points": points,
     }  # fmt: skip
     write_text(run.evaluation, json.dumps(metrics, indent=1))
-    write_text(run.eval_timing, json.dumps({"run": run.name, "test_points": timings}, indent=1))
+    timing = {"run": run.name, "seconds": round(seconds, 1), "workers": workers, "test_points": timings}
+    write_text(run.eval_timing, json.dumps(timing, indent=1))
     return metrics
 
 

@@ -27,6 +27,15 @@ METAWORLD_TASKS = {
 }
 # Our Adroit environment names -> the paper's columns (gymnasium-robotics' AdroitHandDoor/Pen-v1).
 ADROIT_TASKS = {"adroit-door": "Door", "adroit-pen": "Pen"}
+# Table 1's rows: the paper's method -> our variant, then our modality beyond the paper.
+SIM_ROWS = {
+    "3D Dense": "dense-pointcloud",
+    "DP3": "diffusion-pointcloud",
+    "2D Dense": "dense-image",
+    "DP": "diffusion-image",
+    "state Dense (beyond the paper)": "dense-state",
+    "state DP (beyond the paper)": "diffusion-state",
+}
 TASK_COLUMNS = {**ADROIT_TASKS, **METAWORLD_TASKS}
 
 

@@ -51,15 +51,7 @@ NOT_RUN = "not run"
 OURS, PAPER = "tab:blue", "0.35"  # ours in colour, the paper's values in grey, dashed or hatched
 PAPER_STYLE = dict(color=PAPER, linestyle="--", marker="x")
 
-# Table 1's rows: the paper's method -> our variant, then our modality beyond the paper.
-SIM_ROWS = {
-    "3D Dense": "dense-pointcloud",
-    "DP3": "diffusion-pointcloud",
-    "2D Dense": "dense-image",
-    "DP": "diffusion-image",
-    "state Dense (beyond the paper)": "dense-state",
-    "state DP (beyond the paper)": "diffusion-state",
-}
+SIM_ROWS = paper.SIM_ROWS
 # Table 1's benchmark that no run here can fill: its object assets and PPO experts are only
 # distributed outside the package registries (and it needs SAPIEN).
 NOT_REPRODUCIBLE = "DexArt"
@@ -100,17 +92,24 @@ def load_csv(path: str | Path, command: str) -> pd.DataFrame | None:
 
 
 def scale_note(frame: pd.DataFrame | None) -> str:
-    """What profile made the results (params.yaml `scale`), said plainly: smoke-scale numbers are not the paper's."""
+    """What profile made the results (params `scale`), its fraction of the paper's 3000 epochs and its
+    episodes per test point, said plainly: a smoke-scale number is not the paper's."""
     if frame is None or frame.empty:
         return "No results yet."
     scales = sorted(frame["scale"].astype(str).unique())
     episodes = ", ".join(str(e) for e in sorted(frame["episodes"].unique())) if "episodes" in frame else "?"
     if scales == ["paper"]:
         return f"Scale `paper`: the paper's protocol ({episodes} evaluation episodes per test point)."
-    return (
-        f"Scale `{'/'.join(scales)}`: smoke-scale runs (few epochs, {episodes} evaluation episodes per test point, "
-        "against the paper's 20); they show the pipeline works, not the paper's success rates."
+    if "epochs" not in frame:
+        return f"Scale `{'/'.join(scales)}`: {episodes} evaluation episodes per test point (the paper: 20)."
+    epochs = int(frame["epochs"].max())
+    note = (
+        f"Scale `{'/'.join(scales)}`: {epochs} of the paper's 3000 epochs ({100 * epochs / 3000:.1f}%), "
+        f"{episodes} evaluation episodes per test point (the paper: 20)"
     )
+    if epochs < 30:
+        return note + "; smoke scale: these show that the pipeline works, not the paper's success rates."
+    return note + "."
 
 
 def _save(fig, path: str | Path):

@@ -55,10 +55,16 @@ def render(name: str, layout: Layout) -> Path:
         executed = staging / f"{name}.ipynb"
         # python3: ipykernel's own kernelspec, which starts this interpreter (the venv's, under make).
         # Paths relative to notebooks/, as the notebooks' own defaults, so the page is the same on any machine.
-        results_dir, figures_dir = (os.path.relpath(path, notebooks) for path in (layout.results, staging))
+        folders = {
+            "results_dir": layout.results, "figures_dir": staging,
+            "data_dir": layout.demos, "runs_dir": layout.runs,
+        }  # fmt: skip
+        declared = papermill.inspect_notebook(notebooks / f"{name}.ipynb")
+        parameters = {key: os.path.relpath(path, notebooks) for key, path in folders.items() if key in declared}
+        figures_dir = parameters["figures_dir"]
         papermill.execute_notebook(
             notebooks / f"{name}.ipynb", executed, kernel_name="python3", cwd=notebooks, progress_bar=False,
-            parameters={"results_dir": results_dir, "figures_dir": figures_dir},
+            parameters=parameters,
         )  # fmt: skip
         notebook = nbformat.read(executed, as_version=4)
         # The rendered page names the folder the figures end up in, not the temporary one.

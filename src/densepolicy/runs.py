@@ -47,8 +47,12 @@ class Layout:
         """Wall-clock figures (demo, epoch and inference times): they change on every rerun, results do not."""
         return self.results / "timings"
 
+    @property
+    def demos(self) -> Path:
+        return self.root / "data" / self.scale / "demos"
+
     def demo_store(self, task: str) -> Path:
-        return self.root / "data" / self.scale / "demos" / f"{task}.zarr"
+        return self.demos / f"{task}.zarr"
 
     def demo_summary(self, task: str) -> Path:
         return self.results / "demos" / f"{task}.json"

@@ -66,17 +66,33 @@ class StageFailed(RuntimeError):
     pass
 
 
-def find_pending(repo: Repo) -> Plan:
+def find_pending(repo: Repo, allow_missing: bool = False) -> Plan:
     """The pending swept stages in dependency order, and the pending stages they depend on.
 
     `dvc status` lists a stage whose own dependencies changed, but not evaluate@X while train@X is
     still to run (its checkpoints have not changed yet); every stage downstream of a changed one is
     pending too, so the changed set is closed over the stage graph.
+
+    allow_missing (`dvc repro --allow-missing`): a stage whose outputs or inputs are only missing, as
+    the DVC-cached ones are in a fresh clone, is not pending. A pending stage that reads a missing
+    output still needs it: the stage that makes it (demos, deterministic and hash-checked) is pending.
     """
-    changed = set(repo.status())
     graph = repo.index.graph  # edges point from a stage to the stages it depends on
-    pending = {stage for stage in graph if stage.addressing in changed}
+    if allow_missing:
+        with repo.lock:  # Stage.changed reads the workspace under DVC's lock, as `dvc repro` does
+            pending = {stage for stage in graph if stage.changed(allow_missing=True)}
+    else:
+        changed = set(repo.status())
+        pending = {stage for stage in graph if stage.addressing in changed}
     pending |= {downstream for stage in list(pending) for downstream in nx.ancestors(graph, stage)}
+    if allow_missing:
+        needed = list(pending)
+        while needed:
+            stage = needed.pop()
+            for producer in graph.successors(stage):
+                if producer not in pending and _reads_missing(stage, producer):
+                    pending.add(producer)
+                    needed.append(producer)
     swept = {stage for stage in pending if _is_swept(stage.addressing)}
     upstream = {dependency for stage in swept for dependency in nx.descendants(graph, stage)} & pending - swept
     order = graph.subgraph(swept).reverse()
@@ -93,6 +109,19 @@ def find_pending(repo: Repo) -> Plan:
         for generation in nx.topological_generations(order)
     ]
     return Plan(sorted(stage.addressing for stage in upstream), waves)
+
+
+def _reads_missing(stage, producer) -> bool:
+    """Whether `stage` reads an output of `producer` that is not in the workspace (a dependency that is
+    the output, lies inside it, or holds it)."""
+    for out in producer.outs:
+        if out.exists:
+            continue
+        for dep in stage.deps:
+            inside = out.fs_path.startswith(dep.fs_path + os.sep) or dep.fs_path.startswith(out.fs_path + os.sep)
+            if dep.fs_path == out.fs_path or inside:
+                return True
+    return False
 
 
 def _is_swept(name: str) -> bool:
@@ -277,6 +306,11 @@ def main(argv=None) -> int:
             help=f"slurm: default params.yaml sweep.{setting.name}",
         )
     parser.add_argument("--dry-run", action="store_true", help="list the pending stages and stop")
+    parser.add_argument(
+        "--allow-missing",
+        action="store_true",
+        help="skip stages whose DVC-cached data is only missing (a fresh clone's committed runs), as dvc repro's flag",
+    )
     parser.add_argument("--params", default="params.yaml")
     args = parser.parse_args(argv)
     runtime.setup()
@@ -289,7 +323,7 @@ def main(argv=None) -> int:
         raise SystemExit(f"error: {error}") from None
     with Repo() as repo:
         root = Path(repo.root_dir)
-        plan = find_pending(repo)
+        plan = find_pending(repo, args.allow_missing)
         if args.dry_run:
             for name in plan.upstream:
                 print(f"dvc repro first: {name}")
@@ -307,7 +341,7 @@ def main(argv=None) -> int:
         for name, reason in failures.items():
             print(f"  {name}: {reason}", file=sys.stderr)
         return 1
-    return _dvc("repro")
+    return _dvc("repro", *(["--allow-missing"] if args.allow_missing else []))
 
 
 if __name__ == "__main__":
