@@ -67,12 +67,12 @@ gpu-check: venv
 
 # ruff's linter and formatter (settings in pyproject.toml); CI runs `make lint`, `make format` rewrites.
 lint: venv
-	$(VENV)/bin/ruff check src tests
-	$(VENV)/bin/ruff format --check src tests
+	$(VENV)/bin/ruff check src tests scripts
+	$(VENV)/bin/ruff format --check src tests scripts
 
 format: venv
-	$(VENV)/bin/ruff check --fix src tests
-	$(VENV)/bin/ruff format src tests
+	$(VENV)/bin/ruff check --fix src tests scripts
+	$(VENV)/bin/ruff format src tests scripts
 
 # Universal + hashed so one lock serves every platform and pip can verify
 # each file; the test extra is included so CI has pytest and uv too.

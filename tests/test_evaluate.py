@@ -114,6 +114,26 @@ def test_aggregate_writes_mean_and_std_over_seeds_and_running_top5_curves(workdi
     assert seed0["success"].tolist() == [0.0, 50.0, 100.0, 50.0, 50.0, 0.0]
 
 
+def test_wallclock_curves_put_each_test_point_at_the_training_hours_spent_to_reach_it(workdir):
+    params = tiny_settings(variants=["dense-state"], seeds=[0, 1])
+    runs = grid(params, workdir)
+    for run in runs:
+        write_eval(run, [0.0, 0.5, 1.0])  # test points at epochs 10, 20, 30
+    runs[0].train_timing.parent.mkdir(parents=True)
+    runs[0].train_timing.write_text("".join(f'{{"epoch": {e}, "seconds": 360}}\n' for e in range(1, 31)))
+    curve = aggregate.curves(aggregate.load_evaluations(runs), params)
+    wall = aggregate.wallclock_curves(runs, curve)
+    assert wall["seed"].tolist() == [0, 0, 0]  # seed 1 has no timings: left out, not guessed
+    assert wall["train_hours"].round(6).tolist() == [1.0, 2.0, 3.0] and wall["success"].tolist() == [0.0, 50.0, 100.0]
+
+
+def test_a_markdown_table_of_the_finished_runs_says_how_many_seeds_each_cell_has(workdir):
+    params = tiny_settings(variants=["dense-state"], seeds=[0, 1])
+    write_eval(grid(params, workdir)[0], [0.0, 0.5])
+    text = aggregate.markdown(params, workdir)
+    assert "1 of 2 runs finished" in text and "| `dense-state` | 25 ± 0 (1 seed) | - |" in text
+
+
 def test_aggregate_names_the_first_missing_evaluation(workdir):
     params = tiny_settings(variants=["dense-state"], seeds=[0, 1])
     write_eval(Run("dense-state", TASK, 0, workdir), [0.5])

@@ -13,11 +13,11 @@ import pytest
 import torch
 
 from densepolicy import paper, plots, render
-from densepolicy.aggregate import curves, table, write_csv
+from densepolicy.aggregate import curves, table, wallclock_curves, write_csv
 from densepolicy.evaluate import write_video
 from densepolicy.profile import profile, write_json
 from densepolicy.profiled import HEADS
-from densepolicy.runs import Layout
+from densepolicy.runs import Layout, Run
 from densepolicy.schema import build
 from densepolicy.settings import ProfileSettings, load_settings
 from densepolicy.store import write_store
@@ -31,7 +31,7 @@ FIGURES = {
     "table_sim": ["table_sim.png"],
     "fig_ablation": ["fig_ablation.png", "table_dense_ablation.png"],
     "fig_inference": ["fig_inference.png", "fig_complexity.png"],
-    "fig_training_efficiency": ["fig_training_efficiency.png"],
+    "fig_training_efficiency": ["fig_training_efficiency.png", "fig_wallclock.png"],
     "table_real": ["table_real.png"],
     "demos": ["demos.png"],
 }
@@ -70,7 +70,13 @@ def fixture_results(tmp_path_factory) -> Path:
     grid = [(v, t, s) for v in params.train.variants for t in TASKS for s in SEEDS] + [("dense-state", "reach-v3", 0)]
     evaluations = [fake_evaluation(*run, rng) for run in grid]
     write_csv(table(evaluations, params), results / "table_sim.csv")
-    write_csv(curves(evaluations, params), results / "curves.csv")
+    curve = curves(evaluations, params)
+    write_csv(curve, results / "curves.csv")
+    runs = [Run(*run, Layout(root)) for run in grid]
+    for run in runs:
+        run.train_timing.parent.mkdir(parents=True)
+        run.train_timing.write_text("".join(f'{{"epoch": {e}, "seconds": 60}}\n' for e in range(1, 4)))
+    write_csv(wallclock_curves(runs, curve), results / "timings" / "curves.csv")
     torch.manual_seed(0)
     write_json(
         results / "profile" / "fixture-smoke.json",

@@ -4,6 +4,8 @@
                             paper's Table 1 metric) and of the final success, in percent
     results/<scale>/curves.csv      per run and test point: success and the running top-5 mean so far
                             (the paper's ablation figure)
+    results/<scale>/timings/curves.csv   the same test points against the training hours spent to reach
+                            them (from the runs' timings; a timing file, not a DVC output)
 
 Standard deviations are over seeds with ddof=0 (numpy's default, as DP3 reports).
 
@@ -62,6 +64,19 @@ def curves(evaluations: list[dict], settings: Settings) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def wallclock_curves(runs: list[Run], curve: pd.DataFrame) -> pd.DataFrame:
+    """`curves` rows of the runs with training timings, with the training hours up to each test point."""
+    hours = {}
+    for run in runs:
+        if run.train_timing.is_file():
+            seconds = np.cumsum([json.loads(line)["seconds"] for line in run.train_timing.read_text().splitlines()])
+            hours[run.variant, run.task, run.seed] = seconds / 3600
+    rows = [row for row in curve.to_dict("records") if (row["variant"], row["task"], row["seed"]) in hours]
+    for row in rows:
+        row["train_hours"] = float(hours[row["variant"], row["task"], row["seed"]][row["epoch"] - 1])
+    return pd.DataFrame(rows, columns=[*curve.columns, "train_hours"])
+
+
 def table(evaluations: list[dict], settings: Settings) -> pd.DataFrame:
     runs = pd.DataFrame(
         [
@@ -112,13 +127,11 @@ def markdown(settings: Settings, layout: Layout) -> str:
         cells = []
         for task in tasks:
             row = frame[(frame["variant"] == variant) & (frame["task"] == task)]
-            ours = (
-                ""
-                if row.empty
-                else f"{row.top5_mean.iloc[0]:.0f} ± {row.top5_std.iloc[0]:.0f} ({row.seeds.iloc[0]} seeds)"
-            )
+            seeds = 0 if row.empty else int(row.seeds.iloc[0])
+            if seeds:
+                ours = f"{row.top5_mean.iloc[0]:.0f} ± {row.top5_std.iloc[0]:.0f} ({seeds} seed{'s' * (seeds != 1)})"
             reported = paper.TABLE_SIM.get(names.get(variant, ""), {}).get(paper.TASK_COLUMNS.get(task, ""))
-            cells += [ours or "not yet", "-" if reported is None else f"{reported[0]} ± {reported[1]}"]
+            cells += [ours if seeds else "not yet", "-" if reported is None else f"{reported[0]} ± {reported[1]}"]
         lines.append(f"| `{variant}` | " + " | ".join(cells) + " |")
     train = settings.train
     note = (
@@ -151,7 +164,9 @@ def main(argv=None) -> None:
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None
     write_csv(table(evaluations, settings), layout.table_sim)
-    write_csv(curves(evaluations, settings), layout.curves)
+    curve = curves(evaluations, settings)
+    write_csv(curve, layout.curves)
+    write_csv(wallclock_curves(grid(settings, layout), curve), layout.timings / "curves.csv")
     print(pd.read_csv(layout.table_sim).to_string(index=False))
 
 

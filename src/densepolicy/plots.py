@@ -382,6 +382,30 @@ def efficiency_figure(curves: pd.DataFrame | None, path: str | Path, title: str)
     return _save(fig, path)
 
 
+WALLCLOCK_VARIANTS = {"dense-pointcloud": "3D Dense", "diffusion-pointcloud": "DP3"}
+
+
+def wallclock_figure(curves: pd.DataFrame | None, path: str | Path, title: str):
+    """Success against the training hours spent to reach each test point, 3D Dense and DP3, per task: the
+    simulation analogue of the paper's training-efficiency figure, by the clock instead of the epoch."""
+    import seaborn as sns
+
+    runs = pd.DataFrame() if curves is None else curves[curves["variant"].isin(WALLCLOCK_VARIANTS)]
+    tasks = sorted(runs["task"].unique()) if not runs.empty else []
+    fig, axes = plt.subplots(1, max(1, len(tasks)), figsize=(4.2 * max(1, len(tasks)), 3.6), squeeze=False)
+    for ax, task in zip(axes[0], tasks):
+        frame = runs[runs["task"] == task].assign(method=lambda f: f["variant"].map(WALLCLOCK_VARIANTS))
+        # Each seed's own curve: their test points fall at different hours.
+        sns.lineplot(frame, x="train_hours", y="success", hue="method", units="seed", estimator=None, marker="o", ax=ax)
+        ax.set(title=paper.TASK_COLUMNS.get(task, task), xlabel="training hours (this machine)", ylabel="success (%)")
+        ax.set(ylim=(-3, 103))
+    if not tasks:
+        axes[0][0].set_title(f"ours: {NOT_RUN} (results/<scale>/timings/curves.csv missing)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def real_table() -> pd.DataFrame:
     """Table 2 as the paper prints it: counts with its decimals, "-" where it did not evaluate."""
     columns = [f"{task}\n{metric}" for task, metric in paper.TABLE_REAL_COLUMNS]
