@@ -183,3 +183,14 @@ def test_episodes_in_worker_processes_give_the_serial_successes(trained):
     parallel = evaluate_run(run, parallel_settings, progress=False)
     assert [p["successes"] for p in parallel["test_points"]] == [p["successes"] for p in serial["test_points"]]
     assert run.video.read_bytes() == video, "the same episode is recorded"
+
+
+def test_the_evaluation_cost_is_seconds_per_env_step_scaled_to_the_paper_protocol(workdir):
+    params = tiny_settings(variants=["dense-state"], seeds=[0])
+    run = grid(params, workdir)[0]
+    write_eval(run, [0.0, 0.5])  # 2 test points of 10 env steps each (write_eval)
+    run.eval_timing.parent.mkdir(parents=True, exist_ok=True)
+    run.eval_timing.write_text(json.dumps({"seconds": 2.0, "workers": 1, "test_points": []}))
+    text = aggregate.evaluation_cost(params, workdir)
+    # 2 s over 20 steps: 0.1 s per step; 60000 steps take 6000 s = 1.67 h.
+    assert "| `dense-state` | 1 | 20 | 0.1000 | 1.67 |" in text

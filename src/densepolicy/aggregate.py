@@ -148,6 +148,37 @@ def write_csv(frame: pd.DataFrame, path: Path) -> None:
         frame.to_csv(tmp, index=False)
 
 
+PAPER_PROTOCOL_STEPS = 15 * 20 * 200  # DP3's protocol: 15 test points x 20 episodes x at most 200 steps
+
+
+def evaluation_cost(settings: Settings, layout: Layout) -> str:
+    """Measured evaluation cost of the profile's finished runs (their timings), per variant: seconds per
+    environment step, and what the paper protocol's at most 60000 steps per run would take at that rate."""
+    rows = {}
+    for run in grid(settings, layout):
+        if run.evaluation.is_file() and run.eval_timing.is_file():
+            steps = sum(point["env_steps"] for point in json.loads(run.evaluation.read_text())["test_points"])
+            timing = json.loads(run.eval_timing.read_text())
+            rows.setdefault(run.variant, []).append((timing["seconds"], steps, timing["workers"]))
+    if not rows:
+        return f"No run of profile `{settings.scale}` has been evaluated yet."
+    lines = [
+        "| variant | runs | env steps per run | seconds per env step | paper protocol (60000 steps), hours per run |",
+        "|---|---|---|---|---|",
+    ]
+    for variant, measured in rows.items():
+        seconds, steps = sum(m[0] for m in measured), sum(m[1] for m in measured)
+        rate = seconds / steps
+        lines.append(
+            f"| `{variant}` | {len(measured)} | {steps / len(measured):.0f} | {rate:.4f} | "
+            f"{rate * PAPER_PROTOCOL_STEPS / 3600:.2f} |"
+        )
+    workers = sorted({m[2] for measured in rows.values() for m in measured})
+    return "\n".join(
+        [f"Evaluation workers: {', '.join(map(str, workers))}; rendering, inference and simulation.", "", *lines]
+    )
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--params", default="params.yaml")

@@ -24,6 +24,15 @@ def _results_cpu() -> str:
     return markdown(settings, Layout.of(settings))
 
 
+def _evaluation_cost_cpu() -> str:
+    from .aggregate import evaluation_cost
+    from .runs import Layout
+    from .settings import load_settings
+
+    settings = load_settings("params-cpu.yaml")
+    return evaluation_cost(settings, Layout.of(settings))
+
+
 def _authors() -> str:
     from .authors import markdown
 
@@ -36,7 +45,12 @@ def _paramcount() -> str:
     return markdown()
 
 
-BLOCKS: dict[str, Callable[[], str]] = {"results-cpu": _results_cpu, "authors": _authors, "paramcount": _paramcount}
+BLOCKS: dict[str, Callable[[], str]] = {
+    "results-cpu": _results_cpu,
+    "evaluation-cost-cpu": _evaluation_cost_cpu,
+    "authors": _authors,
+    "paramcount": _paramcount,
+}
 
 
 def pattern(name: str) -> re.Pattern:
