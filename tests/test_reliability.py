@@ -86,7 +86,7 @@ HINT = r"; run `dvc checkout .*reach-v3\.zarr` or `dvc repro demos@reach-v3`$"
 TRAIN_CASES = {
     "deleted action chunk": (lambda layout: delete_chunk(layout, "data/action"), STORE + r"data/action does not match the store's manifest \(shape, dtype or content\)" + HINT),
     # Whether a codec rejects half a chunk or decodes it to other values depends on the bytes cut off.
-    "truncated state chunk": (lambda layout: truncate_chunk(layout, "data/state"), STORE + r"data/state (cannot be read \(\w+\)|does not match the store's manifest)" + HINT),
+    "truncated state chunk": (lambda layout: truncate_chunk(layout, "data/state"), STORE + r"data/state (cannot be read \(\w+\)|does not match the store's manifest \(shape, dtype or content\))" + HINT),
     "changed value": (lambda layout: change_value(layout, "data/agent_pos"), STORE + r"data/agent_pos does not match the store's manifest"),
     "deleted episode_ends chunk": (lambda layout: delete_chunk(layout, "meta/episode_ends"), STORE + r"meta/episode_ends does not match the store's manifest"),
     "3-d actions": (three_dimensional_actions, STORE + r"data/action holds steps of shape \(3,\), but the reach-v3 environment gives \(4,\)" + HINT),

@@ -53,10 +53,12 @@ def test_a_bad_gl_backend_is_one_line_from_a_rendering_stage_and_training_needs_
     # Training renders nothing: it runs with the same environment.
     rng = np.random.default_rng(0)
     episodes = [synthetic_episode(rng, 20), synthetic_episode(rng, 15)]
-    write_store(Layout(tmp_path).demo_store(TASK), episodes, {"task": TASK})
-    (tmp_path / "params.yaml").write_text(json.dumps(tiny_params(epochs=1)))
+    params = tiny_params(epochs=1)
+    layout = Layout(tmp_path, params["scale"])
+    write_store(layout.demo_store(TASK), episodes, {"task": TASK})
+    (tmp_path / "params.yaml").write_text(json.dumps(params))
     args = ["--variant", "dense-state", "--task", TASK, "--seed", "0"]
     done = subprocess.run([sys.executable, "-m", "densepolicy.train", *args], capture_output=True, text=True,
                           cwd=tmp_path, env=env, timeout=300)  # fmt: skip
     assert done.returncode == 0, done.stderr[-2000:]
-    assert (tmp_path / "results/runs/dense-state" / TASK / "seed0/train_log.jsonl").is_file()
+    assert (layout.results / "runs/dense-state" / TASK / "seed0/train_log.jsonl").is_file()
