@@ -1,0 +1,58 @@
+"""Record a profile's finished runs in dvc.lock, as the sweep does after each stage, for runs that
+scripts/background-runs.py made outside DVC; then regenerate the README's blocks.
+
+    .venv/bin/python scripts/commit-finished.py params-cpu.yaml
+
+A run is finished when its eval.json exists (evaluation writes it last). Its demos, train and
+evaluate stages are committed with the profile's file in place of params.yaml (restored afterwards,
+whatever happens), so the lock records the values the runs used. Then `git add dvc.lock results/`
+and commit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from dvc.repo import Repo
+
+from densepolicy.envs import suite_of
+from densepolicy.runs import Layout, grid
+from densepolicy.settings import load_settings
+
+
+def finished_stages(params: Path) -> list[str]:
+    settings = load_settings(params)
+    runs = [run for run in grid(settings, Layout.of(settings)) if run.evaluation.is_file()]
+    tasks = dict.fromkeys(run.task for run in runs)
+    demos = [f"{suite_of(task).demos_stage}@{settings.scale}-{task}" for task in tasks]
+    return demos + [stage for run in runs for stage in (run.train_stage, run.evaluate_stage)]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("params", type=Path)
+    args = parser.parse_args()
+    stages = finished_stages(args.params)
+    if not stages:
+        sys.exit(f"{args.params}: no finished run")
+    with tempfile.TemporaryDirectory() as keep:
+        saved = Path(keep) / "params.yaml"
+        shutil.copy("params.yaml", saved)
+        try:
+            shutil.copy(args.params, "params.yaml")
+            with Repo() as repo:
+                for stage in stages:
+                    repo.commit(stage, force=True)
+                    print(f"committed {stage}", flush=True)
+        finally:
+            shutil.copy(saved, "params.yaml")
+    subprocess.run([sys.executable, "-m", "densepolicy.readme"], check=True)
+
+
+if __name__ == "__main__":
+    main()
