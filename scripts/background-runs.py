@@ -33,6 +33,14 @@ def pending_runs(params: Path) -> list[Run]:
     return [run for run in runs if not run.evaluation.is_file()]
 
 
+def make_missing_demos(runs: list[Run], params: Path) -> None:
+    """The demo stores the pending runs read and that are not here, made first (deterministic)."""
+    for task in dict.fromkeys(run.task for run in runs if not run.demo_store.exists()):
+        print(f"making the {task} demos", flush=True)
+        command = [sys.executable, "-m", "densepolicy.demos", "--task", task, "--params", str(params)]
+        subprocess.run(command, check=True, env={**os.environ, "OMP_NUM_THREADS": "1", "MUJOCO_GL": "egl"})
+
+
 def run_one(run: Run, params: Path, logs: Path) -> str:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OMP_WAIT_POLICY": "PASSIVE", "MUJOCO_GL": "egl"}
     log = logs / f"{run.stage}.log"
@@ -55,6 +63,7 @@ def main() -> None:
     logs = Path(".scratch") / "background-logs"
     logs.mkdir(parents=True, exist_ok=True)
     print(f"{len(runs)} pending runs of {args.params}, {args.jobs} at a time; logs in {logs}/", flush=True)
+    make_missing_demos(runs, args.params)
     with ThreadPoolExecutor(args.jobs) as pool:
         for message in pool.map(lambda run: run_one(run, args.params, logs), runs):
             print(time.strftime("%H:%M:%S"), message, flush=True)

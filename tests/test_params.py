@@ -25,7 +25,7 @@ def test_every_variant_builds_a_valid_policy_and_the_grid_is_runnable(name):
     assert set(settings.train.tasks) <= set(settings.tasks_with_demos()), "every trained task needs its demos stage"
 
 
-def test_both_profiles_have_the_same_keys():
+def test_every_profile_has_the_same_keys():
     def keys(tree, prefix=""):
         return {f"{prefix}{k}" for k, v in tree.items()} | {
             key
@@ -34,7 +34,10 @@ def test_both_profiles_have_the_same_keys():
             for key in keys(v, f"{prefix}{k}.")
         }
 
-    assert keys(load("params.yaml")) == keys(load("params-paper.yaml"))
+    profiles = sorted(path.name for path in REPO.glob("params-*.yaml"))
+    assert {"params-paper.yaml", "params-cpu.yaml", "params-cpu-ourobs.yaml"} <= set(profiles)
+    for name in profiles:
+        assert keys(load("params.yaml")) == keys(load(name)), name
 
 
 def test_the_paper_profile_is_the_papers_protocol():
