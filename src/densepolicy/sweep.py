@@ -1,7 +1,8 @@
 """Run the pending demos/train/evaluate stages of the pipeline in parallel, then the rest with `dvc repro`.
 
 `dvc repro` runs one stage at a time. The sweep finds the pending `demos@...`, `adroit_demos@...`,
-`train@...` and `evaluate@...` foreach/matrix stages, runs their commands on a backend (`local`: a
+`train@...`, `evaluate@...` (and the extra grid's `train_extra@...`, `evaluate_extra@...`) matrix
+stages, runs their commands on a backend (`local`: a
 pool of -j processes; `slurm`: a job array through submitit), records each finished one in dvc.lock
 with `dvc commit`, and finally runs `dvc repro`, which finds the runs up to date and reproduces what
 depends on them (aggregate, ...).
@@ -13,6 +14,7 @@ at a time, so DVC's lock is never contended.
 
     python -m densepolicy.sweep --backend local -j 4
     python -m densepolicy.sweep --backend slurm --partition gpu --timeout-min 720
+    python -m densepolicy.sweep --allow-missing --dry-run   # what a fresh clone would run (make repro's way)
 """
 
 from __future__ import annotations
