@@ -194,3 +194,12 @@ def test_the_evaluation_cost_is_seconds_per_env_step_scaled_to_the_paper_protoco
     text = aggregate.evaluation_cost(params, workdir)
     # 2 s over 20 steps: 0.1 s per step; 60000 steps take 6000 s = 1.67 h.
     assert "| `dense-state` | 1 | 20 | 0.1000 | 1.67 |" in text
+
+
+def test_the_curve_table_has_every_test_point_of_every_finished_run(workdir):
+    params = tiny_settings(variants=["dense-state"], seeds=[0, 1])
+    write_eval(grid(params, workdir)[1], [0.0, 0.5, 1.0])
+    text = aggregate.curve_markdown(params, workdir)
+    assert (
+        "| run | epoch 10 | epoch 20 | epoch 30 |" in text and "| `dense-state/reach-v3/seed1` | 0 | 50 | 100 |" in text
+    )

@@ -148,6 +148,20 @@ def write_csv(frame: pd.DataFrame, path: Path) -> None:
         frame.to_csv(tmp, index=False)
 
 
+def curve_markdown(settings: Settings, layout: Layout) -> str:
+    """Success (%) at every test point of each finished run: where it plateaus."""
+    done = [run for run in grid(settings, layout) if run.evaluation.is_file()]
+    if not done:
+        return f"No run of profile `{settings.scale}` has finished yet."
+    evaluations = load_evaluations(done)
+    epochs = sorted({point["epoch"] for ev in evaluations for point in ev["test_points"]})
+    lines = ["| run | " + " | ".join(f"epoch {e}" for e in epochs) + " |", "|" + "---|" * (len(epochs) + 1)]
+    for run, ev in zip(done, evaluations):
+        rates = {point["epoch"]: f"{100 * point['success_rate']:.0f}" for point in ev["test_points"]}
+        lines.append(f"| `{run.name}` | " + " | ".join(rates.get(e, "") for e in epochs) + " |")
+    return "\n".join(lines)
+
+
 PAPER_PROTOCOL_STEPS = 15 * 20 * 200  # DP3's protocol: 15 test points x 20 episodes x at most 200 steps
 
 

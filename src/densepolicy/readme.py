@@ -24,6 +24,15 @@ def _results_cpu() -> str:
     return markdown(settings, Layout.of(settings))
 
 
+def _curve_cpu_plateau() -> str:
+    from .aggregate import curve_markdown
+    from .runs import Layout
+    from .settings import load_settings
+
+    settings = load_settings("params-cpu-plateau.yaml")
+    return curve_markdown(settings, Layout.of(settings))
+
+
 def _evaluation_cost_cpu() -> str:
     from .aggregate import evaluation_cost
     from .runs import Layout
@@ -48,6 +57,7 @@ def _paramcount() -> str:
 BLOCKS: dict[str, Callable[[], str]] = {
     "results-cpu": _results_cpu,
     "evaluation-cost-cpu": _evaluation_cost_cpu,
+    "curve-cpu-plateau": _curve_cpu_plateau,
     "authors": _authors,
     "paramcount": _paramcount,
 }
