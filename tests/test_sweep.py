@@ -143,7 +143,13 @@ def test_runs_are_committed_and_the_downstream_stage_reproduced(pipeline):
 def test_a_failed_run_is_reported_the_others_finish_and_a_rerun_retries_only_it(pipeline, backend, capsys):
     (pipeline / "fail-b").touch()
     assert sweep.main(BACKENDS[backend]) == 1
-    report = capsys.readouterr().err
+    captured = capsys.readouterr()
+    report = captured.err
+    # While it runs: where the logs go, and a failure's name, last line and log path as it happens.
+    assert "each stage's output goes to .scratch/sweep/logs/<stage>.log" in captured.out
+    assert "FAILED train@b: " in captured.out and "train@b.log)" in captured.out
+    if backend == "local-pool":  # submitit wraps the stage's error in its own
+        assert "FAILED train@b: run b was told to fail (log: " in captured.out
     assert "train@b: " in report and "`python step.py train b` exited with 1" in report
     assert "run b was told to fail" in report
     assert "evaluate@b: not run: needs train@b" in report

@@ -257,6 +257,8 @@ def sweep(repo: Repo, waves: list[list[PendingStage]], backend: LocalPool | Subm
     """Run the stages wave after wave, committing each as it finishes; returns why the others did not."""
     total = sum(len(wave) for wave in waves)
     print(f"sweep: {total} pending stages in {len(waves)} waves on {backend.describe()}", flush=True)
+    if waves:
+        print(f"  each stage's output goes to {LOG_DIR / 'logs'}/<stage>.log", flush=True)
     failures: dict[str, str] = {}
     for wave in waves:
         blocked = [stage for stage in wave if stage.needs & failures.keys()]
@@ -276,7 +278,9 @@ def sweep(repo: Repo, waves: list[list[PendingStage]], backend: LocalPool | Subm
                 print(f"  done   {stage.name} ({time.perf_counter() - started:.0f} s into the wave)", flush=True)
             else:
                 failures[stage.name] = str(error)
-                print(f"  FAILED {stage.name}", flush=True)
+                # At once, not only in the summary: the name, the error's last line and the log.
+                last = next((line.strip() for line in reversed(str(error).splitlines()) if line.strip()), "")
+                print(f"  FAILED {stage.name}: {last} (log: {_log_path(Path(repo.root_dir), stage)})", flush=True)
     return failures
 
 
