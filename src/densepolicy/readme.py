@@ -15,31 +15,18 @@ from pathlib import Path
 README = Path("README.md")
 
 
-def _results_cpu() -> str:
-    from .aggregate import markdown
-    from .runs import Layout
-    from .settings import load_settings
+def _of_profile(table: str, params: str) -> Callable[[], str]:
+    """A block made by `aggregate.<table>(settings, layout)` from one profile's committed files."""
 
-    settings = load_settings("params-cpu.yaml")
-    return markdown(settings, Layout.of(settings))
+    def block() -> str:
+        from . import aggregate
+        from .runs import Layout
+        from .settings import load_settings
 
+        settings = load_settings(params)
+        return getattr(aggregate, table)(settings, Layout.of(settings))
 
-def _curve_cpu_plateau() -> str:
-    from .aggregate import curve_markdown
-    from .runs import Layout
-    from .settings import load_settings
-
-    settings = load_settings("params-cpu-plateau.yaml")
-    return curve_markdown(settings, Layout.of(settings))
-
-
-def _evaluation_cost_cpu() -> str:
-    from .aggregate import evaluation_cost
-    from .runs import Layout
-    from .settings import load_settings
-
-    settings = load_settings("params-cpu.yaml")
-    return evaluation_cost(settings, Layout.of(settings))
+    return block
 
 
 def _authors() -> str:
@@ -55,9 +42,9 @@ def _paramcount() -> str:
 
 
 BLOCKS: dict[str, Callable[[], str]] = {
-    "results-cpu": _results_cpu,
-    "evaluation-cost-cpu": _evaluation_cost_cpu,
-    "curve-cpu-plateau": _curve_cpu_plateau,
+    "results-cpu": _of_profile("markdown", "params-cpu.yaml"),
+    "evaluation-cost-cpu": _of_profile("evaluation_cost", "params-cpu.yaml"),
+    "curve-cpu-plateau": _of_profile("curve_markdown", "params-cpu-plateau.yaml"),
     "authors": _authors,
     "paramcount": _paramcount,
 }
