@@ -166,7 +166,7 @@ evaluate:
   episodes: 20
   episode_length: 200
   # Processes running the episodes in parallel (results identical for any number); not tracked by DVC.
-  workers: 1
+  workers: 2
 
 # `python -m densepolicy.sweep --backend slurm` (make repro SWEEP='--backend slurm'): each run is one task of
 # a submitit job array with these resources; its flags override them, null leaves one to the cluster's default.
