@@ -19,6 +19,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from densepolicy.aggregate import finished
 from densepolicy.runs import Layout, Run, grid
 from densepolicy.settings import load_settings
 
@@ -30,7 +31,8 @@ def pending_runs(params: Path) -> list[Run]:
     runs = grid(settings, Layout.of(settings))
     tasks = list(dict.fromkeys(run.task for run in runs))
     runs.sort(key=lambda run: (run.extra, tasks.index(run.task), run.seed))  # stable: variants in params order
-    return [run for run in runs if not run.evaluation.is_file()]
+    done = finished(runs)
+    return [run for run in runs if run not in done]
 
 
 def make_missing_demos(runs: list[Run], params: Path) -> None:

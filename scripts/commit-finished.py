@@ -20,6 +20,7 @@ from pathlib import Path
 
 from dvc.repo import Repo
 
+from densepolicy.aggregate import finished
 from densepolicy.envs import suite_of
 from densepolicy.runs import Layout, grid
 from densepolicy.settings import load_settings
@@ -27,7 +28,7 @@ from densepolicy.settings import load_settings
 
 def finished_stages(params: Path) -> list[str]:
     settings = load_settings(params)
-    runs = [run for run in grid(settings, Layout.of(settings)) if run.evaluation.is_file()]
+    runs = finished(grid(settings, Layout.of(settings)))
     tasks = dict.fromkeys(run.task for run in runs)
     demos = [f"{suite_of(task).demos_stage}@{settings.scale}-{task}" for task in tasks]
     return demos + [stage for run in runs for stage in (run.train_stage, run.evaluate_stage)]

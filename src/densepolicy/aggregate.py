@@ -31,6 +31,11 @@ from .runs import Layout, Run, grid
 from .settings import Settings, load_settings
 
 
+def finished(runs: list[Run]) -> list[Run]:
+    """The runs whose evaluation exists (evaluate writes eval.json last, after the checkpoints and log)."""
+    return [run for run in runs if run.evaluation.is_file()]
+
+
 def load_evaluations(runs: list[Run]) -> list[dict]:
     missing = [run for run in runs if not run.evaluation.is_file()]
     if missing:
@@ -113,7 +118,8 @@ def markdown(settings: Settings, layout: Layout) -> str:
     """Top-5 success of the profile's finished runs, mean ± std over the seeds done, beside Table 1."""
     from . import paper
 
-    done = [run for run in grid(settings, layout) if run.evaluation.is_file()]
+    runs = grid(settings, layout)
+    done = finished(runs)
     if not done:
         return f"No run of profile `{settings.scale}` has finished yet."
     frame = table(load_evaluations(done), settings)
@@ -138,7 +144,7 @@ def markdown(settings: Settings, layout: Layout) -> str:
         f"Profile `{settings.scale}`: {train.epochs} of the paper's 3000 epochs ({100 * train.epochs / 3000:.1f}%), "
         f"{settings.evaluate.episodes} evaluation episodes per test point, test points every {train.eval_every} "
         f"epochs ({train.epochs // train.eval_every}; the top-5 mean is over min(5, that many)); "
-        f"{len(done)} of {len(grid(settings, layout))} runs finished."
+        f"{len(done)} of {len(runs)} runs finished."
     )
     return "\n".join([note, "", *lines])
 
@@ -150,7 +156,7 @@ def write_csv(frame: pd.DataFrame, path: Path) -> None:
 
 def curve_markdown(settings: Settings, layout: Layout) -> str:
     """Success (%) at every test point of each finished run: where it plateaus."""
-    done = [run for run in grid(settings, layout) if run.evaluation.is_file()]
+    done = finished(grid(settings, layout))
     if not done:
         return f"No run of profile `{settings.scale}` has finished yet."
     evaluations = load_evaluations(done)
@@ -169,8 +175,8 @@ def evaluation_cost(settings: Settings, layout: Layout) -> str:
     """Measured evaluation cost of the profile's finished runs (their timings), per variant: seconds per
     environment step, and what the paper protocol's at most 60000 steps per run would take at that rate."""
     rows = {}
-    for run in grid(settings, layout):
-        if run.evaluation.is_file() and run.eval_timing.is_file():
+    for run in finished(grid(settings, layout)):
+        if run.eval_timing.is_file():
             steps = sum(point["env_steps"] for point in json.loads(run.evaluation.read_text())["test_points"])
             timing = json.loads(run.eval_timing.read_text())
             rows.setdefault(run.variant, []).append((timing["seconds"], steps, timing["workers"]))
@@ -205,13 +211,14 @@ def main(argv=None) -> None:
         if args.markdown:
             print(markdown(settings, layout))
             return
-        evaluations = load_evaluations(grid(settings, layout))
+        runs = grid(settings, layout)
+        evaluations = load_evaluations(runs)
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None
     write_csv(table(evaluations, settings), layout.table_sim)
     curve = curves(evaluations, settings)
     write_csv(curve, layout.curves)
-    write_csv(wallclock_curves(grid(settings, layout), curve), layout.timings / "curves.csv")
+    write_csv(wallclock_curves(runs, curve), layout.timings / "curves.csv")
     print(pd.read_csv(layout.table_sim).to_string(index=False))
 
 
