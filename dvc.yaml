@@ -184,7 +184,8 @@ stages:
       - results/${item.scale}/runs/${item.variant}/${item.task}/seed${item.seed}/eval.json:
           cache: false
           persist: true
-  # The extra grid (train.extra_variants x train.extra_tasks x seeds): the same stages on other matrices.
+  # The extra grid (train.extra_variants x train.extra_tasks x seeds): the same stages on other matrices,
+  # with the extra grid's own budget (train.extra_epochs, train.extra_eval_every, evaluate.extra_episodes).
   train_extra:
     <<: *train
     matrix:
@@ -192,6 +193,16 @@ stages:
       variant: ${train.extra_variants}
       task: ${train.extra_tasks}
       seed: ${train.seeds}
+    params:
+      - policy
+      - variants.${item.variant}
+      - train.epochs
+      - train.eval_every
+      - train.extra_epochs
+      - train.extra_eval_every
+      - train.batch_size
+      - train.precision
+      - train.threads
   evaluate_extra:
     <<: *evaluate
     matrix:
@@ -199,6 +210,23 @@ stages:
       variant: ${train.extra_variants}
       task: ${train.extra_tasks}
       seed: ${train.seeds}
+    params:
+      - evaluate.episodes
+      - evaluate.extra_episodes
+      - evaluate.episode_length
+      - adroit
+      - demos.seed
+      - demos.camera
+      - demos.camera_pos
+      - demos.depth_clip
+      - demos.image_size
+      - demos.depth_size
+      - demos.n_points
+      - demos.cloud_frame
+      - demos.cloud_rotation
+      - demos.pixel_centres
+      - demos.crop_box
+      - demos.proprio
   aggregate:
     matrix:
       scale: ["${scale}"]
@@ -217,7 +245,6 @@ stages:
       - train.seeds
       - train.extra_variants
       - train.extra_tasks
-      - evaluate.episodes
     outs:
       - results/${item.scale}/table_sim.csv:
           cache: false

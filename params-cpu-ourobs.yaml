@@ -28,7 +28,8 @@ demos:
 # in densepolicy/experts (inverse kinematics + MPPI on the simulator's state), not from the paper's VRL3
 # agents, whose checkpoints are downloads. Keys here and under each task override `demos` for them.
 adroit:
-  tasks: [adroit-door]
+  # None: this profile trains on Hammer only.
+  tasks: []
   # DP3: 200-step episodes scored at the last step (`evaluate.episode_length` leaves them alone),
   # 84 x 84 depth frames.
   episode_length: 200
@@ -158,10 +159,15 @@ train:
   # No second grid here.
   extra_variants: []
   extra_tasks: []
+  # The extra grid's own epochs and test-point spacing; null: as the main grid's.
+  extra_epochs: null
+  extra_eval_every: null
 
 evaluate:
   # Seeded episodes of the `eval` split per test point (paper: 20), each at most episode_length steps (DP3: 200).
   episodes: 20
+  # Episodes per test point of the extra grid's runs; null: `episodes`.
+  extra_episodes: null
   episode_length: 200
   # Processes running the episodes in parallel (results identical for any number); not tracked by DVC.
   workers: 1

@@ -161,10 +161,15 @@ train:
   # rule, condition form) beside 3D Dense of the main grid, on Hammer, 3 seeds.
   extra_variants: [dense-image, diffusion-image, next_token-pointcloud, next_chunk-pointcloud, dense_linear-pointcloud, dense_per_step-pointcloud]
   extra_tasks: [hammer-v3]
+  # The extra grid's own epochs and test-point spacing; null: as the main grid's.
+  extra_epochs: null
+  extra_eval_every: null
 
 evaluate:
   # Seeded episodes of the `eval` split per test point (paper: 20), each at most episode_length steps (DP3: 200).
   episodes: 20
+  # Episodes per test point of the extra grid's runs; null: `episodes`.
+  extra_episodes: null
   episode_length: 200
   # Processes running the episodes in parallel (results identical for any number); not tracked by DVC.
   workers: 1

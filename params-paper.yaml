@@ -152,10 +152,15 @@ train:
   # and beyond the paper the expansion rule, the conditioning and the condition form; ACT (not in Table 1) too.
   extra_variants: [act-image, next_token-pointcloud, next_chunk-pointcloud, dense_linear-pointcloud, dense_cross-pointcloud, dense_per_step-pointcloud]
   extra_tasks: [adroit-door, bin-picking-v3, shelf-place-v3, box-close-v3]
+  # The extra grid's own epochs and test-point spacing; null: as the main grid's.
+  extra_epochs: null
+  extra_eval_every: null
 
 evaluate:
   # Seeded episodes of the `eval` split per test point (paper: 20), each at most episode_length steps (DP3: 200).
   episodes: 20
+  # Episodes per test point of the extra grid's runs; null: `episodes`.
+  extra_episodes: null
   episode_length: 200
   # Processes running the episodes in parallel (results identical for any number); not tracked by DVC.
   workers: 8

@@ -1,6 +1,9 @@
+# The quick profile (the default `make repro`, minutes on 2 cores): one comparison that learns, Dense
+# against Diffusion Policy on Hammer's low-dimensional state for 100 epochs, and every other variant (3-D,
+# 2-D, ACT, the ablation) as a 2-epoch smoke run beside it. params-cpu.yaml is the CPU evidence.
 demos:
-  # The paper's seven MetaWorld tasks (MetaWorld v3; the paper used v2).
-  tasks: [bin-picking-v3, box-close-v3, hammer-v3, peg-insert-side-v3, disassemble-v3, shelf-place-v3, reach-v3]
+  # Hammer only (the paper's seven MetaWorld tasks: params-paper.yaml); 10 demos in about 25 s.
+  tasks: [hammer-v3]
   n_demos: 10
   max_attempts: 50
   episode_length: 200
@@ -26,7 +29,8 @@ demos:
 # in densepolicy/experts (inverse kinematics + MPPI on the simulator's state), not from the paper's VRL3
 # agents, whose checkpoints are downloads. Keys here and under each task override `demos` for them.
 adroit:
-  tasks: [adroit-door, adroit-pen]
+  # None in this profile: the planner's Door demos take about 15 minutes (params-cpu.yaml trains on Door).
+  tasks: []
   # DP3: 200-step episodes scored at the last step (`evaluate.episode_length` leaves them alone),
   # 84 x 84 depth frames.
   episode_length: 200
@@ -92,7 +96,9 @@ policy:
 heads:
   dense: &dense_head {n_layers: 2, n_heads: 4, ffn_dim: 512, dropout: 0.1, expansion: paper, conditioning: concat}
   autoregressive: &autoregressive_head {n_layers: 2, n_heads: 4, ffn_dim: 512, dropout: 0.1}
-  diffusion: &diffusion_head {down_dims: [64, 128], step_embed_dim: 64, train_steps: 100, inference_steps: 10, prediction_type: epsilon}
+  # DP3's noise setting (prediction_type sample, squaredcos_cap_v2). Measured on Hammer's state, seed 0, 100
+  # epochs: 45/95/90/95% at epochs 25-100; with epsilon prediction, 0% at every test point.
+  diffusion: &diffusion_head {down_dims: [64, 128], step_embed_dim: 64, train_steps: 100, inference_steps: 10, prediction_type: sample, beta_schedule: squaredcos_cap_v2}
   act: &act_head {n_encoder_layers: 2, n_decoder_layers: 1, n_vae_layers: 2, n_heads: 4, ffn_dim: 512, latent_dim: 32, kl_weight: 10.0}
 encoders:
   image: &image_encoder {cameras: [image], crop_size: 44}
@@ -123,12 +129,12 @@ variants:
   dense_flattened-pointcloud: {method: dense, modality: pointcloud, head: *dense_head, encoder: *pointcloud_encoder, optim: *dense_optim, policy: {condition: flattened}}
 
 train:
-  variants: [dense-pointcloud, diffusion-pointcloud, dense-image, diffusion-image, act-image, next_token-pointcloud, next_chunk-pointcloud, dense_linear-pointcloud, dense_cross-pointcloud, dense_flattened-pointcloud]
-  # Adroit Door: 10 planner demos of 200 steps (the Pen demos are made, not trained on, in this profile).
-  tasks: [reach-v3, hammer-v3, adroit-door]
-  seeds: [0, 1, 2]
-  epochs: 2
-  eval_every: 1
+  # The comparison that learns: Dense and Diffusion Policy on the state of Hammer, 100 epochs each.
+  variants: [dense-state, diffusion-state]
+  tasks: [hammer-v3]
+  seeds: [0]
+  epochs: 100
+  eval_every: 25
   batch_size: 64
   # fp32 | bf16 (autocast for forward and loss; TF32 matmuls on CUDA). fp32 on CPUs.
   precision: fp32
@@ -137,14 +143,18 @@ train:
   # Torch threads per run: one run per core.
   threads: 1
   # A second grid, extra_variants x extra_tasks x seeds (stages train_extra@, evaluate_extra@), for
-  # variants not run on every task; empty here.
-  extra_variants: []
-  extra_tasks: []
+  # variants not run on every task, with its own budget (null: the main grid's): here every other variant
+  # as a smoke run, 2 epochs and 2 episodes per test point, which shows the stages work, not the methods.
+  extra_variants: [dense-pointcloud, diffusion-pointcloud, dense-image, diffusion-image, act-image, next_token-pointcloud, next_chunk-pointcloud, dense_linear-pointcloud, dense_cross-pointcloud, dense_flattened-pointcloud]
+  extra_tasks: [hammer-v3]
+  extra_epochs: 2
+  extra_eval_every: 1
 
 evaluate:
   # Seeded episodes of the `eval` split per test point (paper: 20), each at most episode_length steps (DP3: 200).
-  episodes: 2
-  episode_length: 100
+  episodes: 20
+  extra_episodes: 2
+  episode_length: 200
   # Processes running the episodes in parallel (results identical for any number); not tracked by DVC.
   workers: 1
 

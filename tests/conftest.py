@@ -105,7 +105,7 @@ def tiny_params(**train) -> dict:
         "batch_size": 8,
     } | train
     params["evaluate"] = {"episodes": 1, "episode_length": 12}
-    params["demos"]["episode_length"] = 12
+    params["demos"] |= {"tasks": [TASK], "episode_length": 12}
     return params
 
 

@@ -40,9 +40,9 @@ def store(tmp_path_factory):
 
 def test_same_seed_gives_byte_identical_demos_and_another_seed_does_not():
     one = dataclasses.replace(SETTINGS, n_demos=1, max_attempts=2)
-    first, _, _ = collect("reach-v3", one, progress=False)
-    again, _, _ = collect("reach-v3", one, progress=False)
-    other, _, _ = collect("reach-v3", dataclasses.replace(one, seed=one.seed + 1), progress=False)
+    first, *_ = collect("reach-v3", one, progress=False)
+    again, *_ = collect("reach-v3", one, progress=False)
+    other, *_ = collect("reach-v3", dataclasses.replace(one, seed=one.seed + 1), progress=False)
     assert digest(first) == digest(again) != digest(other)
 
 

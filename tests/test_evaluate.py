@@ -12,7 +12,8 @@ from densepolicy import Policy, aggregate
 from densepolicy.envs.metaworld import MetaWorldEnv
 from densepolicy.evaluate import evaluate_run, run_episode
 from densepolicy.metrics import top_k_mean
-from densepolicy.runs import Run, grid
+from densepolicy.runs import Run, grid, run_of
+from densepolicy.settings import parse_settings
 from densepolicy.train import train
 
 from conftest import TASK, tiny_config, tiny_params, tiny_settings
@@ -93,6 +94,7 @@ def write_eval(run: Run, rates: list[float]) -> None:
         "variant": run.variant,
         "task": run.task,
         "seed": run.seed,
+        "episodes": 2,
         "top5_success": top_k_mean(rates),
         "final_success": rates[-1],
         "test_points": points,
@@ -203,3 +205,30 @@ def test_the_curve_table_has_every_test_point_of_every_finished_run(workdir):
     assert (
         "| run | epoch 10 | epoch 20 | epoch 30 |" in text and "| `dense-state/reach-v3/seed1` | 0 | 50 | 100 |" in text
     )
+
+
+def test_the_extra_grid_trains_and_is_evaluated_for_its_own_budget(workdir):
+    params = tiny_params(variants=["dense-state"], seeds=[0], epochs=3, eval_every=1)
+    params["train"] |= {"extra_variants": ["diffusion-state"], "extra_tasks": [TASK], "extra_epochs": 2}
+    params["evaluate"] |= {"episodes": 2, "extra_episodes": 1}
+    settings = parse_settings(params)
+    main, extra = Run("dense-state", TASK, 0, workdir), Run("diffusion-state", TASK, 0, workdir, extra=True)
+    assert [run_of(settings, run.variant, TASK, 0).extra for run in (main, extra)] == [False, True]
+    for run in (main, extra):
+        train(run, settings, progress=False)
+    epochs = {
+        run.variant: [json.loads(line)["epoch"] for line in run.train_log.read_text().splitlines()]
+        for run in (main, extra)
+    }
+    assert epochs == {"dense-state": [1, 2, 3], "diffusion-state": [1, 2]}
+    # extra_eval_every is null: the main grid's eval_every, so both of the extra run's epochs are test points.
+    assert len(list(extra.checkpoint_dir.glob("*.safetensors"))) == 2
+    episodes = {run.variant: evaluate_run(run, settings, progress=False)["episodes"] for run in (main, extra)}
+    assert episodes == {"dense-state": 2, "diffusion-state": 1}
+    table = aggregate.table(aggregate.load_evaluations([main, extra]), settings)
+    assert table[["variant", "epochs", "episodes"]].values.tolist() == [
+        ["dense-state", 3, 2],
+        ["diffusion-state", 2, 1],
+    ]
+    note = aggregate.markdown(settings, workdir)
+    assert "3 of the paper's 3000 epochs" in note and "extra grid (diffusion-state): 2 of the paper's" in note

@@ -57,7 +57,7 @@ def fake_evaluation(variant: str, task: str, seed: int, rng) -> dict:
     points = [{"epoch": epoch, "success_rate": rate} for epoch, rate in enumerate(rates, 1)]
     return {
         "variant": variant, "task": task, "seed": seed, "top5_success": float(np.mean(rates)),
-        "final_success": rates[-1], "test_points": points,
+        "final_success": rates[-1], "episodes": 2, "test_points": points,
     }  # fmt: skip
 
 
@@ -67,7 +67,8 @@ def fixture_results(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("repo")
     results, rng = root / "results", np.random.default_rng(0)
     params = load_settings(REPO / "params.yaml")
-    grid = [(v, t, s) for v in params.train.variants for t in TASKS for s in SEEDS] + [("dense-state", "reach-v3", 0)]
+    variants = [v for v in (*params.train.variants, *params.train.extra_variants) if v != "dense-state"]
+    grid = [(v, t, s) for v in variants for t in TASKS for s in SEEDS] + [("dense-state", "reach-v3", 0)]
     evaluations = [fake_evaluation(*run, rng) for run in grid]
     write_csv(table(evaluations, params), results / "table_sim.csv")
     curve = curves(evaluations, params)
@@ -173,7 +174,7 @@ def test_table_sim_shows_ours_beside_the_paper_and_not_run(executed):
     text = text_of(executed["table_sim", "fixture"][1])
     assert "paper: 47 ± 10" in text  # 3D Dense, Bin Picking: not run by the fixture
     assert "ours: not run" in text and "(2/11 tasks)" in text
-    assert "Scale `quick`: 2 of the paper's 3000 epochs (0.1%), 2 evaluation episodes" in text and "smoke scale" in text
+    assert "Scale `quick`: 3 of the paper's 3000 epochs (0.1%), 2 evaluation episodes" in text and "smoke scale" in text
 
 
 def test_demos_embeds_the_video_and_says_how_to_make_the_rest(executed):

@@ -44,10 +44,13 @@ CASES = {
     "unknown task": (lambda p: p["demos"].update(tasks=["hammer-v2"]), r"^demos\.tasks: unknown task 'hammer-v2'; expected a task of one of the suites"),
     "task of another suite": (lambda p: p["demos"].update(tasks=["adroit-door"]), r"^demos\.tasks: 'adroit-door' belongs in the `adroit` section's tasks$"),
     "duplicate seed": (lambda p: p["train"].update(seeds=[0, 0]), r"^train\.seeds: lists 0 twice$"),
-    "eval after the end": (lambda p: p["train"].update(eval_every=5), r"^train\.eval_every: 5 is larger than train\.epochs=2"),
+    "eval after the end": (lambda p: p["train"].update(eval_every=500), r"^train\.eval_every: 500 is larger than train\.epochs=100"),
+    "extra eval after its end": (lambda p: p["train"].update(extra_epochs=2, extra_eval_every=3), r"^train\.extra_eval_every: the extra grid's eval_every \(3\) is larger than its epochs \(2\)"),
+    "extra epochs before the first test point": (lambda p: p["train"].update(extra_epochs=10, extra_eval_every=None), r"^train\.extra_epochs: the extra grid's eval_every \(25\) is larger than its epochs \(10\)"),
+    "extra episodes": (lambda p: p["evaluate"].update(extra_episodes=0), r"^evaluate\.extra_episodes: expected an integer >= 1 or null, got 0$"),
     "overlay key": (lambda p: p["adroit"]["adroit-door"].update(cam="top"), r"^adroit\.adroit-door\.cam: unknown key; expected one of n_demos"),
     "overlay type": (lambda p: p["adroit"].update(depth_size="84"), r"^adroit\.depth_size: expected an integer >= 1, got '84'$"),
-    "overlay task section": (lambda p: p["adroit"].pop("adroit-door"), r"^adroit\.adroit-door: missing section in params\.yaml"),
+    "overlay task section": (lambda p: p["adroit"].update(tasks=["adroit-door"]) or p["adroit"].pop("adroit-door"), r"^adroit\.adroit-door: missing section in params\.yaml"),
     "expert key": (lambda p: p["adroit"]["adroit-pen"]["expert"].update(plan=1), r"^adroit\.adroit-pen\.expert\.plan: unknown key; expected one of planner, approach_steps, palm_offset$"),
     "planner range": (lambda p: p["adroit"]["adroit-door"]["expert"]["planner"].update(samples=0), r"^adroit\.adroit-door\.expert\.planner\.samples: expected an integer >= 1, got 0$"),
     "metaworld expert": (lambda p: p["demos"].update(expert={"x": 1}), r"^demos\.expert: the metaworld experts take no settings, got \{'x': 1\}$"),
@@ -61,7 +64,7 @@ CASES = {
     "proprio of another suite": (lambda p: p["adroit"].update(proprio="hand_fingers"), r"^adroit\.proprio: unknown value 'hand_fingers' for adroit-door; expected one of hand_joints$"),
     "profile head": (lambda p: p["profile"].update(heads=["dense", "dp4"]), r"^profile\.heads: unknown head 'dp4'"),
     "sweep memory": (lambda p: p["sweep"].update(mem_gb=0), r"^sweep\.mem_gb: expected a number > 0 or null, got 0$"),
-    "not a mapping": (lambda p: p.update(train=[1, 2]), r"^train: expected a mapping of variants, tasks, seeds, epochs, eval_every, batch_size, precision, save_every_min, threads, extra_variants, extra_tasks, got \[1, 2\]$"),
+    "not a mapping": (lambda p: p.update(train=[1, 2]), r"^train: expected a mapping of variants, tasks, seeds, epochs, eval_every, batch_size, precision, save_every_min, threads, extra_variants, extra_tasks, extra_epochs, extra_eval_every, got \[1, 2\]$"),
 }  # fmt: skip
 
 

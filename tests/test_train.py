@@ -2,6 +2,7 @@
 
 import json
 import math
+import shutil
 
 import numpy as np
 import pytest
@@ -10,9 +11,9 @@ from diffusers.training_utils import EMAModel
 from safetensors.torch import load_file
 
 from densepolicy import Policy
-from densepolicy.runs import Run
-from densepolicy.settings import parse_settings
-from densepolicy.train import _save_policy, checkpoint_epochs, train, warmup_cosine
+from densepolicy.runs import Layout, Run
+from densepolicy.settings import Budget, parse_settings
+from densepolicy.train import _save_policy, train, warmup_cosine
 
 from conftest import TASK, tiny_config, tiny_params, tiny_settings
 
@@ -82,7 +83,7 @@ def test_same_seed_same_results_and_another_seed_differs(workdir):
 
 
 def test_a_checkpoint_is_saved_at_every_test_point_and_at_the_end(workdir):
-    assert checkpoint_epochs(6, 2) == [2, 4, 6] and checkpoint_epochs(5, 2) == [2, 4, 5]
+    assert Budget(6, 2, 1).test_points == [2, 4, 6] and Budget(5, 2, 1).test_points == [2, 4, 5]
     run = Run("dense-state", TASK, 0, workdir)
     train(run, tiny_settings(epochs=3, eval_every=2), progress=False)
     assert sorted(p.name for p in run.checkpoint_dir.iterdir()) == [
@@ -204,3 +205,20 @@ def test_the_learning_rate_warms_up_then_falls_along_a_half_cosine_and_the_log_r
     steps, total, warmup = log[0]["step"], log[-1]["step"], 2  # tiny_params: warmup_steps 2
     expected = [0.5 * (1 + math.cos(math.pi * (r["step"] - warmup) / (total - warmup))) * 1e-3 for r in log]
     assert [r["lr"] for r in log] == pytest.approx(expected) and steps * 3 == total
+
+
+def test_a_run_resumed_with_changed_settings_starts_over_and_equals_a_fresh_run(workdir, tmp_path, capsys):
+    old = tiny_settings(epochs=3, eval_every=3, save_every_min=0)
+    new = tiny_settings(epochs=3, eval_every=3, batch_size=4)
+    run = Run("dense-state", TASK, 0, workdir)
+    train(run, old, progress=False, stop_after_epoch=1)
+    assert (run.scratch_dir / "state.pt").is_file()
+    train(run, new, progress=False)
+    assert "settings changed since the interrupted run; starting over" in capsys.readouterr().out
+    assert not run.scratch_dir.exists()
+    # The same run trained from nothing with the new settings, in another project root.
+    fresh = Run("dense-state", TASK, 0, Layout(tmp_path / "fresh"))
+    shutil.copytree(run.demo_store, fresh.demo_store)
+    train(fresh, new, progress=False)
+    assert losses(run) == losses(fresh) and len(losses(run)) == 3
+    assert same_tensors(checkpoint_tensors(run), checkpoint_tensors(fresh))

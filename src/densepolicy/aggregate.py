@@ -28,7 +28,7 @@ from . import runtime
 from .atomic import replacing
 from .metrics import top_k_mean
 from .runs import Layout, Run, grid
-from .settings import Settings, load_settings
+from .settings import Budget, Settings, load_settings
 
 
 def finished(runs: list[Run]) -> list[Run]:
@@ -91,6 +91,8 @@ def table(evaluations: list[dict], settings: Settings) -> pd.DataFrame:
                 "seed": ev["seed"],
                 "top5": 100 * ev["top5_success"],
                 "final": 100 * ev["final_success"],
+                "episodes": ev["episodes"],
+                "epochs": ev["test_points"][-1]["epoch"],
             }
             for ev in evaluations
         ]
@@ -103,14 +105,14 @@ def table(evaluations: list[dict], settings: Settings) -> pd.DataFrame:
             top5_std=("top5", lambda x: np.std(x)),
             final_mean=("final", "mean"),
             final_std=("final", lambda x: np.std(x)),
+            episodes=("episodes", "max"),
+            epochs=("epochs", "max"),
         )
         .reset_index()
     )
     out.insert(1, "method", [settings.variant(v).method for v in out["variant"]])
     out.insert(2, "modality", [settings.variant(v).modality for v in out["variant"]])
-    out["scale"] = settings.scale
-    out["episodes"] = settings.evaluate.episodes
-    out["epochs"] = settings.train.epochs
+    out.insert(len(out.columns) - 2, "scale", settings.scale)
     return out.round(2)
 
 
@@ -139,14 +141,19 @@ def markdown(settings: Settings, layout: Layout) -> str:
             reported = paper.TABLE_SIM.get(names.get(variant, ""), {}).get(paper.TASK_COLUMNS.get(task, ""))
             cells += [ours if seeds else "not yet", "-" if reported is None else f"{reported[0]} ± {reported[1]}"]
         lines.append(f"| `{variant}` | " + " | ".join(cells) + " |")
-    train = settings.train
-    note = (
-        f"Profile `{settings.scale}`: {train.epochs} of the paper's 3000 epochs ({100 * train.epochs / 3000:.1f}%), "
-        f"{settings.evaluate.episodes} evaluation episodes per test point, test points every {train.eval_every} "
-        f"epochs ({train.epochs // train.eval_every}; the top-5 mean is over min(5, that many)); "
-        f"{len(done)} of {len(runs)} runs finished."
-    )
+    note = f"Profile `{settings.scale}`: {budget_note(settings.budget(extra=False))}"
+    if settings.train.extra_variants and settings.budget(extra=True) != settings.budget(extra=False):
+        note += f"; its extra grid ({', '.join(settings.train.extra_variants)}): {budget_note(settings.budget(True))}"
+    note += f"; {len(done)} of {len(runs)} runs finished."
     return "\n".join([note, "", *lines])
+
+
+def budget_note(budget: Budget) -> str:
+    return (
+        f"{budget.epochs} of the paper's 3000 epochs ({100 * budget.epochs / 3000:.1f}%), {budget.episodes} "
+        f"evaluation episodes per test point, test points every {budget.eval_every} epochs ({len(budget.test_points)}; "
+        "the top-5 mean is over min(5, that many))"
+    )
 
 
 def write_csv(frame: pd.DataFrame, path: Path) -> None:

@@ -56,9 +56,9 @@ def replay(env, k: int, actions: np.ndarray) -> bool:
     return bool(info["success"])
 
 
-def collect(task: str, settings: DemoSettings, progress: bool = True) -> tuple[list[dict], list[int], dict]:
-    """The first n_demos successful demo episodes of `task`, their indices and a summary; fails after
-    max_attempts episodes."""
+def collect(task: str, settings: DemoSettings, progress: bool = True) -> tuple[list[dict], list[int], dict, float]:
+    """The first n_demos successful demo episodes of `task`, their indices, a summary and the seconds it
+    took; fails after max_attempts episodes."""
     n_demos, max_attempts, suite = settings.n_demos, settings.max_attempts, suite_of(task)
     episodes, kept, replayed, start = [], [], 0, time.perf_counter()
     with make_env(task, **settings.env_settings()) as env, tqdm(total=n_demos, desc=task, disable=not progress) as bar:
@@ -88,9 +88,7 @@ def collect(task: str, settings: DemoSettings, progress: bool = True) -> tuple[l
         # Kept demos whose recorded actions, replayed open-loop from the same start, succeed again.
         "replays_succeeding": replayed,
     }
-    # The stage's wall time goes to its timings file (generate), apart from the summary.
-    summary["seconds"] = round(time.perf_counter() - start, 1)
-    return episodes, kept, summary
+    return episodes, kept, summary, time.perf_counter() - start
 
 
 def start_stats(task: str, kept: list[int], settings: DemoSettings, eval_episodes: int = 100) -> dict:
@@ -133,7 +131,7 @@ def start_stats(task: str, kept: list[int], settings: DemoSettings, eval_episode
 
 def generate(task: str, settings: DemoSettings, layout: Layout = Layout(), progress: bool = True) -> dict:
     """settings: `Settings.demo_settings(task)`."""
-    episodes, kept, summary = collect(task, settings, progress)
+    episodes, kept, summary, seconds = collect(task, settings, progress)
     if task in suite_of(task).start_difficulty:
         summary["start_stats"] = start_stats(task, kept, settings)
     packages = ("metaworld", "gymnasium-robotics", "mujoco", "fpsample", "numpy", "zarr")
@@ -147,7 +145,9 @@ def generate(task: str, settings: DemoSettings, layout: Layout = Layout(), progr
         "versions": {name: version(name) for name in packages},
     }
     write_store(layout.demo_store(task), episodes, attrs)
-    timing = {"task": task, "seconds": summary.pop("seconds")}
+    # The wall time goes to the timings file, apart from the summary: a rerun that reproduces the demos
+    # leaves the summary unchanged.
+    timing = {"task": task, "seconds": round(seconds, 1)}
     write_text(layout.demo_summary(task), json.dumps(summary, indent=2) + "\n")
     write_text(layout.demo_timing(task), json.dumps(timing) + "\n")
     return summary

@@ -163,7 +163,7 @@ def check_is_variant(config: PolicyConfig, run: Run, settings: Settings, where: 
 
 def evaluate_run(run: Run, settings: Settings, progress: bool = True) -> dict:
     check_run(settings, run)
-    episodes = settings.evaluate.episodes
+    episodes = settings.budget(run.extra).episodes
     checkpoints = sorted(run.checkpoint_dir.glob("epoch_*.safetensors"))
     if not checkpoints:
         raise FileNotFoundError(

@@ -32,7 +32,7 @@ from . import profile, runtime
 from .runs import Layout
 from .settings import Settings, load_settings
 from .store import array_shapes, synthetic_store
-from .train import checkpoint_epochs, fitted_policy
+from .train import fitted_policy
 
 TABLE_1_VARIANTS = ("dense-pointcloud", "diffusion-pointcloud", "dense-image", "diffusion-image")
 SMOKE = {"steps": 2, "episodes": 1, "episode_length": 10}
@@ -102,7 +102,7 @@ def time_evaluation(settings: Settings, variant: str, store: Path, task: str, ep
 def budget(settings: Settings, variants: dict) -> dict:
     """GPU-hours at the measured rates: per variant and task-seed run, the whole profile, one Table 1 column."""
     train = settings.train
-    test_points = len(checkpoint_epochs(train.epochs, train.eval_every))
+    test_points = len(settings.budget(extra=False).test_points)
     per_run = {}
     for name, measured in variants.items():
         if "evaluation" not in measured:

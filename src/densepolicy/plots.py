@@ -93,23 +93,27 @@ def load_csv(path: str | Path, command: str) -> pd.DataFrame | None:
 
 def scale_note(frame: pd.DataFrame | None) -> str:
     """What profile made the results (params `scale`), its fraction of the paper's 3000 epochs and its
-    episodes per test point, said plainly: a smoke-scale number is not the paper's."""
+    episodes per test point, per budget where the variants differ, said plainly: a smoke-scale number is
+    not the paper's."""
     if frame is None or frame.empty:
         return "No results yet."
     scales = sorted(frame["scale"].astype(str).unique())
-    episodes = ", ".join(str(e) for e in sorted(frame["episodes"].unique())) if "episodes" in frame else "?"
     if scales == ["paper"]:
+        episodes = ", ".join(str(e) for e in sorted(frame["episodes"].unique()))
         return f"Scale `paper`: the paper's protocol ({episodes} evaluation episodes per test point)."
-    if "epochs" not in frame:
-        return f"Scale `{'/'.join(scales)}`: {episodes} evaluation episodes per test point (the paper: 20)."
-    epochs = int(frame["epochs"].max())
-    note = (
-        f"Scale `{'/'.join(scales)}`: {epochs} of the paper's 3000 epochs ({100 * epochs / 3000:.1f}%), "
-        f"{episodes} evaluation episodes per test point (the paper: 20)"
-    )
-    if epochs < 30:
-        return note + "; smoke scale: these show that the pipeline works, not the paper's success rates."
-    return note + "."
+    budgets = frame.groupby(["epochs", "episodes"], sort=True)["variant"].unique().sort_index(ascending=False)
+    parts = []
+    for (epochs, episodes), variants in budgets.items():
+        part = (
+            f"{epochs} of the paper's 3000 epochs ({100 * epochs / 3000:.1f}%), "
+            f"{episodes} evaluation episodes per test point (the paper: 20)"
+        )
+        if len(budgets) > 1:
+            part += f" for {', '.join(f'`{v}`' for v in variants)}"
+        if epochs < 30:
+            part += " (smoke scale: this shows that the pipeline works, not the paper's success rates)"
+        parts.append(part)
+    return f"Scale `{'/'.join(scales)}`: " + "; ".join(parts) + "."
 
 
 def _save(fig, path: str | Path):

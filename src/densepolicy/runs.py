@@ -109,7 +109,7 @@ class Run:
 
     @property
     def eval_timing(self) -> Path:
-        """Milliseconds per inference, per test point."""
+        """The evaluation's wall time, its worker count and milliseconds per inference at each test point."""
         return self.layout.timings / "runs" / self.name / "eval.json"
 
     @property

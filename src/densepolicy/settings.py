@@ -125,8 +125,8 @@ def _partial_demo_settings(data, path: str) -> dict:
     return values
 
 
-def _task_list(data, path: str) -> tuple[str, ...]:
-    tasks = convert(tuple[str, ...], data, path, nonempty())
+def _task_list(data, path: str, may_be_empty: bool = False) -> tuple[str, ...]:
+    tasks = convert(tuple[str, ...], data, path, {} if may_be_empty else nonempty())
     for task in tasks:
         try:
             suite_of(task)
@@ -149,8 +149,8 @@ def _suite_section(data, suite: Suite) -> SuiteSection:
     if not isinstance(data, dict):
         fail(section, "expected a mapping with `tasks`, shared demo settings and one mapping per task")
     if "tasks" not in data:
-        fail(f"{section}.tasks", "missing; expected a non-empty list of the suite's tasks")
-    tasks = _task_list(data["tasks"], f"{section}.tasks")
+        fail(f"{section}.tasks", "missing; expected a list of the suite's tasks (empty: none)")
+    tasks = _task_list(data["tasks"], f"{section}.tasks", may_be_empty=True)
     outside = [task for task in tasks if task not in suite.tasks]
     if outside:
         fail(f"{section}.tasks", f"{outside[0]!r} is not a task of the {suite.name} suite ({', '.join(suite.tasks)})")
@@ -228,12 +228,24 @@ class TrainSettings:
     paper's ablation on its four ablation tasks); none of them is in `variants`."""
     extra_tasks: tuple[str, ...] = ()
     """The tasks of the second grid (empty exactly when extra_variants is)."""
+    extra_epochs: int | None = field(default=None, metadata=at_least(1))
+    """The second grid's epochs; null: `epochs` (a smoke-sized ablation beside a main grid that learns)."""
+    extra_eval_every: int | None = field(default=None, metadata=at_least(1))
+    """The second grid's epochs between test points; null: `eval_every`."""
 
     def __post_init__(self) -> None:
         if self.eval_every > self.epochs:
             fail(
                 "train.eval_every",
                 f"{self.eval_every} is larger than train.epochs={self.epochs}; no test point would be saved",
+            )
+        epochs, eval_every = self.grid_epochs(extra=True)
+        if eval_every > epochs:
+            key = "extra_eval_every" if self.extra_eval_every is not None else "extra_epochs"
+            fail(
+                f"train.{key}",
+                f"the extra grid's eval_every ({eval_every}) is larger than its epochs ({epochs}); "
+                "no test point would be saved",
             )
         for name in ("variants", "tasks", "seeds", "extra_variants", "extra_tasks"):
             values = getattr(self, name)
@@ -246,6 +258,13 @@ class TrainSettings:
         if both:
             fail("train.extra_variants", f"{both[0]!r} is also in train.variants; a variant is in one grid")
 
+    def grid_epochs(self, extra: bool) -> tuple[int, int]:
+        """(epochs, eval_every) of the main grid's runs, or of the extra grid's."""
+        if not extra:
+            return self.epochs, self.eval_every
+        epochs = self.epochs if self.extra_epochs is None else self.extra_epochs
+        return epochs, self.eval_every if self.extra_eval_every is None else self.extra_eval_every
+
 
 @dataclass(frozen=True)
 class EvaluateSettings:
@@ -255,6 +274,8 @@ class EvaluateSettings:
     """Episodes per test point (paper: 20)."""
     episode_length: int = field(metadata=at_least(1))
     """Steps per MetaWorld episode at most (DP3: 200); suites scored at their last step keep their own."""
+    extra_episodes: int | None = field(default=None, metadata=at_least(1))
+    """Episodes per test point of the extra grid's runs (`train.extra_variants`); null: `episodes`."""
     workers: int = field(default=1, metadata=at_least(1))
     """Worker processes that run a run's evaluation episodes in parallel (each with its own simulator and
     one torch thread); the successes are the same for any number."""
@@ -320,6 +341,21 @@ ANCHOR_SECTIONS = ("heads", "encoders", "optimizers")
 
 
 @dataclass(frozen=True)
+class Budget:
+    """The training and evaluation budget of one grid's runs (`Settings.budget`)."""
+
+    epochs: int
+    eval_every: int
+    episodes: int
+    """Evaluation episodes per test point."""
+
+    @property
+    def test_points(self) -> list[int]:
+        """The epochs saved and evaluated: every eval_every epochs, and always the last epoch."""
+        return sorted({*range(self.eval_every, self.epochs + 1, self.eval_every), self.epochs})
+
+
+@dataclass(frozen=True)
 class Settings:
     """All of params.yaml."""
 
@@ -338,6 +374,12 @@ class Settings:
     evaluate: EvaluateSettings
     profile: ProfileSettings
     sweep: SweepSettings
+
+    def budget(self, extra: bool) -> Budget:
+        """What the main grid's runs, or the extra grid's, train and are evaluated for."""
+        epochs, eval_every = self.train.grid_epochs(extra)
+        episodes = self.evaluate.extra_episodes if extra else None
+        return Budget(epochs, eval_every, self.evaluate.episodes if episodes is None else episodes)
 
     def tasks_with_demos(self) -> tuple[str, ...]:
         return (*self.demo_tasks, *(task for section in self.suites.values() for task in section.tasks))
@@ -495,7 +537,9 @@ def _check_grid(settings: Settings) -> None:
         for task in _task_list(getattr(train, key), f"train.{key}") if getattr(train, key) else ():
             if task not in with_demos:
                 fail(f"train.{key}", f"{task!r} has no demos stage; add it to `{suite_of(task).section}.tasks`")
-    for task in with_demos:
+    # Also the sections of tasks a profile leaves out, so that listing one again cannot reveal a typo.
+    sectioned = (task for section in settings.suites.values() for task in section.per_task)
+    for task in dict.fromkeys((*with_demos, *sectioned)):
         settings.check_expert(task)
     # Cross-field rules (heads divide d_model, the UNet's levels divide the horizon, ...) with
     # placeholder dimensions: the store sets only action, proprio and state sizes.

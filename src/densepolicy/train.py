@@ -33,7 +33,7 @@ from .atomic import replacing, write_text
 from .data import SequenceDataset
 from .policy import Policy
 from .runs import Run, check_run, run_of
-from .settings import OptimizerSettings, Settings, TrainSettings, load_settings
+from .settings import Budget, OptimizerSettings, Settings, TrainSettings, load_settings
 from .store import array_shapes, check_shapes, manifest
 
 if TYPE_CHECKING:
@@ -68,11 +68,6 @@ def make_ema(policy: Policy) -> EMAModel:
     return EMAModel(policy.parameters(), decay=EMA_MAX_DECAY, use_ema_warmup=True, power=EMA_POWER)
 
 
-def checkpoint_epochs(epochs: int, eval_every: int) -> list[int]:
-    """Test points: every eval_every epochs, and always the last epoch."""
-    return sorted({*range(eval_every, epochs + 1, eval_every), epochs})
-
-
 def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)
@@ -89,9 +84,10 @@ def _atomic_torch_save(obj, path: Path) -> None:
         torch.save(obj, tmp)
 
 
-def _fingerprint(config: dict, schedule: TrainSettings, optim: OptimizerSettings, store: Path) -> str:
+def _fingerprint(config: dict, schedule: TrainSettings, budget: Budget, optim: OptimizerSettings, store: Path) -> str:
     """What a resumed run must share with the interrupted one: settings that change its trajectory, and the demos."""
-    trajectory = {key: getattr(schedule, key) for key in ("epochs", "eval_every", "batch_size", "precision")}
+    trajectory = {key: getattr(schedule, key) for key in ("batch_size", "precision")}
+    trajectory |= {"epochs": budget.epochs, "eval_every": budget.eval_every}
     blob = json.dumps([config, trajectory, dataclasses.asdict(optim), manifest(store)], sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()
 
@@ -99,7 +95,7 @@ def _fingerprint(config: dict, schedule: TrainSettings, optim: OptimizerSettings
 def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epoch: int | None = None) -> Path | None:
     """Train one run; returns its checkpoint directory. `stop_after_epoch` simulates a kill (tests)."""
     check_run(settings, run)
-    schedule, optim = settings.train, settings.variant(run.variant).optim
+    schedule, budget, optim = settings.train, settings.budget(run.extra), settings.variant(run.variant).optim
     check_shapes(run.demo_store, settings.task_shapes(run.task), f"the {run.task} environment")
     config = settings.policy_config(run.variant, array_shapes(run.demo_store))
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -115,23 +111,23 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
     optimizer = torch.optim.AdamW(
         policy.parameters(), lr=optim.lr, betas=optim.betas, weight_decay=optim.weight_decay, fused=True
     )
-    lr_schedule = warmup_cosine(optimizer, optim.warmup_steps, schedule.epochs * batches_per_epoch)
+    lr_schedule = warmup_cosine(optimizer, optim.warmup_steps, budget.epochs * batches_per_epoch)
     ema = make_ema(policy) if optim.ema else None
 
     scratch, state_path = run.scratch_dir, run.scratch_dir / "state.pt"
-    fingerprint = _fingerprint(config.to_dict(), schedule, optim, run.demo_store)
+    fingerprint = _fingerprint(config.to_dict(), schedule, budget, optim, run.demo_store)
     trainable = {"policy": policy, "optimizer": optimizer, "schedule": lr_schedule, "ema": ema}
     start_epoch, log, timings = _resume(run, state_path, fingerprint, trainable, device)
-    if start_epoch < schedule.epochs:
+    if start_epoch < budget.epochs:
         (scratch / "checkpoints").mkdir(parents=True, exist_ok=True)
 
-    test_points = set(checkpoint_epochs(schedule.epochs, schedule.eval_every))
+    test_points = set(budget.test_points)
     last_save = time.monotonic()
     bar = tqdm(
-        range(start_epoch, schedule.epochs),
+        range(start_epoch, budget.epochs),
         desc=run.name,
         initial=start_epoch,
-        total=schedule.epochs,
+        total=budget.epochs,
         disable=not progress,
     )
     for epoch in bar:
