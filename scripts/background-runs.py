@@ -3,8 +3,10 @@ after its own training, task by task and every seed of a task together, so whole
 
     nohup .venv/bin/python scripts/background-runs.py params-cpu.yaml -j 2 > .scratch/background.log 2>&1 &
 
-A run whose eval.json exists is skipped; a killed run resumes from its saved state (`train`), so the
-same command continues where the last session stopped. It runs the stage commands of dvc.yaml with
+A run whose eval.json exists is skipped, and so is a run that another instance of this script is running
+now (it claims each run in .scratch/background-logs/claims/ first), so two instances, say one started
+after another profile's runs, share the pending runs; a killed run resumes from its saved state
+(`train`), so the same command continues where the last session stopped. It runs the stage commands of dvc.yaml with
 `--params`; afterwards `make repro PROFILE=<scale>` (or `dvc commit` of the finished stages, with the
 profile's file copied over params.yaml) records them in dvc.lock.
 """
@@ -43,7 +45,21 @@ def make_missing_demos(runs: list[Run], params: Path) -> None:
         subprocess.run(command, check=True, env={**os.environ, "OMP_NUM_THREADS": "1", "MUJOCO_GL": "egl"})
 
 
+def claim(run: Run, claims: Path) -> bool:
+    """Whether this process may run `run`: no live process of another instance holds its claim."""
+    path = claims / run.stage
+    try:
+        holder = int(path.read_text())
+        os.kill(holder, 0)
+        return holder == os.getpid()
+    except (FileNotFoundError, ValueError, ProcessLookupError):
+        path.write_text(str(os.getpid()))
+        return True
+
+
 def run_one(run: Run, params: Path, logs: Path) -> str:
+    if not claim(run, logs / "claims") or run in finished([run]):
+        return f"skipped {run.name}: another instance ran it or runs it now"
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OMP_WAIT_POLICY": "PASSIVE", "MUJOCO_GL": "egl"}
     log = logs / f"{run.stage}.log"
     started = time.monotonic()
@@ -63,7 +79,7 @@ def main() -> None:
     args = parser.parse_args()
     runs = pending_runs(args.params)
     logs = Path(".scratch") / "background-logs"
-    logs.mkdir(parents=True, exist_ok=True)
+    (logs / "claims").mkdir(parents=True, exist_ok=True)
     print(f"{len(runs)} pending runs of {args.params}, {args.jobs} at a time; logs in {logs}/", flush=True)
     make_missing_demos(runs, args.params)
     with ThreadPoolExecutor(args.jobs) as pool:

@@ -113,10 +113,14 @@ def tiny_settings(**train) -> Settings:
     return parse_settings(tiny_params(**train))
 
 
-@pytest.fixture
-def workdir(tmp_path) -> Layout:
+def project_with_demos(root: Path) -> Layout:
     """A scratch project root holding one synthetic demo store for TASK (state, proprio, actions)."""
-    layout = Layout(tmp_path)
+    layout = Layout(root)
     rng = np.random.default_rng(0)
     write_store(layout.demo_store(TASK), [synthetic_episode(rng, 20), synthetic_episode(rng, 15)], {"task": TASK})
     return layout
+
+
+@pytest.fixture
+def workdir(tmp_path) -> Layout:
+    return project_with_demos(tmp_path)

@@ -16,7 +16,7 @@ from densepolicy.runs import Run, grid, run_of
 from densepolicy.settings import parse_settings
 from densepolicy.train import train
 
-from conftest import TASK, tiny_config, tiny_params, tiny_settings
+from conftest import TASK, project_with_demos, tiny_config, tiny_params, tiny_settings
 
 
 def test_top5_is_the_mean_of_the_five_best_test_points():
@@ -24,10 +24,12 @@ def test_top5_is_the_mean_of_the_five_best_test_points():
     assert top_k_mean([0.4, 0.2]) == pytest.approx(0.3)  # fewer than five: all of them
 
 
-@pytest.fixture
-def trained(workdir):
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """One trained run shared by the tests that only read its checkpoints (each evaluation rewrites its
+    outputs whole)."""
     params = tiny_settings(epochs=2)
-    run = Run("dense-state", TASK, 0, workdir)
+    run = Run("dense-state", TASK, 0, project_with_demos(tmp_path_factory.mktemp("trained")))
     train(run, params, progress=False)
     return run, params
 

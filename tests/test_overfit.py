@@ -32,8 +32,13 @@ def train(policy, batch, steps, lr):
     return history
 
 
-@pytest.mark.parametrize("modality", MODALITIES)
-@pytest.mark.parametrize("method", METHODS)
+# Every head on state, and every other encoder under Dense: an encoder is the same module under every
+# head, so the full 5 x 3 grid repeated the ResNet18 cases (2 minutes each on a loaded 2-core machine)
+# without covering more code.
+CASES = [(method, "state") for method in METHODS] + [("dense", m) for m in MODALITIES if m != "state"]
+
+
+@pytest.mark.parametrize(("method", "modality"), CASES)
 def test_training_loss_falls_100x_on_a_tiny_dataset(method, modality):
     # DP3's sample prediction; the epsilon objective's floor is the test below.
     head = {"prediction_type": "sample"} if method == "diffusion" else None
