@@ -161,9 +161,10 @@ def write_csv(frame: pd.DataFrame, path: Path) -> None:
         frame.to_csv(tmp, index=False)
 
 
-def curve_markdown(settings: Settings, layout: Layout) -> str:
-    """Success (%) at every test point of each finished run: where it plateaus."""
-    done = finished(grid(settings, layout))
+def curve_markdown(settings: Settings, layout: Layout, main_grid_only: bool = False) -> str:
+    """Success (%) at every test point of each finished run (of the main grid only with `main_grid_only`):
+    where it plateaus."""
+    done = [run for run in finished(grid(settings, layout)) if not (main_grid_only and run.extra)]
     if not done:
         return f"No run of profile `{settings.scale}` has finished yet."
     evaluations = load_evaluations(done)
