@@ -228,7 +228,7 @@ def test_start_bias_table_compares_kept_failed_and_evaluation_starts():
     assert plots.start_bias_table(demos.drop(columns="start_stats")) is None
 
 
-def test_the_render_stage_swaps_in_a_whole_folder_and_refuses_missing_inputs(fixture_results, tmp_path):
+def test_the_render_stage_swaps_in_a_whole_folder_reproducibly_and_refuses_missing_inputs(fixture_results, tmp_path):
     root = tmp_path / "project"
     shutil.copytree(fixture_results, root)
     shutil.copytree(NOTEBOOKS, root / "notebooks")
@@ -238,6 +238,8 @@ def test_the_render_stage_swaps_in_a_whole_folder_and_refuses_missing_inputs(fix
     assert ".tmp" not in (written / "table_sim.html").read_text(), "the page names the final folder"
     assert [p.name for p in layout.figures.iterdir() if p.name.startswith(".")] == []
     before = {p.name: p.read_bytes() for p in written.iterdir()}
+    render.render("table_sim", layout)
+    assert {p.name: p.read_bytes() for p in written.iterdir()} == before, "the same inputs, the same bytes"
     (root / "results/table_sim.csv").unlink()
     with pytest.raises(
         ValueError,

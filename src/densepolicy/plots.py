@@ -37,7 +37,7 @@ def rgb_and_point_cloud(image: np.ndarray, points: np.ndarray, path: str | Path,
     fig.colorbar(dots, ax=ax, shrink=0.6, pad=0.12, label="height z (m)")
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, metadata=PNG_METADATA)
     plt.close(fig)
     return path
 
@@ -116,12 +116,16 @@ def scale_note(frame: pd.DataFrame | None) -> str:
     return f"Scale `{'/'.join(scales)}`: " + "; ".join(parts) + "."
 
 
+# PNGs carry no matplotlib version, so the same figure is the same bytes under any matplotlib.
+PNG_METADATA = {"Software": None}
+
+
 def _save(fig, path: str | Path):
     from IPython.display import Image
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120, bbox_inches="tight")
+    fig.savefig(path, dpi=120, bbox_inches="tight", metadata=PNG_METADATA)
     plt.close(fig)
     return Image(filename=str(path))
 

@@ -67,9 +67,12 @@ def render(name: str, layout: Layout) -> Path:
             parameters=parameters,
         )  # fmt: skip
         notebook = nbformat.read(executed, as_version=4)
-        # The rendered page names the folder the figures end up in, not the temporary one.
-        for cell in notebook.cells:
+        # The rendered page names the folder the figures end up in, not the temporary one, and its cells
+        # have ids by position (papermill gives the cell it injects a random one): the same inputs make the
+        # same page, byte for byte.
+        for index, cell in enumerate(notebook.cells):
             cell.source = cell.source.replace(figures_dir, os.path.relpath(target, notebooks))
+            cell.id = f"cell-{index}"
         html, _ = HTMLExporter().from_notebook_node(notebook)
         (staging / f"{name}.html").write_text(html)
         executed.unlink()
