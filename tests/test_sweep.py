@@ -123,8 +123,14 @@ def test_a_pending_stage_the_runs_read_is_reproduced_before_them(pipeline):
     assert sorted(calls(pipeline)) == sorted(ALL_RUNS)
 
 
-def test_runs_are_committed_and_the_downstream_stage_reproduced(pipeline):
+def test_runs_are_committed_and_the_downstream_stage_reproduced(pipeline, capsys):
     assert sweep.main(BACKENDS["local-pool"]) == 0
+    out = capsys.readouterr().out
+    # The summary at the end: the waves, and where to look.
+    assert "sweep summary (" in out and "wave 1: 2 stages in " in out and "wave 2: 2 stages in " in out
+    assert "open first: results/quick/figures/table_sim/table_sim.html" in out and "make lab" in out
+    assert sweep.main(BACKENDS["local-pool"]) == 0
+    assert "4 run stages were up to date (committed in dvc.lock) and did not run" in capsys.readouterr().out
     assert pending_status(pipeline) == set()
     assert sorted(calls(pipeline)) == sorted(ALL_RUNS)
     threads = THREADS["local-pool"]

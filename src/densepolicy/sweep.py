@@ -25,7 +25,6 @@ import os
 import queue
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -38,6 +37,8 @@ from dvc.parsing import JOIN
 from dvc.repo import Repo
 
 from . import runtime
+from .progress import Status, estimates
+from .runs import Layout
 from .schema import build
 from .settings import SweepSettings, load_settings
 
@@ -62,6 +63,7 @@ class PendingStage:
 class Plan:
     upstream: list[str]  # pending stages the runs depend on (demos): `dvc repro` brings them up to date first
     waves: list[list[PendingStage]]  # every stage of a wave needs only stages of earlier waves
+    up_to_date: int = 0  # swept stages that are not pending
 
 
 class StageFailed(RuntimeError):
@@ -110,7 +112,8 @@ def find_pending(repo: Repo, allow_missing: bool = False) -> Plan:
         ]
         for generation in nx.topological_generations(order)
     ]
-    return Plan(sorted(stage.addressing for stage in upstream), waves)
+    up_to_date = sum(_is_swept(stage.addressing) for stage in graph) - len(swept)
+    return Plan(sorted(stage.addressing for stage in upstream), waves, up_to_date)
 
 
 def _reads_missing(stage, producer) -> bool:
@@ -152,6 +155,10 @@ class LocalPool:
         self.root, self.jobs = root, jobs
         self.threads = max(1, len(os.sched_getaffinity(0)) // jobs)
         self.gpus = _visible_gpus()
+
+    @property
+    def slots(self) -> int:
+        return self.jobs
 
     def describe(self) -> str:
         gpus = f", GPUs {','.join(self.gpus)} shared round-robin" if self.gpus else ""
@@ -220,6 +227,10 @@ class SubmititArray:
             slurm_array_parallelism=settings.array_parallelism,
         )
 
+    @property
+    def slots(self) -> int:
+        return self.settings.array_parallelism or 1_000_000
+
     def describe(self) -> str:
         shown = ", ".join(
             f"{key} {value}" for key, value in dataclasses.asdict(self.settings).items() if value is not None
@@ -253,34 +264,44 @@ def _log_path(root: Path, stage: PendingStage) -> Path:
     return root / LOG_DIR / "logs" / f"{stage.name}.log"
 
 
-def sweep(repo: Repo, waves: list[list[PendingStage]], backend: LocalPool | SubmititArray) -> dict[str, str]:
+def new_status(root: Path, waves: list[list[PendingStage]], backend, layout: Layout, **options) -> Status:
+    stages = [stage for wave in waves for stage in wave]
+    expected = estimates({stage.name: stage.cmd for stage in stages}, layout)
+    logs = {stage.name: _log_path(root, stage) for stage in stages}
+    return Status(logs, expected, backend.slots, len(waves), **options)
+
+
+def sweep(
+    repo: Repo, waves: list[list[PendingStage]], backend: LocalPool | SubmititArray, status: Status
+) -> dict[str, str]:
     """Run the stages wave after wave, committing each as it finishes; returns why the others did not."""
     total = sum(len(wave) for wave in waves)
     print(f"sweep: {total} pending stages in {len(waves)} waves on {backend.describe()}", flush=True)
     if waves:
         print(f"  each stage's output goes to {LOG_DIR / 'logs'}/<stage>.log", flush=True)
     failures: dict[str, str] = {}
-    for wave in waves:
-        blocked = [stage for stage in wave if stage.needs & failures.keys()]
-        for stage in blocked:
-            failures[stage.name] = f"not run: needs {', '.join(sorted(stage.needs & failures.keys()))}"
-        runnable = [stage for stage in wave if stage not in blocked]
-        if not runnable:
-            continue
-        started = time.perf_counter()
-        for stage, error in backend.run(runnable):
-            if error is None:
-                try:
-                    repo.commit(stage.name, force=True)
-                except DvcException as commit_error:
-                    error = commit_error
-            if error is None:
-                print(f"  done   {stage.name} ({time.perf_counter() - started:.0f} s into the wave)", flush=True)
-            else:
-                failures[stage.name] = str(error)
+    try:
+        for wave in waves:
+            blocked = [stage for stage in wave if stage.needs & failures.keys()]
+            for stage in blocked:
+                failures[stage.name] = f"not run: needs {', '.join(sorted(stage.needs & failures.keys()))}"
+            runnable = [stage for stage in wave if stage not in blocked]
+            if not runnable:
+                continue
+            status.start_wave([stage.name for stage in runnable])
+            for stage, error in backend.run(runnable):
+                if error is None:
+                    try:
+                        repo.commit(stage.name, force=True)
+                    except DvcException as commit_error:
+                        error = commit_error
+                if error is not None:
+                    failures[stage.name] = str(error)
                 # At once, not only in the summary: the name, the error's last line and the log.
                 last = next((line.strip() for line in reversed(str(error).splitlines()) if line.strip()), "")
-                print(f"  FAILED {stage.name}: {last} (log: {_log_path(Path(repo.root_dir), stage)})", flush=True)
+                status.finished(stage.name, None if error is None else last)
+    finally:
+        status.close()
     return failures
 
 
@@ -322,7 +343,8 @@ def main(argv=None) -> int:
     runtime.setup()
     try:
         # Bad settings stop the sweep here, in one line, before any stage starts.
-        swept = load_settings(args.params).sweep
+        settings = load_settings(args.params)
+        swept = settings.sweep
         flags = {key: getattr(args, key) for key in dataclasses.asdict(swept) if getattr(args, key) is not None}
         swept = build(SweepSettings, dataclasses.asdict(swept) | flags, "sweep (with the flags)")
     except (ValueError, FileNotFoundError) as error:
@@ -341,13 +363,15 @@ def main(argv=None) -> int:
             print(f"sweep: `dvc repro` first for what the runs read: {' '.join(plan.upstream)}", flush=True)
             if code := _dvc("repro", *plan.upstream):
                 return code
-        failures = sweep(repo, plan.waves, backend)
+        status = new_status(root, plan.waves, backend, Layout.of(settings, root))
+        failures = sweep(repo, plan.waves, backend, status)
+    code = 1 if failures else _dvc("repro", *(["--allow-missing"] if args.allow_missing else []))
+    print(status.summary(failures, plan.up_to_date, Layout.of(settings).results), flush=True)
     if failures:
         print(f"sweep: {len(failures)} stages did not finish; rerun to retry only these:", file=sys.stderr)
         for name, reason in failures.items():
             print(f"  {name}: {reason}", file=sys.stderr)
-        return 1
-    return _dvc("repro", *(["--allow-missing"] if args.allow_missing else []))
+    return code
 
 
 if __name__ == "__main__":
