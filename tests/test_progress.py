@@ -42,9 +42,10 @@ def test_on_a_non_terminal_the_status_is_plain_lines_with_the_running_stages_and
     logs["train@0"].write_text("\rrun:  50%|#####     | 50/100 [00:50<00:50]")
     status.finished("train@1")
     line = status.line()
-    assert line.startswith("sweep: wave 1/1, 1/2 done, 0:00 elapsed, about ") and line.endswith(
-        "; running: train@0 50/100"
-    )
+    assert line == "sweep 0:00 | wave 1/1: 1/2 done, about 0:00 left | running: 0 50/100", line
+    # 50 of 100 epochs in 50 s: 50 s left at that rate.
+    status.seen_running["train@0"] -= 50
+    assert "about 0:50 left" in status.line()
     status.finished("train@0", "it broke")
     status.close()
     printed = out.getvalue().splitlines()

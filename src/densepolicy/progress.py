@@ -133,7 +133,8 @@ class Status:
                 self._print(f"  FAILED {name}: {error} (log: {self.logs[name]})")
 
     def line(self) -> str:
-        """The status now: wave, stages done, the running ones with their progress, elapsed, left."""
+        """The status now: elapsed, the wave and its stages done, the time left, the running stages with
+        their progress (each as its matrix item: `quick-dense-state-hammer-v3-0 57/100`)."""
         now = time.time()
         running = [name for name in self.wave_stages if name not in self.done and self._started(name)]
         for name in running:
@@ -141,13 +142,15 @@ class Status:
         shown = []
         for name in running:
             progress = log_progress(self.logs[name])
-            shown.append(f"{name} {progress[1]}/{progress[2]}" if progress else name)
+            item = name.partition("@")[2] or name
+            shown.append(f"{item} {progress[1]}/{progress[2]}" if progress else item)
         done = sum(name in self.done for name in self.wave_stages)
-        text = f"sweep: wave {self.wave}/{self.waves}, {done}/{len(self.wave_stages)} done"
-        text += f", {duration(now - self.started)} elapsed"
         left = self._left(running, now)
-        text += f", about {duration(left)} left in this wave" if left is not None else ", time left unknown"
-        return text + (f"; running: {', '.join(shown)}" if shown else "")
+        text = (
+            f"sweep {duration(now - self.started)} | wave {self.wave}/{self.waves}: {done}/{len(self.wave_stages)} done"
+        )
+        text += f", about {duration(left)} left" if left is not None else ", time left unknown"
+        return text + (f" | running: {', '.join(shown)}" if shown else "")
 
     def close(self) -> None:
         self._stop.set()
@@ -163,21 +166,27 @@ class Status:
         return log.exists() and log.stat().st_mtime >= self.wave_started - 1.0
 
     def _left(self, running: list[str], now: float) -> float | None:
-        """Seconds left in this wave: the unfinished stages' expected times, less what the running ones
-        have done, shared out over the slots."""
+        """Seconds left in this wave, shared out over the slots: for a running stage what its progress bar
+        says is left at its rate so far (else its expected time less its elapsed), for a waiting one its
+        expected time; None while one of them has neither."""
         total = 0.0
         for name in self.wave_stages:
             if name in self.done:
                 continue
             expected = self.expected.get(name)
-            progress = log_progress(self.logs[name]) if name in running else None
-            elapsed = now - self.seen_running[name] if name in running else 0.0
-            if expected is None and progress and progress[1]:
-                expected = elapsed * progress[2] / progress[1]
+            if name in running:
+                elapsed, progress = now - self.seen_running[name], log_progress(self.logs[name])
+                if progress and progress[1]:
+                    total += elapsed * (progress[2] - progress[1]) / progress[1]
+                    continue
+                if expected is not None:
+                    total += max(expected - elapsed, 0.0)
+                    continue
             if expected is None:
                 return None
-            total += max(expected - elapsed, 0.0)
-        return total / min(self.slots, max(1, len(self.wave_stages) - len(self.done & set(self.wave_stages))))
+            total += expected
+        unfinished = sum(name not in self.done for name in self.wave_stages)
+        return total / min(self.slots, max(1, unfinished))
 
     def _refresh(self) -> None:
         while not self._stop.wait(self.interval):

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import logging
 import os
 import queue
 import subprocess
@@ -364,6 +365,9 @@ def main(argv=None) -> int:
             if code := _dvc("repro", *plan.upstream):
                 return code
         status = new_status(root, plan.waves, backend, Layout.of(settings, root))
+        # The "done" lines say that a stage is committed; DVC's own "Updating lock file" would break the
+        # status line in two.
+        logging.getLogger("dvc").setLevel(logging.WARNING)
         failures = sweep(repo, plan.waves, backend, status)
     code = 1 if failures else _dvc("repro", *(["--allow-missing"] if args.allow_missing else []))
     print(status.summary(failures, plan.up_to_date, Layout.of(settings).results), flush=True)
