@@ -18,6 +18,11 @@ def test_a_stage_log_s_progress_is_its_last_progress_bar_state(tmp_path):
     ]
     log.write_text("resuming after epoch 0\n" + "".join(states))
     assert progress.log_progress(log) == ("dense-state/hammer-v3/seed0", 57, 100)
+    # Nested bars (evaluation's test points, then each one's episodes): the outer one's state.
+    log.write_text(
+        "\rrun:   0%|   | 0/4 [00:00<?]\r  eval:  50%|#  | 1/2 [00:01<00:01]\rrun:  25%|#  | 1/4 [00:02<00:06]\r  eval:   0%|   | 0/2 [00:00<?]"
+    )
+    assert progress.log_progress(log) == ("run", 1, 4)
     log.write_text("no bar yet\n")
     assert progress.log_progress(log) is None and progress.log_progress(tmp_path / "missing.log") is None
 

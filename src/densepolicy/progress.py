@@ -69,7 +69,8 @@ def estimates(commands: dict[str, str], layout: Layout) -> dict[str, float | Non
 
 
 def log_progress(log: Path) -> tuple[str, int, int] | None:
-    """(description, done, total) of the last progress bar state written to a stage's log."""
+    """(description, done, total) of the outermost progress bar's last state in a stage's log: of nested
+    bars (evaluation: test points, then episodes) the one that appears first."""
     try:
         with log.open("rb") as file:
             file.seek(max(0, log.stat().st_size - 8192))
@@ -79,8 +80,9 @@ def log_progress(log: Path) -> tuple[str, int, int] | None:
     states = list(TQDM_STATE.finditer(tail))
     if not states:
         return None
-    last = states[-1]
-    return last["desc"].strip(), int(last["done"]), int(last["total"])
+    outermost = states[0]["desc"].strip()
+    last = next(state for state in reversed(states) if state["desc"].strip() == outermost)
+    return outermost, int(last["done"]), int(last["total"])
 
 
 def duration(seconds: float) -> str:
