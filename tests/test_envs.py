@@ -59,7 +59,25 @@ def test_observation_shapes_and_agent_pos(env):
     assert obs["image"].shape == (84, 84, 3) and obs["image"].dtype == np.uint8 and obs["image"].std() > 10
     assert obs["point_cloud"].shape == (512, 3) and obs["point_cloud"].dtype == np.float32
     obs, reward, terminated, truncated, info = env.step(env.expert_action())
-    assert set(obs) == {"state", "agent_pos", "image", "point_cloud"} and "success" in info
+    assert set(obs) == {"state", "agent_pos", "image", "point_cloud"}
+    # One step from the start: no success yet, and the episode goes on.
+    assert not info["success"] and not terminated and not truncated
+
+
+def test_an_expert_episode_terminates_at_the_first_success_and_a_zero_action_one_is_truncated():
+    with MetaWorldEnv("reach-v3", episode_length=60, obs_keys=("state",)) as env:
+        env.reset(0)
+        for step in range(1, 61):
+            _, _, terminated, truncated, info = env.step(env.expert_action())
+            if terminated or truncated:
+                break
+        assert terminated and info["success"] and not truncated and step < 60
+        env.reset(0)
+        for step in range(1, 61):
+            _, _, terminated, truncated, info = env.step(np.zeros(4, dtype=np.float32))
+            if terminated or truncated:
+                break
+        assert truncated and not terminated and not info["success"] and step == 60
 
 
 def test_point_cloud_is_in_the_world_frame_next_to_the_hand_and_the_object(env):

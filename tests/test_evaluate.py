@@ -9,8 +9,9 @@ import pytest
 import torch
 
 from densepolicy import Policy, aggregate
+from densepolicy.envs import make_env
 from densepolicy.envs.metaworld import MetaWorldEnv
-from densepolicy.evaluate import evaluate_run, run_episode
+from densepolicy.evaluate import evaluate_policy, evaluate_run, load_policy, run_episode
 from densepolicy.metrics import top_k_mean
 from densepolicy.runs import Run, grid, run_of
 from densepolicy.settings import parse_settings
@@ -51,9 +52,11 @@ def test_a_run_is_evaluated_at_every_test_point_with_a_video(trained):
     assert saved["top5_success"] == pytest.approx(top_k_mean([p["success_rate"] for p in saved["test_points"]]))
     assert all(len(p["successes"]) == params.evaluate.episodes for p in saved["test_points"])
     frames = iio.imread(run.video)
-    # The first observation and one frame per step: all 12 steps unless the episode succeeded earlier.
-    length = params.evaluate.episode_length
-    assert frames.shape[0] == 1 + length if not saved["video_success"] else 2 <= frames.shape[0] <= 1 + length
+    # The first observation and one frame per step of the final test point's first episode, replayed here.
+    policy = load_policy(sorted(run.checkpoint_dir.glob("*.safetensors"))[-1]).eval()
+    with make_env(TASK, obs_keys=policy.obs_keys, **params.env_settings(TASK)) as env:
+        success, _, steps = run_episode(policy, env, 0)
+    assert success == saved["video_success"] and frames.shape[0] == 1 + steps
     assert frames.shape[-1] == 3 and frames.std() > 0
 
 
@@ -79,7 +82,10 @@ def test_any_saved_policy_can_be_evaluated_from_the_command_line(trained, tmp_pa
         cwd=tmp_path,
     )
     result = json.loads(out.stdout)
-    assert result["episodes"] == 2 and len(result["successes"]) == 2 and result["inference_ms"] > 0
+    assert result["episodes"] == 2 and result["inference_ms"] > 0
+    # The same successes as the same checkpoint evaluated in this process.
+    here = evaluate_policy(load_policy(checkpoint), TASK, 2, tiny_settings(epochs=2).env_settings(TASK), progress=False)
+    assert result["successes"] == here["successes"]
 
 
 def test_evaluating_an_untrained_run_names_the_stage_to_run(workdir):

@@ -10,14 +10,24 @@ import pytest
 from densepolicy import paper
 
 REPO = Path(__file__).resolve().parents[1]
-TEX = Path(os.environ.get("DENSEPOLICY_PAPER_TEX", REPO.parent / "shared/paper/dense_policy_iccv2025.tex"))
+# The paper's full LaTeX source, where it is at hand (not in a clone), and the excerpts of it in this
+# repository (Tables 1 and 2 and two paragraphs, verbatim), which the checks read.
+FULL_TEX = Path(os.environ.get("DENSEPOLICY_PAPER_TEX", REPO.parent / "shared/paper/dense_policy_iccv2025.tex"))
+EXCERPTS = Path(__file__).parent / "data" / "paper-excerpts.tex"
+SEPARATOR = "\n\n%% ----\n\n"
 
 
 @pytest.fixture(scope="module")
 def tex() -> str:
-    if not TEX.is_file():
-        pytest.skip(f"{TEX}: the paper's .tex is not here; point DENSEPOLICY_PAPER_TEX at it")
-    return TEX.read_text()
+    return EXCERPTS.read_text()
+
+
+def test_the_excerpts_are_verbatim_parts_of_the_paper_s_source(tex):
+    if not FULL_TEX.is_file():
+        pytest.skip(f"{FULL_TEX}: the full source is not here (set DENSEPOLICY_PAPER_TEX); the excerpts are checked")
+    full = FULL_TEX.read_text()
+    excerpts = tex.split("\n\n", 1)[1].strip("\n").split(SEPARATOR)
+    assert len(excerpts) == 4 and all(excerpt in full for excerpt in excerpts)
 
 
 def table_rows(tex: str, label: str) -> dict[str, list[str]]:

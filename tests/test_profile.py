@@ -1,14 +1,16 @@
 """The profile at tiny sizes: its JSON schema, the sequential evaluations counted by hooks, the atomic write."""
 
 import json
+import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 import yaml
 
 from densepolicy.paramcount import n_params
-from densepolicy.profile import SMOKE_WIDTH, build, count_evaluations, device_name, main, write_json
+from densepolicy.profile import SMOKE_WIDTH, build, count_evaluations, main, measure_inference, write_json
 from densepolicy.profiled import HEADS, selected_heads
 
 from conftest import tiny_params
@@ -46,7 +48,7 @@ def test_schema(written):
         head = result["heads"][spec.name]
         assert head["parameters"]["total"] == head["parameters"]["trainable"] > 0
         latency = head["latency"]
-        assert 0 < latency["median_ms"] <= latency["p90_ms"] and latency["horizon"] == 16
+        assert latency["median_ms"] > 0 and latency["horizon"] == 16
         assert [point["horizon"] for point in head["sweep"]] == [4, 8, 16, 32, 64, 128]
         assert ("training" in head) == spec.times_training
         if spec.times_training:
@@ -108,7 +110,20 @@ def test_head_selection_names_unknown_heads_and_keeps_the_ratios_heads():
 
 def test_which_device_names_the_device_the_stage_would_profile(capsys):
     assert main(["--which-device", "--device", "cpu"]) is None
-    assert capsys.readouterr().out.strip() == device_name(torch.device("cpu"))
+    # The CPU's model name as the kernel reports it (the first processor's), not another call of ours.
+    cpuinfo = Path("/proc/cpuinfo").read_text().splitlines()
+    models = [line.split(":", 1)[1].strip() for line in cpuinfo if line.startswith("model name")]
+    assert capsys.readouterr().out.strip() == (models[0] if models else os.uname().machine)
+
+
+def test_latency_is_the_median_and_90th_percentile_of_the_timed_calls(monkeypatch):
+    # One call per repeat, 1 ms to 10 ms: the median 5.5 ms, the 90th percentile (linear) 9.1 ms.
+    monkeypatch.setattr(
+        "densepolicy.profile.timed", lambda fns, warmup, repeats, device: np.arange(1, 11)[:, None] / 1e3
+    )
+    latency = measure_inference(build(HEADS[0], 16, smoke=True), repeats=10, warmup=0, device=torch.device("cpu"))
+    assert latency["median_ms"] == pytest.approx(5.5) and latency["p90_ms"] == pytest.approx(9.1)
+    assert latency["repeats"] == 10 and latency["passes_counted"] == 4
 
 
 def test_the_device_check_runs_in_smoke_mode_and_writes_its_budget(tmp_path):
