@@ -65,18 +65,18 @@ def test_observation_shapes_and_agent_pos(env):
 
 
 def test_an_expert_episode_terminates_at_the_first_success_and_a_zero_action_one_is_truncated():
+    def steps_until_the_end(env, action) -> tuple[int, bool, bool, dict]:
+        env.reset(0)
+        for step in range(1, 61):
+            _, _, terminated, truncated, info = env.step(action())
+            if terminated or truncated:
+                return step, terminated, truncated, info
+        raise AssertionError("the episode did not end after episode_length steps")
+
     with MetaWorldEnv("reach-v3", episode_length=60, obs_keys=("state",)) as env:
-        env.reset(0)
-        for step in range(1, 61):
-            _, _, terminated, truncated, info = env.step(env.expert_action())
-            if terminated or truncated:
-                break
+        step, terminated, truncated, info = steps_until_the_end(env, env.expert_action)
         assert terminated and info["success"] and not truncated and step < 60
-        env.reset(0)
-        for step in range(1, 61):
-            _, _, terminated, truncated, info = env.step(np.zeros(4, dtype=np.float32))
-            if terminated or truncated:
-                break
+        step, terminated, truncated, info = steps_until_the_end(env, lambda: np.zeros(4, dtype=np.float32))
         assert truncated and not terminated and not info["success"] and step == 60
 
 
