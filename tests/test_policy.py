@@ -10,6 +10,7 @@ import torch
 from safetensors import safe_open
 
 from densepolicy import METHODS, MODALITIES, Policy, PolicyConfig, load_policy
+from densepolicy.encoders.state import ProprioEncoder
 from densepolicy.normalizer import Normalizer
 from densepolicy.policy import saved_config
 
@@ -241,3 +242,15 @@ def test_image_policy_crops_randomly_in_training_and_centrally_in_evaluation():
     torch.manual_seed(0)
     crops = {tuple(encoder._crop(images)[:, 0, 0, 0].tolist()) for _ in range(20)}
     assert len(crops) > 1
+
+
+def test_the_proprio_mask_zeroes_inputs_in_training_and_is_off_at_inference():
+    torch.manual_seed(0)
+    masked = ProprioEncoder(4, (8,), 16, mask_prob=1.0)
+    unmasked = ProprioEncoder(4, (8,), 16, mask_prob=0.0)
+    unmasked.load_state_dict(masked.state_dict())
+    agent_pos = torch.randn(3, 2, 4)
+    with torch.no_grad():
+        assert torch.equal(masked.eval()(agent_pos), unmasked.eval()(agent_pos))
+        # Probability 1: every element is zeroed, so the output is the network's response to zeros.
+        assert torch.equal(masked.train()(agent_pos), unmasked(torch.zeros_like(agent_pos)))
