@@ -210,3 +210,40 @@ def test_with_allow_missing_committed_runs_are_not_redone_and_missing_inputs_onl
     assert "train threads" in (pipeline / "total.txt").read_text() and not (pipeline / "out" / "train-a.txt").exists()
     with Repo(pipeline) as repo, repo.lock:
         assert not [stage for stage in repo.index.stages if stage.changed(allow_missing=True)]
+
+
+def test_a_dry_run_lists_the_waves_and_runs_nothing(pipeline, capsys):
+    assert sweep.main([*BACKENDS["local-pool"], "--dry-run"]) == 0
+    assert capsys.readouterr().out.splitlines() == ["wave 1: train@a train@b", "wave 2: evaluate@a evaluate@b"]
+    assert not (pipeline / "calls.txt").exists() and "train@a" in pending_status(pipeline)
+
+
+def test_a_stage_whose_commit_fails_is_reported_and_stops_what_reads_it(pipeline, monkeypatch, capsys):
+    commit = Repo.commit
+
+    def failing_commit(self, target, *args, **kwargs):
+        if target == "train@a":
+            raise sweep.DvcException("the lock file is read-only")
+        return commit(self, target, *args, **kwargs)
+
+    monkeypatch.setattr(Repo, "commit", failing_commit)
+    assert sweep.main(BACKENDS["local-pool"]) == 1
+    captured = capsys.readouterr()
+    assert "FAILED train@a: the lock file is read-only" in captured.out
+    assert "evaluate@a: not run: needs train@a" in captured.err
+    assert sorted(calls(pipeline)) == ["evaluate@b", "train@a", "train@b"]
+
+
+def test_each_worker_slot_gets_its_own_gpu(tmp_path, monkeypatch):
+    monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "3,5")
+    (tmp_path / "env.py").write_text(
+        "import os, pathlib, sys, time\n"
+        "time.sleep(0.5)\n"
+        "pathlib.Path(sys.argv[1]).write_text(os.environ['CUDA_VISIBLE_DEVICES'])\n"
+    )
+    pool = sweep.LocalPool(tmp_path, jobs=2)
+    stages = [sweep.PendingStage(f"s{i}", f"{sys.executable} env.py gpu-{i}", tmp_path, frozenset()) for i in range(4)]
+    assert [error for _, error in pool.run(stages)] == [None] * 4
+    seen = [(tmp_path / f"gpu-{i}").read_text() for i in range(4)]
+    # Two slots, two GPUs: every stage ran on one of them, and both were used.
+    assert set(seen) == {"3", "5"} and "GPUs 3,5 shared round-robin" in pool.describe()
