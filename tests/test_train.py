@@ -164,6 +164,11 @@ def test_missing_demo_store_names_the_stage_to_run(workdir):
         match=r"data/demos/hammer-v3\.zarr: no demo store \(expected data/ and meta/episode_ends\); run `dvc checkout .*hammer-v3\.zarr` or `dvc repro demos@hammer-v3`$",
     ):
         train(Run("dense-state", "hammer-v3", 0, workdir), tiny_settings(), progress=False)
+    # A profile's store: its stage is keyed by the profile first (dvc.yaml's matrix).
+    with pytest.raises(
+        ValueError, match=r"data/cpu/demos/hammer-v3\.zarr: no demo store .* `dvc repro demos@cpu-hammer-v3`$"
+    ):
+        train(Run("dense-state", "hammer-v3", 0, Layout(workdir.root, "cpu")), tiny_settings(), progress=False)
 
 
 def test_a_run_killed_between_saves_resumes_from_the_last_to_the_same_end(workdir):

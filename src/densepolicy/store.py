@@ -69,7 +69,9 @@ def _stage_hint(path: Path) -> str:
         stage = suite_of(task).demos_stage
     except ValueError:
         stage = "demos"
-    return f"run `dvc checkout {path}` or `dvc repro {stage}@{task}`"
+    # data/<scale>/demos/<task>.zarr: the profile's matrix key comes first in the stage's name.
+    scale = path.parent.parent.name if path.parent.name == "demos" and path.parent.parent.name != "data" else ""
+    return f"run `dvc checkout {path}` or `dvc repro {stage}@{f'{scale}-' if scale else ''}{task}`"
 
 
 def manifest(path: str | Path) -> dict:
