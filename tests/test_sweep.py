@@ -14,12 +14,14 @@ from conftest import tiny_params
 
 # Each run appends its name to calls.txt (not an output), so a test can tell which stages ran.
 STEP = """\
-import os, pathlib, sys
+import os, pathlib, sys, time
 group, run = sys.argv[1:]
 with open("calls.txt", "a") as calls:
     calls.write(f"{group}@{run}\\n")
 if pathlib.Path(f"fail-{run}").exists():
     sys.exit(f"run {run} was told to fail")
+if group == "train" and pathlib.Path(f"slow-{run}").exists():
+    time.sleep(15)
 source = pathlib.Path(f"inputs/{run}.txt" if group == "train" else f"out/train-{run}.txt").read_text()
 pathlib.Path(f"out/{group}-{run}.txt").write_text(source + f"{group} threads={os.environ.get('OMP_NUM_THREADS')}\\n")
 """

@@ -238,7 +238,13 @@ class SubmititArray:
         )
         return f"submitit ({self.executor.cluster}) job arrays: {shown}"
 
-    def run(self, stages: list[PendingStage]) -> Iterator[tuple[PendingStage, BaseException | None]]:
+    @property
+    def chains(self) -> bool:
+        """On Slurm every wave is submitted at once, each job after the jobs of the stages it reads
+        (`run_all`); submitit's local executor has no dependencies, so it runs wave after wave."""
+        return self.executor.cluster == "slurm"
+
+    def _submit(self, stages: list[PendingStage]) -> list:
         threads = self.settings.cpus_per_task
         env = {"OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)} if threads else {}
         jobs = self.executor.map_array(
@@ -248,17 +254,44 @@ class SubmititArray:
             [_log_path(self.root, stage) for stage in stages],
             [env] * len(stages),
         )
-        stage_of = {job.job_id: stage for job, stage in zip(jobs, stages)}
         print(f"  submitted {len(jobs)} jobs: {jobs[0].job_id} ... (logs in {LOG_DIR / 'submitit'})", flush=True)
+        return jobs
+
+    def run(self, stages: list[PendingStage]) -> Iterator[tuple[PendingStage, BaseException | None]]:
+        yield from self._watch(dict(zip(self._submit(stages), stages)))
+
+    def run_all(self, waves: list[list[PendingStage]]) -> Iterator[tuple[PendingStage, BaseException | None]]:
+        """Every wave as one held job array; then each job gets `afterok` on the jobs of the stages it
+        reads (a run's evaluation waits for its own training, not for the whole wave), and the arrays
+        are released. A failed job's dependants are cancelled by Slurm (`kill-on-invalid-dep`)."""
+        self.executor.update_parameters(slurm_additional_parameters={"hold": True, "kill_on_invalid_dep": "yes"})
+        job_of, stage_of = {}, {}
+        for wave in waves:
+            for job, stage in zip(self._submit(wave), wave):
+                needs = sorted(job_of[name].job_id for name in stage.needs if name in job_of)
+                if needs:
+                    _scontrol("update", f"JobId={job.job_id}", f"Dependency=afterok:{':'.join(needs)}")
+                job_of[stage.name], stage_of[job] = job, stage
+        for array in dict.fromkeys(job.job_id.split("_")[0] for job in stage_of):
+            _scontrol("release", array)
+        yield from self._watch(stage_of)
+
+    def _watch(self, stage_of: dict) -> Iterator[tuple[PendingStage, BaseException | None]]:
         try:
             # submitit's watcher rate-limits its queries to the cluster itself, so polling often is cheap.
-            for job in submitit.helpers.as_completed(jobs, poll_frequency=1):
-                yield stage_of[job.job_id], job.exception()
+            for job in submitit.helpers.as_completed(list(stage_of), poll_frequency=1):
+                yield stage_of[job], job.exception()
         finally:
             # On an interrupt, leave no job behind that a rerun would submit a second time.
-            for job in jobs:
+            for job in stage_of:
                 if not job.done():
                     job.cancel(check=False)
+
+
+def _scontrol(*args: str) -> None:
+    done = subprocess.run(["scontrol", *args], capture_output=True, text=True)
+    if done.returncode:
+        raise StageFailed(f"`scontrol {' '.join(args)}` failed: {done.stderr.strip()}")
 
 
 def _log_path(root: Path, stage: PendingStage) -> Path:
@@ -281,7 +314,40 @@ def sweep(
     if waves:
         print(f"  each stage's output goes to {LOG_DIR / 'logs'}/<stage>.log", flush=True)
     failures: dict[str, str] = {}
+
+    def finished(stage: PendingStage, error: BaseException | None) -> None:
+        failed_needs = sorted(stage.needs & failures.keys())
+        if failed_needs:  # on Slurm, cancelled because a job it waited for failed
+            failures[stage.name] = f"not run: needs {', '.join(failed_needs)}"
+            return
+        if error is None:
+            try:
+                repo.commit(stage.name, force=True)
+            except DvcException as commit_error:
+                error = commit_error
+        if error is not None:
+            failures[stage.name] = str(error)
+        # At once, not only in the summary: the name, the error's last line and the log.
+        last = next((line.strip() for line in reversed(str(error).splitlines()) if line.strip()), "")
+        status.finished(stage.name, None if error is None else last)
+
     try:
+        if getattr(backend, "chains", False) and waves:
+            # One wave of chained jobs. A job cancelled because one it waited for failed may be seen
+            # before that one: an error is reported once the stages it reads have all been seen.
+            status.waves = 1
+            status.start_wave([stage.name for wave in waves for stage in wave])
+            seen, errors = set(), []
+            for stage, error in backend.run_all(waves):
+                seen.add(stage.name)
+                if error is None:
+                    finished(stage, None)
+                else:
+                    errors.append((stage, error))
+                for waiting in [item for item in errors if item[0].needs <= seen]:
+                    errors.remove(waiting)
+                    finished(*waiting)
+            return failures
         for wave in waves:
             blocked = [stage for stage in wave if stage.needs & failures.keys()]
             for stage in blocked:
@@ -291,16 +357,7 @@ def sweep(
                 continue
             status.start_wave([stage.name for stage in runnable])
             for stage, error in backend.run(runnable):
-                if error is None:
-                    try:
-                        repo.commit(stage.name, force=True)
-                    except DvcException as commit_error:
-                        error = commit_error
-                if error is not None:
-                    failures[stage.name] = str(error)
-                # At once, not only in the summary: the name, the error's last line and the log.
-                last = next((line.strip() for line in reversed(str(error).splitlines()) if line.strip()), "")
-                status.finished(stage.name, None if error is None else last)
+                finished(stage, error)
     finally:
         status.close()
     return failures
