@@ -5,16 +5,25 @@ The cluster is started here if it is not up (CI starts it in .ci/run); a cluster
 fails these tests with the script's reason, it does not skip them.
 """
 
+import json
 import os
+import shutil
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from densepolicy import sweep
+from densepolicy.runs import Layout, Run
+from densepolicy.settings import parse_settings
+from densepolicy.store import write_store
+from densepolicy.train import train
 
+from conftest import TASK, synthetic_episode, tiny_params
 from test_sweep import ALL_RUNS, calls, pending_status, pipeline  # noqa: F401 (the fixture)
 
 pytestmark = pytest.mark.slurm
@@ -92,3 +101,71 @@ def test_a_run_s_evaluation_starts_after_its_own_training_not_after_the_whole_wa
     # Index i of each array is run i (a, b): evaluate@a began while train@b was still running.
     assert jobs[f"{evaluate}_0"][0] >= jobs[f"{train}_0"][1] and jobs[f"{evaluate}_0"][0] < jobs[f"{train}_1"][1]
     assert jobs[f"{evaluate}_1"][0] >= jobs[f"{train}_1"][1]
+
+
+TRAIN_PIPELINE = """\
+stages:
+  train:
+    matrix:
+      scale: [quick]
+      variant: [dense-state]
+      task: [reach-v3]
+      seed: [0]
+    cmd: python -m densepolicy.train --variant ${item.variant} --task ${item.task} --seed ${item.seed}
+    deps:
+      - data/${item.scale}/demos/${item.task}.zarr
+    outs:
+      - runs/${item.scale}/${item.variant}/${item.task}/seed${item.seed}/checkpoints
+"""
+
+
+def test_a_preempted_training_job_is_requeued_and_resumes_to_the_uninterrupted_bytes(cluster, tmp_path, monkeypatch):
+    # A real training run (tiny settings, a state saved every epoch) on a real demo store.
+    params = tiny_params(epochs=300, eval_every=150, save_every_min=0, seeds=[0])
+    root = tmp_path / "project"
+    root.mkdir()
+    monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.setenv("DVC_NO_ANALYTICS", "1")
+    for key, value in cluster.items():
+        monkeypatch.setenv(key, value)
+    for command in (["git", "init", "-q"], [sys.executable, "-m", "dvc", "init", "-q"]):
+        subprocess.run(command, cwd=root, check=True)
+    (root / "dvc.yaml").write_text(TRAIN_PIPELINE)
+    (root / "params.yaml").write_text(json.dumps(params))
+    layout = Layout(root, "quick")
+    rng = np.random.default_rng(0)
+    write_store(layout.demo_store(TASK), [synthetic_episode(rng, 20), synthetic_episode(rng, 15)], {"task": TASK})
+    monkeypatch.chdir(root)
+    run = Run("dense-state", TASK, 0, layout)
+    state = run.scratch_dir / "state.pt"
+
+    result = {}
+    sweeping = threading.Thread(target=lambda: result.update(code=sweep.main(ARGS)))
+    sweeping.start()
+    deadline = time.monotonic() + 240
+    while not state.is_file() and time.monotonic() < deadline:
+        time.sleep(0.5)
+    assert state.is_file(), "the training job never saved its state"
+    job = subprocess.run(["squeue", "-h", "-o", "%i"], capture_output=True, text=True, check=True).stdout.split()
+    assert len(job) == 1
+    # Slurm's preemption notice (submitit's signal): the job checkpoints and requeues itself.
+    subprocess.run(["scancel", "--signal=USR2", job[0]], check=True)
+    sweeping.join(timeout=600)
+    assert result.get("code") == 0
+    states = subprocess.run(
+        ["sacct", "-n", "-X", "-D", "-P", "-j", job[0], "-o", "State"], capture_output=True, text=True, check=True
+    ).stdout.split()
+    assert "REQUEUED" in states and states[-1] == "COMPLETED", states
+    log = (root / ".scratch" / "sweep" / "logs" / f"{run.train_stage}.log").read_text()
+    assert "resuming after epoch" in log
+
+    # The same run uninterrupted, in-process, elsewhere: the same checkpoint bytes.
+    reference = Run("dense-state", TASK, 0, Layout(tmp_path / "reference", "quick"))
+    shutil.copytree(layout.demo_store(TASK), reference.demo_store)
+    train(reference, parse_settings(params), progress=False)
+    names = sorted(path.name for path in run.checkpoint_dir.iterdir())
+    assert names == sorted(path.name for path in reference.checkpoint_dir.iterdir()) == [
+        "epoch_00150.safetensors", "epoch_00300.safetensors"
+    ]  # fmt: skip
+    for name in names:
+        assert (run.checkpoint_dir / name).read_bytes() == (reference.checkpoint_dir / name).read_bytes()
