@@ -9,12 +9,12 @@ STAMP    := $(VENV)/.installed
 MUJOCO_GL ?= egl
 # Sleeping OpenMP waiters: spinning ones stall torch badly when another process holds a core.
 export OMP_WAIT_POLICY ?= PASSIVE
-# Empty: params.yaml as it is (the CPU profile as committed); `paper`: params-paper.yaml.
+# Empty: params.yaml as it is (the quick profile as committed); `cpu`, `paper`: params-cpu.yaml, params-paper.yaml.
 PROFILE  ?=
 # Prefer the venv's pinned uv so the lock does not depend on what is on PATH.
 UV       ?= $(firstword $(wildcard $(VENV)/bin/uv) $(shell command -v uv 2>/dev/null) uv)
 
-.PHONY: venv repro repro-serial profile-params machine test lint format lock clean-venv gpu-check
+.PHONY: venv repro repro-serial check-reproduced profile-params machine test lint format lock clean-venv gpu-check
 
 venv: $(STAMP)
 
@@ -42,6 +42,13 @@ repro: venv profile-params machine
 
 repro-serial: venv profile-params machine
 	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/dvc repro
+
+# Did you reproduce us? Reruns every stage of the profile from scratch (one at a time: the quick profile
+# takes about 15 minutes on 2 cores), then lists what differs from the commit: timings only means
+# every result was reproduced bit for bit.
+check-reproduced: venv profile-params machine
+	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/dvc repro --force
+	$(VENV)/bin/python -m densepolicy.reproduced
 
 # The profile stage depends on the name of the device it would time, so its timings are redone on
 # another machine (and kept on this one); rewritten only when the name changes.
