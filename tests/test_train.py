@@ -2,7 +2,10 @@
 
 import json
 import math
+import os
 import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -11,11 +14,11 @@ from diffusers.training_utils import EMAModel
 from safetensors.torch import load_file
 
 from densepolicy import Policy
-from densepolicy.runs import Layout, Run
+from densepolicy.runs import Layout, Run, run_of
 from densepolicy.settings import Budget, parse_settings
 from densepolicy.train import _save_policy, train, warmup_cosine
 
-from conftest import TASK, tiny_config, tiny_params, tiny_settings
+from conftest import TASK, project_with_demos, tiny_config, tiny_params, tiny_settings
 
 
 def checkpoint_tensors(run: Run) -> dict[str, dict]:
@@ -227,3 +230,23 @@ def test_a_run_resumed_with_changed_settings_starts_over_and_equals_a_fresh_run(
     train(fresh, new, progress=False)
     assert losses(run) == losses(fresh) and len(losses(run)) == 3
     assert same_tensors(checkpoint_tensors(run), checkpoint_tensors(fresh))
+
+
+def test_runs_in_separate_processes_under_different_thread_environments_are_byte_identical(tmp_path):
+    # train.threads (1 here) sets torch's threads whatever OMP_NUM_THREADS says, so the environment of
+    # the shell does not leak into the result. (Two different train.threads values do change the last
+    # bits of a diffusion run: measured, which is why DVC tracks the key.)
+    outputs = []
+    params = tiny_params(epochs=2, eval_every=1, threads=1)
+    for threads in ("1", "2"):
+        root = tmp_path / f"omp{threads}"
+        run = run_of(parse_settings(params), "diffusion-state", TASK, 0, root)
+        shutil.copytree(project_with_demos(tmp_path / f"demos{threads}").demo_store(TASK), run.demo_store)
+        (root / "params.yaml").write_text(json.dumps(params))
+        env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads}
+        command = [sys.executable, "-m", "densepolicy.train", "--variant", "diffusion-state", "--task", TASK]
+        done = subprocess.run([*command, "--seed", "0"], cwd=root, env=env, capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr[-2000:]
+        outputs.append({path.name: path.read_bytes() for path in (*run.checkpoint_dir.iterdir(), run.train_log)})
+        assert len(outputs[-1]) == 3
+    assert outputs[0] == outputs[1]
