@@ -9,7 +9,8 @@ import pytest
 import torch
 
 from densepolicy import Policy, aggregate
-from densepolicy.envs import make_env
+from densepolicy.envs import SUITES, make_env
+from densepolicy.envs.adroit import AdroitEnv
 from densepolicy.envs.metaworld import MetaWorldEnv
 from densepolicy.evaluate import evaluate_policy, evaluate_run, load_policy, run_episode
 from densepolicy.metrics import top_k_mean
@@ -17,7 +18,7 @@ from densepolicy.runs import Run, grid, run_of
 from densepolicy.settings import parse_settings
 from densepolicy.train import train
 
-from conftest import TASK, project_with_demos, tiny_config, tiny_params, tiny_settings
+from conftest import TASK, fitted_policy, project_with_demos, tiny_config, tiny_params, tiny_settings
 
 
 def test_top5_is_the_mean_of_the_five_best_test_points():
@@ -240,3 +241,42 @@ def test_the_extra_grid_trains_and_is_evaluated_for_its_own_budget(workdir):
     ]
     note = aggregate.markdown(settings, workdir)
     assert "3 of the paper's 3000 epochs" in note and "extra grid (diffusion-state): 2 of the paper's" in note
+
+
+def adroit_policy(task: str) -> Policy:
+    """An untrained state policy shaped for an Adroit task (Door: 28-d actions, 24-d joints, 39-d state)."""
+    dims = SUITES["adroit"].dims[task]
+    action, proprio, state = dims["action"], dims["agent_pos"]["hand_joints"], dims["state"]
+    config = tiny_config("dense", "state", action_dim=action, proprio_dim=proprio, encoder={"state_dim": state})
+    g = torch.Generator().manual_seed(0)
+    obs = {"agent_pos": torch.randn(4, 2, proprio, generator=g), "state": torch.randn(4, 2, state, generator=g)}
+    return fitted_policy(config, {"obs": obs, "action": torch.randn(4, config.horizon, action, generator=g)}).eval()
+
+
+@pytest.mark.parametrize(
+    ("successes", "expected"),
+    [
+        ({50, 51, 52}, False),  # succeeded mid-episode, then not: a failure, as DP3 scores Adroit
+        ({199}, False),  # the step before the last does not count either
+        ({200}, True),  # only the last of the 200 steps decides
+    ],
+)
+def test_an_adroit_episode_runs_all_200_steps_and_is_scored_at_the_last(monkeypatch, successes, expected):
+    with AdroitEnv("adroit-door", obs_keys=("state", "agent_pos")) as env:
+        # The success test scripted by step; the episode's stepping, truncation and scoring are the real ones.
+        monkeypatch.setattr(env, "success", lambda: (env.steps in successes, False))
+        success, _, steps = run_episode(adroit_policy("adroit-door"), env, 0)
+    assert (success, steps) == (expected, 200)
+
+
+def test_a_dropped_pen_ends_the_episode_early_as_a_failure(monkeypatch):
+    with AdroitEnv("adroit-pen", obs_keys=("state", "agent_pos")) as env:
+        heights = iter([0.2] * 29 + [0.05] * 200)  # the pen's height at each step: below 0.075 m from step 30
+
+        def pen_at_next_height() -> tuple[bool, bool]:
+            env.data.xpos[env.env.obj_body_id][2] = next(heights)
+            return AdroitEnv.success(env)  # the real test, on the scripted height
+
+        monkeypatch.setattr(env, "success", pen_at_next_height)
+        success, _, steps = run_episode(adroit_policy("adroit-pen"), env, 0)
+    assert (success, steps) == (False, 30)
