@@ -150,6 +150,13 @@ def test_a_preempted_training_job_is_requeued_and_resumes_to_the_uninterrupted_b
     assert len(job) == 1
     # Slurm's preemption notice (submitit's signal): the job checkpoints and requeues itself.
     subprocess.run(["scancel", "--signal=USR2", job[0]], check=True)
+    # Slurm holds a requeued job back two minutes (reason BeginTime); let it start again at once.
+    while sweeping.is_alive() and time.monotonic() < deadline + 120:
+        reason = subprocess.run(["squeue", "-h", "-j", job[0], "-o", "%r"], capture_output=True, text=True).stdout
+        if reason.strip() == "BeginTime":
+            subprocess.run(["scontrol", "update", f"JobId={job[0]}", "StartTime=now"], check=True)
+            break
+        time.sleep(0.5)
     sweeping.join(timeout=600)
     assert result.get("code") == 0
     states = subprocess.run(
