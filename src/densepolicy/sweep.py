@@ -410,13 +410,16 @@ def main(argv=None) -> int:
     with Repo() as repo:
         root = Path(repo.root_dir)
         plan = find_pending(repo, args.allow_missing)
+        backend = LocalPool(root, args.jobs) if args.backend == "local" else SubmititArray(root, args.cluster, swept)
         if args.dry_run:
+            # What would be submitted, and where; nothing is.
+            print(f"on {backend.describe()}")
             for name in plan.upstream:
                 print(f"dvc repro first: {name}")
             for index, wave in enumerate(plan.waves):
-                print(f"wave {index + 1}: {' '.join(stage.name for stage in wave)}")
+                size = f" (one array of {len(wave)})" if args.backend == "slurm" else ""
+                print(f"wave {index + 1}{size}: {' '.join(stage.name for stage in wave)}")
             return 0
-        backend = LocalPool(root, args.jobs) if args.backend == "local" else SubmititArray(root, args.cluster, swept)
         if plan.upstream:
             print(f"sweep: `dvc repro` first for what the runs read: {' '.join(plan.upstream)}", flush=True)
             if code := _dvc("repro", *plan.upstream):
