@@ -100,7 +100,8 @@ up() {
     write_configs
     [ -f /etc/munge/munge.key ] || mungekey --create >/dev/null
     chown munge:munge /run/munge /etc/munge/munge.key
-    runuser -u munge -- /usr/sbin/munged --pid-file="$DIR/munged.pid" 2>/dev/null || pgrep -x munged >/dev/null \
+    # munged runs as munge, so its pid file lives in its own /run/munge; a munged already running is used.
+    pgrep -x munged >/dev/null || runuser -u munge -- /usr/sbin/munged --pid-file=/run/munge/slurm-local.pid \
         || fail "munged did not start"
     if [ ! -d "$DIR/mysql" ]; then
         mariadb-install-db --user=root --datadir="$DIR/mysql" --auth-root-authentication-method=socket >/dev/null 2>&1 \
@@ -136,7 +137,7 @@ down() {
     stop_pid slurmctld "$DIR/slurmctld.pid"
     stop_pid slurmdbd "$DIR/slurmdbd.pid"
     stop_pid mariadbd "$DIR/mariadb.pid"
-    stop_pid munged "$DIR/munged.pid"
+    stop_pid munged /run/munge/slurm-local.pid
     log "down"
 }
 
