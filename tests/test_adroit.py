@@ -129,7 +129,9 @@ def test_rollout_predictions_equal_what_env_step_does(task):
         sensordata, qpos = planner.rollout(env.data, actions)
         for t, action in enumerate(actions[0]):
             env.step(action, observe=False)
+            # Both expert costs read only these two: each must be the step's, bit for bit.
             np.testing.assert_array_equal(qpos[0, t], env.data.qpos)
+            np.testing.assert_array_equal(sensordata[0, t], env.data.sensordata)
 
 
 def _executed_cost(expert, env, policy, steps):
@@ -143,17 +145,20 @@ def _executed_cost(expert, env, policy, steps):
     return float(expert.cost(np.stack(sensordata)[None], np.stack(qpos)[None], np.stack(actions)[None])[0])
 
 
-def test_the_pen_planner_lowers_its_cost_below_random_actions():
+def test_the_pen_planner_lowers_its_cost_below_holding_the_start_pose():
     with AdroitEnv("adroit-pen", obs_keys=("state",)) as env:
         expert = make_expert(env, {"planner": {**TINY_PLANNER, "samples": 16, "horizon": 10}})
-        rng = np.random.default_rng(0)
         env.reset(1)
         expert.reset()
         planned = _executed_cost(expert, env, expert, steps=8)
         env.reset(1)
         expert.reset()  # the target axis the cost reads is the episode's
-        random = _executed_cost(expert, env, lambda: rng.uniform(-1, 1, env.model.nu).astype(np.float32), steps=8)
-        assert planned < random
+        # The fair baseline: the hand holds its start pose, each position actuator aimed at its joint's
+        # angle now (random actions drop the pen, which is easy to beat).
+        joints = env.model.jnt_qposadr[env.model.actuator_trnid[:, 0]]
+        hold = env.ctrl_to_action(env.data.qpos[joints].copy()).astype(np.float32)
+        held = _executed_cost(expert, env, lambda: hold, steps=8)
+        assert planned < held
 
 
 def test_the_door_approach_brings_the_palm_to_the_handle():
