@@ -21,9 +21,17 @@ def test_timings_may_change_and_results_may_not():
     assert reproduced.verdict(["results/quick/figures/table_sim/table_sim.html"], [])[0] != []
 
 
-def test_changed_lock_stages_are_those_whose_entries_differ():
-    old = {"stages": {"a": {"outs": [{"md5": "1"}]}, "b": {"outs": [{"md5": "2"}]}, "gone": {}}}
-    new = {"stages": {"a": {"outs": [{"md5": "1"}]}, "b": {"outs": [{"md5": "3"}]}, "added": {}}}
+def test_changed_lock_stages_are_those_whose_outputs_differ():
+    outs = [{"path": "x", "md5": "1"}]
+    old = {"stages": {"a": {"deps": [{"md5": "code"}], "outs": outs}, "b": {"outs": outs}, "gone": {"outs": outs}}}
+    new = {
+        "stages": {
+            "a": {"deps": [{"md5": "new code"}], "outs": outs},
+            "b": {"outs": [{"md5": "2"}]},
+            "added": {"outs": outs},
+        }
+    }
+    # a: new code, the same outputs: reproduced.
     assert reproduced.changed_stages(old, new) == ["added", "b", "gone"]
 
 

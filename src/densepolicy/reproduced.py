@@ -3,8 +3,8 @@
 
     python -m densepolicy.reproduced
 
-It compares the working tree with the last commit: every changed file under results/ and every changed
-stage entry of dvc.lock is either a timing (wall-clock figures: results/<scale>/timings/, the profile
+It compares the working tree with the last commit: every changed file under results/ and every stage of
+dvc.lock whose outputs' hashes changed is either a timing (wall-clock figures: results/<scale>/timings/, the profile
 stage's measurements and the two figures drawn from them) or a result. No changed result: reproduced,
 bit for bit, and the exit status is 0; otherwise the changed results are listed and it is 1.
 """
@@ -33,9 +33,12 @@ def changed_files(root: str = ".") -> list[str]:
 
 
 def changed_stages(committed: dict, current: dict) -> list[str]:
-    """Stages of dvc.lock whose entries differ between two parsed lock files."""
+    """Stages of dvc.lock whose outputs' hashes differ between two parsed lock files (a stage whose code
+    or params hashes changed but whose outputs came out the same reproduced them)."""
     old, new = committed.get("stages", {}), current.get("stages", {})
-    return sorted(name for name in old.keys() | new.keys() if old.get(name) != new.get(name))
+    return sorted(
+        name for name in old.keys() | new.keys() if old.get(name, {}).get("outs") != new.get(name, {}).get("outs")
+    )
 
 
 def verdict(files: list[str], stages: list[str]) -> tuple[list[str], list[str]]:
