@@ -230,6 +230,7 @@ class SubmititArray:
 
     @property
     def slots(self) -> int:
+        """Jobs at once, for the time-left estimate: the array's throttle, else every job of a wave."""
         return self.settings.array_parallelism or 1_000_000
 
     def describe(self) -> str:
