@@ -56,16 +56,13 @@ def estimates(commands: dict[str, str], layout: Layout) -> dict[str, float | Non
     """Expected seconds per stage: its own recorded time, else the mean of the recorded times of the
     same kind (train, evaluate, demos) among these stages, else None."""
     recorded = {name: recorded_seconds(cmd, layout) for name, cmd in commands.items()}
+    kinds = {name: (stage_kind(cmd) or ("",))[0] for name, cmd in commands.items()}
     by_kind: dict[str, list[float]] = {}
     for name, seconds in recorded.items():
-        kind = stage_kind(commands[name])
-        if seconds is not None and kind:
-            by_kind.setdefault(kind[0], []).append(seconds)
+        if seconds is not None:
+            by_kind.setdefault(kinds[name], []).append(seconds)
     means = {kind: sum(values) / len(values) for kind, values in by_kind.items()}
-    return {
-        name: seconds if seconds is not None else means.get((stage_kind(commands[name]) or ("",))[0])
-        for name, seconds in recorded.items()
-    }
+    return {name: seconds if seconds is not None else means.get(kinds[name]) for name, seconds in recorded.items()}
 
 
 def log_progress(log: Path) -> tuple[str, int, int] | None:
@@ -106,7 +103,8 @@ class Status:
         self.stream = stream or sys.stdout  # looked up now: the caller may have replaced it
         self.live = self.stream.isatty()
         self.interval = interval if interval is not None else (1.0 if self.live else 60.0)
-        # Wall-clock times throughout: a stage's start is its log's creation time.
+        # Wall-clock times throughout (log files' times are compared with the wave's start); a stage's own
+        # elapsed time counts from when the status first saw it running.
         self.started = time.time()
         self.wave, self.wave_stages, self.wave_started, self.done = 0, [], self.started, set()
         self.reports: list[WaveReport] = []
@@ -141,13 +139,13 @@ class Status:
         running = [name for name in self.wave_stages if name not in self.done and self._started(name)]
         for name in running:
             self.seen_running.setdefault(name, now)
+        progress = {name: log_progress(self.logs[name]) for name in running}
         shown = []
-        for name in running:
-            progress = log_progress(self.logs[name])
+        for name, bar in progress.items():
             item = name.partition("@")[2] or name
-            shown.append(f"{item} {progress[1]}/{progress[2]}" if progress else item)
+            shown.append(f"{item} {bar[1]}/{bar[2]}" if bar else item)
         done = sum(name in self.done for name in self.wave_stages)
-        left = self._left(running, now)
+        left = self._left(progress, now)
         text = (
             f"sweep {duration(now - self.started)} | wave {self.wave}/{self.waves}: {done}/{len(self.wave_stages)} done"
         )
@@ -167,17 +165,17 @@ class Status:
         log = self.logs[name]
         return log.exists() and log.stat().st_mtime >= self.wave_started - 1.0
 
-    def _left(self, running: list[str], now: float) -> float | None:
-        """Seconds left in this wave, shared out over the slots: for a running stage what its progress bar
-        says is left at its rate so far (else its expected time less its elapsed), for a waiting one its
-        expected time; None while one of them has neither."""
+    def _left(self, running: dict[str, tuple[str, int, int] | None], now: float) -> float | None:
+        """Seconds left in this wave, shared out over the slots: for a running stage (with its progress bar's
+        state) what the bar says is left at its rate so far (else its expected time less its elapsed), for
+        a waiting one its expected time; None while one of them has neither."""
         total = 0.0
         for name in self.wave_stages:
             if name in self.done:
                 continue
             expected = self.expected.get(name)
             if name in running:
-                elapsed, progress = now - self.seen_running[name], log_progress(self.logs[name])
+                elapsed, progress = now - self.seen_running[name], running[name]
                 if progress and progress[1]:
                     total += elapsed * (progress[2] - progress[1]) / progress[1]
                     continue
