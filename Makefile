@@ -82,10 +82,12 @@ format: venv
 	$(VENV)/bin/ruff format src tests scripts
 
 # Universal + hashed so one lock serves every platform and pip can verify
-# each file; the test extra is included so CI has pytest and uv too.
+# each file; the test extra is included so CI has pytest and uv too. Extras stay in the output
+# (selenium needs urllib3[socks]): under --require-hashes pip refuses a dependency's extra that the
+# lock does not pin itself.
 lock:
 	$(UV) pip compile --universal --generate-hashes --python-version 3.11 \
-		--extra test --custom-compile-command 'make lock' --quiet \
+		--extra test --no-strip-extras --custom-compile-command 'make lock' --quiet \
 		pyproject.toml -o environment.lock
 
 clean-venv:
