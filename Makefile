@@ -20,12 +20,16 @@ venv: $(STAMP)
 
 # The stamp makes the (slow, multi-GB) install happen only when the lock is
 # newer than the last successful install, and never half-way: it is touched last.
-# The project goes in with --no-deps because every dependency already came,
-# hash-checked, from the lock.
+# The lock is the whole closure, so nothing is resolved: --no-deps keeps pip from
+# looking a dependency's requirement up on the index, where under --require-hashes
+# a release newer than the lock's pin (urllib3 2.8.1 beside the pinned 2.8.0, asked
+# for as selenium's urllib3[socks]) stops the install. The project goes in with
+# --no-deps too; `pip check` then confirms that the lock meets every requirement.
 $(STAMP): environment.lock
 	$(PYTHON) -m venv $(VENV)
-	$(VENV)/bin/pip install --require-hashes -r environment.lock
+	$(VENV)/bin/pip install --require-hashes --no-deps -r environment.lock
 	$(VENV)/bin/pip install --no-deps -e .
+	$(VENV)/bin/pip check
 	touch $@
 
 # `make repro` runs the pending train/evaluate stages JOBS at a time (default: one per core) through
@@ -82,12 +86,10 @@ format: venv
 	$(VENV)/bin/ruff format src tests scripts
 
 # Universal + hashed so one lock serves every platform and pip can verify
-# each file; the test extra is included so CI has pytest and uv too. Extras stay in the output
-# (selenium needs urllib3[socks]): under --require-hashes pip refuses a dependency's extra that the
-# lock does not pin itself.
+# each file; the test extra is included so CI has pytest and uv too.
 lock:
 	$(UV) pip compile --universal --generate-hashes --python-version 3.11 \
-		--extra test --no-strip-extras --custom-compile-command 'make lock' --quiet \
+		--extra test --custom-compile-command 'make lock' --quiet \
 		pyproject.toml -o environment.lock
 
 clean-venv:

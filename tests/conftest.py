@@ -96,14 +96,19 @@ def tiny_params(**train) -> dict:
             "optim": optim | {"ema": True},
         },
     }
-    params["train"] = {
-        "variants": ["dense-state", "diffusion-state"],
-        "tasks": [TASK],
-        "seeds": [0, 1],
-        "epochs": 3,
-        "eval_every": 1,
-        "batch_size": 8,
-    } | train
+    # params.yaml's other train keys (precision, threads, ...: dvc.yaml tracks them), without its extra grid.
+    params["train"] = (
+        {key: value for key, value in params["train"].items() if not key.startswith("extra_")}
+        | {
+            "variants": ["dense-state", "diffusion-state"],
+            "tasks": [TASK],
+            "seeds": [0, 1],
+            "epochs": 3,
+            "eval_every": 1,
+            "batch_size": 8,
+        }
+        | train
+    )
     params["evaluate"] = {"episodes": 1, "episode_length": 12}
     params["demos"] |= {"tasks": [TASK], "episode_length": 12}
     return params

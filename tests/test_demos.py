@@ -18,9 +18,12 @@ from densepolicy.settings import load_settings
 
 from conftest import tiny_config
 
+# Small frames and clouds: the byte-identity and layout checks hold at any size, and rendering 128-pixel depth
+# frames was most of this file's time.
 SETTINGS = dataclasses.replace(
-    load_settings(Path(__file__).parents[1] / "params.yaml").demos, n_demos=2, max_attempts=4
-)
+    load_settings(Path(__file__).parents[1] / "params.yaml").demos,
+    n_demos=2, max_attempts=4, image_size=16, depth_size=32, n_points=64,
+)  # fmt: skip
 
 
 def digest(episodes) -> str:
@@ -57,7 +60,7 @@ def test_store_has_the_replay_buffer_layout_and_records_its_provenance(store):
         "action": (4,),
         "state": (39,),
         "agent_pos": (4,),
-        "point_cloud": (512, 3),
+        "point_cloud": (SETTINGS.n_points, 3),
         "image": (SETTINGS.image_size, SETTINGS.image_size, 3),
     }
     assert (
@@ -97,9 +100,22 @@ def test_a_batch_of_real_demos_trains_a_tiny_policy(store, modality, keys):
     )
     assert tuple(obs.key for obs in config.obs_spec()) == keys
     dataset = SequenceDataset.for_policy(Layout(root).demo_store("reach-v3"), config)
+    torch.manual_seed(0)  # the weights, the batch drawn, the crops and dropout: whichever tests ran before
     policy = Policy(config)
     policy.normalizer.fit(dataset.normalizer_data(policy.normalized_keys))
     batch = next(iter(torch.utils.data.DataLoader(dataset, batch_size=4, shuffle=True)))
-    loss, _ = policy.compute_loss(batch)
-    assert torch.isfinite(loss)
-    loss.backward()
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-3)
+
+    def evaluation_loss() -> float:  # no dropout, the centre crop: the same number for the same weights
+        with torch.no_grad():
+            return policy.eval().compute_loss(batch)[0].item()
+
+    before = evaluation_loss()
+    for _ in range(40):
+        loss, _ = policy.train().compute_loss(batch)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    # The stored windows are learnable: the loss on them falls (measured: to 0.12 of its start with the
+    # point cloud, 0.43 with images; between seeds the image case ranged from 0.05 to 0.6).
+    assert evaluation_loss() < 0.7 * before

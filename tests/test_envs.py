@@ -152,8 +152,43 @@ def test_torch_compiler_stack_can_load_after_the_first_rendered_frame():
         "import torchvision, diffusers  # noqa\n"
         "print('ok')\n"
     )
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    try:
+        # Measured: about 10 s on an idle core; the limit is for a machine that other jobs keep busy.
+        done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    except subprocess.TimeoutExpired as timeout:
+        pytest.fail(
+            "the import after a rendered frame took over 120 s: a hang (the old segfault shows as a crash, not a "
+            f"hang) or a machine too busy for this test; its stderr so far: {(timeout.stderr or b'')[-2000:]!r}"
+        )
     assert done.returncode == 0 and done.stdout.strip().endswith("ok"), done.stderr[-2000:]
+
+
+def test_corner2_is_mounted_upside_down_and_its_frames_come_out_upright():
+    """MetaWorld's corner2 looks down at the table with its up axis towards the floor, so MuJoCo's own frame has
+    the far background (depth at the far plane) in its bottom rows. The observation is that frame turned 180
+    degrees: table below, background above, as a person holding the camera would see it."""
+    import mujoco
+
+    size = 32
+    with MetaWorldEnv("hammer-v3", obs_keys=("image",), camera="corner2", image_size=size) as env:
+        frame = env.reset(0)[0]["image"]
+        model, data = env.env.model, env.data
+        camera = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "corner2")
+        assert data.cam_xmat[camera].reshape(3, 3)[2, 1] < -0.5  # the camera's up axis, in world z
+        renderer = mujoco.Renderer(model, size, size)
+        try:
+            renderer.update_scene(data, camera=camera)
+            native_rgb = renderer.render()
+            renderer.enable_depth_rendering()
+            renderer.update_scene(data, camera=camera)
+            native_depth = renderer.render()
+        finally:
+            renderer.close()
+    beyond_the_table = native_depth >= 0.99 * native_depth.max()
+    assert beyond_the_table[-3:].mean() > 0.5 and not beyond_the_table[:3].any()  # MuJoCo's frame: upside down
+    # Not bit-equal: the observation's renderer also turns shadows off (measured: 0.04 grey levels apart on
+    # average, against 60 for the frame not turned).
+    assert np.abs(frame.astype(int) - native_rgb[::-1, ::-1].astype(int)).mean() < 1
 
 
 # DP3's MetaWorld observations (params-paper.yaml, demos): its wrapper's camera, clipping and crop.

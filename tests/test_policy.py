@@ -108,6 +108,11 @@ def test_unfitted_normalizer_names_the_missing_key():
         policy.compute_loss(tiny_batch(config))
 
 
+def test_fitting_on_no_samples_names_the_key():
+    with pytest.raises(ValueError, match=r"^normalizer\.fit: 'action' has no samples$"):
+        Normalizer().fit({"agent_pos": torch.zeros(4, 2), "action": torch.zeros(0, 3)})
+
+
 def test_normalizer_statistics_are_saved_with_the_policy(tmp_path):
     config = tiny_config()
     batch = tiny_batch(config)
@@ -149,6 +154,28 @@ def test_normalizer_statistics_are_saved_with_the_policy(tmp_path):
             r"^horizon: the UNet with 3 levels needs a horizon divisible by 4, got 6$",
         ),
         (dict(proprio_mask_prob=1.5), r"^proprio_mask_prob: expected a probability in \[0, 1\), got 1.5$"),
+        (
+            dict(method="diffusion", head={"down_dims": [30, 64]}),
+            r"^head\.down_dims: width 30 is not divisible by n_groups=8$",
+        ),
+        (
+            dict(method="diffusion", head={"down_dims": []}),
+            r"^head\.down_dims: expected a non-empty list of integers >= 1, got \[\]$",
+        ),
+        (dict(method="diffusion", head={"n_groups": 0}), r"^head\.n_groups: expected an integer >= 1, got 0$"),
+        (
+            dict(method="diffusion", head={"inference_steps": 200}),
+            r"^head\.inference_steps: 200 exceeds train_steps=100$",
+        ),
+        (
+            dict(method="diffusion", head={"prediction_type": "v_prediction"}),
+            r"^head\.prediction_type: unknown value 'v_prediction'; expected one of epsilon, sample$",
+        ),
+        (dict(method="act", head={"kl_weight": -1}), r"^head\.kl_weight: expected a number >= 0, got -1$"),
+        (
+            dict(method="diffusion", head=[1, 2]),
+            r"^head: expected a mapping of down_dims, kernel_size, .*, beta_schedule, got \[1, 2\]$",
+        ),
     ],
 )
 def test_bad_configs_raise_one_line_errors_naming_the_field(fields, message):
