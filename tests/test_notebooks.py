@@ -210,6 +210,24 @@ def test_every_figure_helper_explains_missing_results_instead_of_failing(tmp_pat
     assert {"Door", "Pen"} <= set(plots.dense_ablation_table(None).columns)
 
 
+def test_the_profile_shown_is_the_newest_full_one_and_a_smoke_one_only_when_alone(tmp_path, monkeypatch):
+    import IPython.display
+
+    shown = []
+    monkeypatch.setattr(IPython.display, "display", shown.append)
+
+    def measured(name: str, smoke: bool, at: str) -> None:
+        (tmp_path / f"{name}.json").write_text(json.dumps({"name": name, "smoke": smoke, "measured_at": at}))
+
+    assert plots.load_profile(tmp_path) is None and "not found" in shown[0].data
+    measured("smoke-new", True, "2026-12-18T10:00:00")
+    assert plots.load_profile(tmp_path)["name"] == "smoke-new"
+    measured("full-old", False, "2026-12-01T10:00:00")
+    measured("full-new", False, "2026-12-02T10:00:00")
+    measured("smoke-newest", True, "2026-12-19T10:00:00")
+    assert plots.load_profile(tmp_path)["name"] == "full-new"
+
+
 def test_start_bias_table_compares_kept_failed_and_evaluation_starts():
     group = {"n": 3, "mean": 40.0, "std": 5.0, "min": 30.0, "max": 50.0}
     stats = {"measure": "rotation (degrees)", "kept": group, "failed": {"n": 0}, "eval": {**group, "mean": 60.0}}

@@ -4,6 +4,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from dvc.repo import Repo
@@ -18,6 +19,8 @@ import os, pathlib, sys, time
 group, run = sys.argv[1:]
 with open("calls.txt", "a") as calls:
     calls.write(f"{group}@{run}\\n")
+with open("interpreters.txt", "a") as interpreters:
+    interpreters.write(sys.executable + "\\n")
 if pathlib.Path(f"fail-{run}").exists():
     sys.exit(f"run {run} was told to fail")
 if group == "train" and pathlib.Path(f"slow-{run}").exists():
@@ -57,8 +60,10 @@ BACKENDS = {
     "local-pool": ["--backend", "local", "-j", "2"],
     "submitit-local": ["--backend", "slurm", "--cluster", "local", "--cpus-per-task", "1"],
 }
-# Torch threads per run: the local pool splits the cores; the flag overrides params.yaml's 3.
-THREADS = {"local-pool": max(1, len(os.sched_getaffinity(0)) // 2), "submitit-local": 1}
+# The tests' machine has 8 cores (whatever this one has); torch threads per run: the local pool splits the
+# cores between its 2 workers, and submitit's flag overrides params.yaml's 3.
+CORES = 8
+THREADS = {"local-pool": 4, "submitit-local": 1}
 
 
 @pytest.fixture
@@ -67,6 +72,7 @@ def pipeline(tmp_path, monkeypatch):
     monkeypatch.setenv("HOME", str(tmp_path))
     monkeypatch.setenv("GIT_CONFIG_NOSYSTEM", "1")
     monkeypatch.setenv("DVC_NO_ANALYTICS", "1")
+    monkeypatch.setattr(sweep.os, "sched_getaffinity", lambda pid: set(range(CORES)))
     for command in (["git", "init", "-q"], [sys.executable, "-m", "dvc", "init", "-q"]):
         subprocess.run(command, cwd=tmp_path, check=True)
     (tmp_path / "step.py").write_text(STEP)
@@ -77,8 +83,11 @@ def pipeline(tmp_path, monkeypatch):
     for run in "ab":
         (tmp_path / "inputs" / f"{run}.txt").write_text(f"input {run}\n")
     monkeypatch.chdir(tmp_path)
-    # The children's `python` must be this interpreter, whatever PATH the tests run with.
-    monkeypatch.setenv("PATH", "/usr/bin:/bin")
+    # The children's `python` must be this interpreter, whatever PATH the tests run with: here, one without
+    # this interpreter's folder (git and the rest stay where the user has them).
+    venv_bin = Path(sys.executable).parent
+    kept = [folder for folder in os.environ["PATH"].split(os.pathsep) if folder and Path(folder) != venv_bin]
+    monkeypatch.setenv("PATH", os.pathsep.join(kept))
     return tmp_path
 
 
@@ -135,6 +144,8 @@ def test_runs_are_committed_and_the_downstream_stage_reproduced(pipeline, capsys
     assert "4 run stages were up to date (committed in dvc.lock) and did not run" in capsys.readouterr().out
     assert pending_status(pipeline) == set()
     assert sorted(calls(pipeline)) == sorted(ALL_RUNS)
+    # Each stage's `python` was this interpreter, though its folder is not on the tests' PATH.
+    assert set((pipeline / "interpreters.txt").read_text().split()) == {sys.executable}
     threads = THREADS["local-pool"]
     assert (pipeline / "total.txt").read_text().splitlines() == [
         "input a",
