@@ -169,7 +169,10 @@ def test_the_door_approach_brings_the_palm_to_the_handle():
         start = env.start_difficulty()
         for _ in range(expert.approach_steps):
             env.step(expert(), observe=False)
-        assert env.start_difficulty() < 0.2 < start
+        # Measured on starts 0-3: 0.14-0.15 m from the handle, 0.11-0.12 m short of the pre-grasp target, with
+        # ARTz and ARRx still 0.1 behind their set points. 50 or 60 approach steps, or set points that also
+        # cancel gravity (mj_inverse), ended within 1-3 cm of that; the planner closes the rest (5-8 cm by step 50).
+        assert env.start_difficulty() < 0.17 and start > 0.3
 
 
 @pytest.mark.parametrize("task", ["adroit-door", "adroit-pen"])
