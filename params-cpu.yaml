@@ -141,9 +141,10 @@ variants:
   dense_per_step-pointcloud: {method: dense, modality: pointcloud, head: *dense_head, encoder: *pointcloud_encoder, optim: *dense_optim, policy: {condition: per_step}}
 
 train:
-  # 3D Dense against DP3-small on the four tasks, 3 seeds.
+  # 3D Dense against DP3-small on the four MetaWorld tasks and Adroit Door (the planning expert's demos),
+  # 3 seeds.
   variants: [dense-pointcloud, diffusion-pointcloud]
-  tasks: [hammer-v3, shelf-place-v3, box-close-v3, disassemble-v3]
+  tasks: [hammer-v3, shelf-place-v3, box-close-v3, disassemble-v3, adroit-door]
   seeds: [0, 1, 2]
   # CPU budget: 100 of the paper's 3000 epochs (3.3%), both methods alike.
   epochs: 100
