@@ -6,7 +6,8 @@ after its own training, task by task and every seed of a task together, so whole
 A run whose eval.json exists is skipped, and so is a run that another instance of this script is running
 now (it claims each run in .scratch/background-logs/claims/ first), so two instances, say one started
 after another profile's runs, share the pending runs; a killed run resumes from its saved state
-(`train`), so the same command continues where the last session stopped. It runs the stage commands of dvc.yaml with
+(`train`), so the same command continues where the last session stopped. A run's demo store is made
+when the first run that reads it starts. It runs the stage commands of dvc.yaml with
 `--params`; afterwards `make repro PROFILE=<scale>` (or `dvc commit` of the finished stages, with the
 profile's file copied over params.yaml) records them in dvc.lock.
 """
@@ -14,6 +15,7 @@ profile's file copied over params.yaml) records them in dvc.lock.
 from __future__ import annotations
 
 import argparse
+import fcntl
 import os
 import subprocess
 import sys
@@ -37,12 +39,23 @@ def pending_runs(params: Path) -> list[Run]:
     return [run for run in runs if run not in done]
 
 
-def make_missing_demos(runs: list[Run], params: Path) -> None:
-    """The demo stores the pending runs read and that are not here, made first (deterministic)."""
-    for task in dict.fromkeys(run.task for run in runs if not run.demo_store.exists()):
-        print(f"making the {task} demos", flush=True)
-        command = [sys.executable, "-m", "densepolicy.demos", "--task", task, "--params", str(params)]
-        subprocess.run(command, check=True, env={**os.environ, "OMP_NUM_THREADS": "1", "MUJOCO_GL": "egl"})
+def make_demos(task: str, params: Path, logs: Path) -> None:
+    """The demo store `task`'s runs read, made when a run first needs it (deterministic, so any instance may
+    make it), under a lock that another instance needing the same store waits on."""
+    settings = load_settings(params)
+    if Layout.of(settings).demo_store(task).exists():
+        return
+    with (logs / "claims" / f"demos-{task}.lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not Layout.of(settings).demo_store(task).exists():
+            print(f"making the {task} demos", flush=True)
+            command = [sys.executable, "-m", "densepolicy.demos", "--task", task, "--params", str(params)]
+            with (logs / f"demos-{task}.log").open("a") as out:
+                subprocess.run(command, check=True, stdout=out, stderr=subprocess.STDOUT, env=run_env())
+
+
+def run_env() -> dict[str, str]:
+    return {**os.environ, "OMP_NUM_THREADS": "1", "OMP_WAIT_POLICY": "PASSIVE", "MUJOCO_GL": "egl"}
 
 
 def claim(run: Run, claims: Path) -> bool:
@@ -60,7 +73,8 @@ def claim(run: Run, claims: Path) -> bool:
 def run_one(run: Run, params: Path, logs: Path) -> str:
     if not claim(run, logs / "claims") or run in finished([run]):
         return f"skipped {run.name}: another instance ran it or runs it now"
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "OMP_WAIT_POLICY": "PASSIVE", "MUJOCO_GL": "egl"}
+    make_demos(run.task, params, logs)
+    env = run_env()
     log = logs / f"{run.stage}.log"
     started = time.monotonic()
     with log.open("a") as out:
@@ -81,7 +95,6 @@ def main() -> None:
     logs = Path(".scratch") / "background-logs"
     (logs / "claims").mkdir(parents=True, exist_ok=True)
     print(f"{len(runs)} pending runs of {args.params}, {args.jobs} at a time; logs in {logs}/", flush=True)
-    make_missing_demos(runs, args.params)
     with ThreadPoolExecutor(args.jobs) as pool:
         for message in pool.map(lambda run: run_one(run, args.params, logs), runs):
             print(time.strftime("%H:%M:%S"), message, flush=True)

@@ -3,10 +3,12 @@ scripts/background-runs.py made outside DVC; then regenerate the README's blocks
 
     .venv/bin/python scripts/commit-finished.py params-cpu.yaml
 
-A run is finished when its eval.json exists (evaluation writes it last). Its demos, train and
-evaluate stages are committed with the profile's file in place of params.yaml (restored afterwards,
-whatever happens), so the lock records the values the runs used. Then `git add dvc.lock results/`
-and commit.
+A run is finished when its eval.json exists (evaluation writes it last). The finished runs whose
+checkpoints are on this machine have their demos, train and evaluate stages committed: a run committed
+on another machine has none here and keeps its lock entry, and a finished run that is neither here nor
+in the lock is named, to be rerun (its checkpoints' hash cannot be recorded without them). They are
+committed with the profile's file in place of params.yaml (restored afterwards, whatever happens), so
+the lock records the values the runs used. Then `git add dvc.lock results/` and commit.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+import yaml
 from dvc.repo import Repo
 
 from densepolicy.aggregate import finished
@@ -29,6 +32,11 @@ from densepolicy.settings import load_settings
 def finished_stages(params: Path) -> list[str]:
     settings = load_settings(params)
     runs = finished(grid(settings, Layout.of(settings)))
+    locked = yaml.safe_load(Path("dvc.lock").read_text()).get("stages", {}) if Path("dvc.lock").exists() else {}
+    lost = [run for run in runs if not run.checkpoint_dir.is_dir() and run.train_stage not in locked]
+    for run in lost:
+        print(f"{run.name}: eval.json but no checkpoints here and no lock entry: rerun it", file=sys.stderr)
+    runs = [run for run in runs if run.checkpoint_dir.is_dir()]
     tasks = dict.fromkeys(run.task for run in runs)
     demos = [f"{suite_of(task).demos_stage}@{settings.scale}-{task}" for task in tasks]
     return demos + [stage for run in runs for stage in (run.train_stage, run.evaluate_stage)]
@@ -40,7 +48,7 @@ def main() -> None:
     args = parser.parse_args()
     stages = finished_stages(args.params)
     if not stages:
-        sys.exit(f"{args.params}: no finished run")
+        sys.exit(f"{args.params}: no finished run with its checkpoints here")
     with tempfile.TemporaryDirectory() as keep:
         saved = Path(keep) / "params.yaml"
         shutil.copy("params.yaml", saved)
