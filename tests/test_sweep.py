@@ -228,13 +228,14 @@ def test_with_allow_missing_committed_runs_are_not_redone_and_missing_inputs_onl
 def test_a_dry_run_lists_the_waves_and_runs_nothing(pipeline, capsys):
     assert sweep.main([*BACKENDS["local-pool"], "--dry-run"]) == 0
     assert capsys.readouterr().out.splitlines() == [
-        f"on local pool of 2 ({THREADS['local-pool']} torch threads each)",
-        "wave 1: train@a train@b",
-        "wave 2: evaluate@a evaluate@b",
+        f"4 pending stages (0 up to date) on local pool of 2 ({THREADS['local-pool']} torch threads each)",
+        "wave 1 (2 stages): train@a train@b",
+        "wave 2 (2 stages): evaluate@a evaluate@b",
     ]
     assert sweep.main([*BACKENDS["submitit-local"], "--dry-run", "--partition", "debug"]) == 0
     assert capsys.readouterr().out.splitlines()[::2] == [
-        "on submitit (local) job arrays: partition debug, timeout_min 5, cpus_per_task 1",
+        "4 pending stages (0 up to date) on submitit (local) job arrays: partition debug, timeout_min 5,"
+        " cpus_per_task 1",
         "wave 2 (one array of 2): evaluate@a evaluate@b",
     ]
     assert not (pipeline / "calls.txt").exists() and "train@a" in pending_status(pipeline)

@@ -414,12 +414,13 @@ def main(argv=None) -> int:
         backend = LocalPool(root, args.jobs) if args.backend == "local" else SubmititArray(root, args.cluster, swept)
         if args.dry_run:
             # What would be submitted, and where; nothing is.
-            print(f"on {backend.describe()}")
+            pending = sum(len(wave) for wave in plan.waves)
+            print(f"{pending} pending stages ({plan.up_to_date} up to date) on {backend.describe()}")
             for name in plan.upstream:
                 print(f"dvc repro first: {name}")
             for index, wave in enumerate(plan.waves):
-                size = f" (one array of {len(wave)})" if args.backend == "slurm" else ""
-                print(f"wave {index + 1}{size}: {' '.join(stage.name for stage in wave)}")
+                size = f"one array of {len(wave)}" if args.backend == "slurm" else f"{len(wave)} stages"
+                print(f"wave {index + 1} ({size}): {' '.join(stage.name for stage in wave)}")
             return 0
         if plan.upstream:
             print(f"sweep: `dvc repro` first for what the runs read: {' '.join(plan.upstream)}", flush=True)
