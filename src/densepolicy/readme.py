@@ -79,6 +79,8 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "results-cpu": _of_profile("markdown", "params-cpu.yaml"),
     "evaluation-cost-cpu": _of_profile("evaluation_cost", "params-cpu.yaml"),
     "curve-cpu-plateau": _of_profile("curve_markdown", "params-cpu-plateau.yaml"),
+    "results-cpu-ourobs": _of_profile("markdown", "params-cpu-ourobs.yaml"),
+    "curve-cpu-ourobs": _of_profile("curve_markdown", "params-cpu-ourobs.yaml"),
     "profile-quick": _profile_markdown("results/quick/profile/amd-epyc.json"),
     "authors": _authors,
     "paramcount": _paramcount,
