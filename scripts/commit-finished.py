@@ -8,7 +8,10 @@ checkpoints are on this machine have their demos, train and evaluate stages comm
 on another machine has none here and keeps its lock entry, and a finished run that is neither here nor
 in the lock is named, to be rerun (its checkpoints' hash cannot be recorded without them). They are
 committed with the profile's file in place of params.yaml (restored afterwards, whatever happens), so
-the lock records the values the runs used. Then `git add dvc.lock results/` and commit.
+the lock records the values the runs used. Then the README's blocks are regenerated, and the
+profile's table, curves and the notebooks that read only them are rendered from the finished runs
+(`aggregate --finished`): `git add dvc.lock README.md results/<scale>/` with the finished runs' folders,
+and commit.
 """
 
 from __future__ import annotations
@@ -27,6 +30,9 @@ from densepolicy.aggregate import finished
 from densepolicy.envs import suite_of
 from densepolicy.runs import Layout, grid
 from densepolicy.settings import load_settings
+
+# The notebooks that read only committed results (not demo stores or videos, absent on another machine).
+PARTIAL_NOTEBOOKS = ("table_sim", "fig_ablation", "fig_training_efficiency")
 
 
 def finished_stages(params: Path) -> list[str]:
@@ -61,6 +67,10 @@ def main() -> None:
         finally:
             shutil.copy(saved, "params.yaml")
     subprocess.run([sys.executable, "-m", "densepolicy.readme"], check=True)
+    # The notebooks of the runs so far; the stages themselves run once the grid is complete.
+    subprocess.run([sys.executable, "-m", "densepolicy.aggregate", "--params", args.params, "--finished"], check=True)
+    for notebook in PARTIAL_NOTEBOOKS:
+        subprocess.run([sys.executable, "-m", "densepolicy.render", notebook, "--params", args.params], check=True)
 
 
 if __name__ == "__main__":

@@ -5,8 +5,10 @@ import subprocess
 import sys
 
 import imageio.v3 as iio
+import pandas as pd
 import pytest
 import torch
+import yaml
 
 from densepolicy import Policy, aggregate
 from densepolicy.envs import SUITES, make_env
@@ -14,7 +16,7 @@ from densepolicy.envs.adroit import AdroitEnv
 from densepolicy.envs.metaworld import MetaWorldEnv
 from densepolicy.evaluate import evaluate_policy, evaluate_run, load_policy, run_episode
 from densepolicy.metrics import top_k_mean
-from densepolicy.runs import Run, grid, run_of
+from densepolicy.runs import Layout, Run, grid, run_of
 from densepolicy.settings import parse_settings
 from densepolicy.train import train
 
@@ -143,6 +145,25 @@ def test_a_markdown_table_of_the_finished_runs_says_how_many_seeds_each_cell_has
     write_eval(grid(params, workdir)[0], [0.0, 0.5])
     text = aggregate.markdown(params, workdir)
     assert "1 of 2 runs finished" in text and "| `dense-state` | 25 ± 0 (1 seed) | - |" in text
+
+
+def test_aggregate_of_the_finished_runs_writes_only_theirs_and_says_how_many(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    params = tiny_params(variants=["dense-state"], seeds=[0, 1])
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    settings = parse_settings(params)
+    layout = Layout.of(settings)
+    with pytest.raises(SystemExit, match=r"runs: no run of profile `quick` has finished yet$"):
+        aggregate.main(["--finished"])
+    write_eval(grid(settings, layout)[1], [0.0, 0.5])
+    with pytest.raises(SystemExit, match=r"seed0/eval\.json: missing"):
+        aggregate.main([])  # the stage itself takes every run of the grid
+    assert not layout.table_sim.exists()
+    aggregate.main(["--finished"])
+    assert "aggregating the 1 finished runs of 2" in capsys.readouterr().out
+    table = pd.read_csv(layout.table_sim)
+    assert table[["seeds", "top5_mean"]].values.tolist() == [[1, 25.0]]
+    assert pd.read_csv(layout.curves)["seed"].tolist() == [1, 1]
 
 
 def test_aggregate_names_the_first_missing_evaluation(workdir):

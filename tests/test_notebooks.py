@@ -210,6 +210,17 @@ def test_every_figure_helper_explains_missing_results_instead_of_failing(tmp_pat
     assert {"Door", "Pen"} <= set(plots.dense_ablation_table(None).columns)
 
 
+def test_a_cell_with_fewer_seeds_than_the_rest_says_how_many(tmp_path):
+    """A grid still growing (`aggregate --finished`): 3D Dense on Hammer has 2 seeds in, DP3 on it 1."""
+    rows = [("dense-pointcloud", "hammer-v3", 2, 40.0, 10.0), ("diffusion-pointcloud", "hammer-v3", 1, 20.0, 0.0)]
+    table = pd.DataFrame(rows, columns=["variant", "task", "seeds", "top5_mean", "top5_std"])
+    sim = plots.sim_table(table)
+    assert sim.loc["3D Dense", "Hammer"].startswith("ours: 40 ± 10\npaper: ")
+    assert sim.loc["DP3", "Hammer"].startswith("ours: 20 ± 0\n(1 of 2 seeds)\npaper: ")
+    ablation = plots.dense_ablation_table(table)
+    assert ablation.loc[plots.DENSE_ABLATIONS["dense-pointcloud"], "Hammer"].startswith("ours: 40 ± 10\n")
+
+
 def test_the_profile_shown_is_the_newest_full_one_and_a_smoke_one_only_when_alone(tmp_path, monkeypatch):
     import IPython.display
 

@@ -13,6 +13,12 @@ Standard deviations are over seeds with ddof=0 (numpy's default, as DP3 reports)
 
 prints the README's table instead: the profile's finished runs so far (each cell says over how many
 seeds) beside the paper's Table 1, without writing anything.
+
+    python -m densepolicy.aggregate --params params-cpu.yaml --finished
+
+writes the three files from the finished runs only, for a grid that grows across sessions: the
+notebooks then render what is in (`python -m densepolicy.render <notebook> --params ...`), cells with
+fewer seeds than the rest say so, and the stage, run by DVC once the grid is complete, takes every run.
 """
 
 from __future__ import annotations
@@ -211,6 +217,7 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--params", default="params.yaml")
     parser.add_argument("--markdown", action="store_true", help="print the README's table of the finished runs")
+    parser.add_argument("--finished", action="store_true", help="aggregate the finished runs only (a grid in progress)")
     args = parser.parse_args(argv)
     runtime.setup()
     try:
@@ -220,6 +227,11 @@ def main(argv=None) -> None:
             print(markdown(settings, layout))
             return
         runs = grid(settings, layout)
+        if args.finished:
+            total, runs = len(runs), finished(runs)
+            if not runs:
+                raise ValueError(f"{layout.results / 'runs'}: no run of profile `{settings.scale}` has finished yet")
+            print(f"aggregating the {len(runs)} finished runs of {total}")
         evaluations = load_evaluations(runs)
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None

@@ -134,9 +134,22 @@ def _mean_std(mean: float, std: float) -> str:
     return f"{mean:.0f} ± {std:.0f}"
 
 
+def _ours(result, seeds: int) -> str:
+    """Our top-5 cell, with its seed count where it has fewer than the table's most (a grid still growing)."""
+    if result is None:
+        return NOT_RUN
+    fewer = f"\n({result.seeds} of {seeds} seeds)" if result.seeds < seeds else ""
+    return _mean_std(result.top5_mean, result.top5_std) + fewer
+
+
+def _most_seeds(table: pd.DataFrame | None) -> int:
+    return 0 if table is None or table.empty else int(table["seeds"].max())
+
+
 def sim_table(table: pd.DataFrame | None) -> pd.DataFrame:
     """Table 1 as text: one cell per method x task, ours above the paper's; "not run" where we have nothing."""
     ours = {} if table is None else {(r.variant, r.task): r for r in table.itertuples()}
+    seeds = _most_seeds(table)
     columns = {**{task: None for task in paper.SIM_TASKS}, **{name: env for env, name in paper.TASK_COLUMNS.items()}}
     rows = {}
     for method, variant in SIM_ROWS.items():
@@ -146,7 +159,7 @@ def sim_table(table: pd.DataFrame | None) -> pd.DataFrame:
             result = ours.get((variant, env))
             if result is not None:
                 run.append((task, result))
-            mine = _mean_std(result.top5_mean, result.top5_std) if result is not None else NOT_RUN
+            mine = _ours(result, seeds)
             if task in paper.SIM_BENCHMARKS[NOT_REPRODUCIBLE]:
                 mine = "not reproducible"
             theirs = _mean_std(*reported[task]) if task in reported else "not in the paper"
@@ -237,13 +250,14 @@ def dense_ablation_table(table: pd.DataFrame | None) -> pd.DataFrame:
     """Expansion rule and conditioning: top-5 success per task for the Dense variants, beside the paper's 3D Dense."""
     ours = {} if table is None else {(r.variant, r.task): r for r in table.itertuples()}
     tasks = sorted({task for _, task in ours}) or sorted(paper.TASK_COLUMNS)
+    seeds = _most_seeds(table)
     rows = {}
     for variant, label in DENSE_ABLATIONS.items():
         rows[label] = {}
         for task in tasks:
             name = paper.TASK_COLUMNS[task]
             result = ours.get((variant, task))
-            mine = _mean_std(result.top5_mean, result.top5_std) if result is not None else NOT_RUN
+            mine = _ours(result, seeds)
             theirs = (
                 _mean_std(*paper.TABLE_SIM["3D Dense"][name]) if variant == "dense-pointcloud" else "not in the paper"
             )
