@@ -3,6 +3,8 @@ after its own training, task by task and every seed of a task together, so whole
 
     nohup .venv/bin/python scripts/background-runs.py params-cpu.yaml -j 2 > .scratch/background.log 2>&1 &
 
+`--variants dense_per_step-pointcloud ...` takes only those variants' runs, to put one comparison first.
+
 A run whose eval.json exists is skipped, and so is a run that another instance of this script is running
 now (it claims each run in .scratch/background-logs/claims/ first), so two instances, say one started
 after another profile's runs, share the pending runs; a killed run resumes from its saved state
@@ -90,8 +92,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("params", type=Path)
     parser.add_argument("-j", "--jobs", type=int, default=os.cpu_count())
+    parser.add_argument("--variants", nargs="+", metavar="VARIANT", help="only these variants' runs (default: all)")
     args = parser.parse_args()
-    runs = pending_runs(args.params)
+    runs = [run for run in pending_runs(args.params) if not args.variants or run.variant in args.variants]
     logs = Path(".scratch") / "background-logs"
     (logs / "claims").mkdir(parents=True, exist_ok=True)
     print(f"{len(runs)} pending runs of {args.params}, {args.jobs} at a time; logs in {logs}/", flush=True)
