@@ -147,6 +147,20 @@ def test_a_markdown_table_of_the_finished_runs_says_how_many_seeds_each_cell_has
     assert "1 of 2 runs finished" in text and "| `dense-state` | 25 ± 0 (1 seed) | - |" in text
 
 
+def test_a_cell_still_to_come_reads_not_yet_and_one_outside_the_grid_says_so(workdir):
+    params = tiny_params(variants=["dense-state"], tasks=[TASK, "hammer-v3"], seeds=[0])
+    params["demos"]["tasks"] = [TASK, "hammer-v3"]
+    params["train"] |= {"extra_variants": ["diffusion-state"], "extra_tasks": [TASK]}
+    settings = parse_settings(params)
+    for run in grid(settings, workdir):
+        if (run.variant, run.task) != ("dense-state", TASK):
+            write_eval(run, [0.5])
+    text = aggregate.markdown(settings, workdir)
+    assert "| variant | Hammer (ours) | Hammer (paper) | Reach (ours) | Reach (paper) |" in text
+    assert "| `dense-state` | 50 ± 0 (1 seed) | - | not yet | - |" in text
+    assert "| `diffusion-state` | not in the grid | - | 50 ± 0 (1 seed) | - |" in text
+
+
 def test_aggregate_of_the_finished_runs_writes_only_theirs_and_says_how_many(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     params = tiny_params(variants=["dense-state"], seeds=[0, 1])

@@ -123,10 +123,12 @@ def table(evaluations: list[dict], settings: Settings) -> pd.DataFrame:
 
 
 def markdown(settings: Settings, layout: Layout) -> str:
-    """Top-5 success of the profile's finished runs, mean ± std over the seeds done, beside Table 1."""
+    """Top-5 success of the profile's finished runs, mean ± std over the seeds done, beside Table 1; "not yet"
+    where the grid has runs still to come, "not in the grid" where it has none (an extra variant's other tasks)."""
     from . import paper
 
     runs = grid(settings, layout)
+    planned = {(run.variant, run.task) for run in runs}
     done = finished(runs)
     if not done:
         return f"No run of profile `{settings.scale}` has finished yet."
@@ -145,7 +147,9 @@ def markdown(settings: Settings, layout: Layout) -> str:
             if seeds:
                 ours = f"{row.top5_mean.iloc[0]:.0f} ± {row.top5_std.iloc[0]:.0f} ({seeds} seed{'s' * (seeds != 1)})"
             reported = paper.TABLE_SIM.get(names.get(variant, ""), {}).get(paper.TASK_COLUMNS.get(task, ""))
-            cells += [ours if seeds else "not yet", "-" if reported is None else f"{reported[0]} ± {reported[1]}"]
+            if not seeds:
+                ours = "not yet" if (variant, task) in planned else "not in the grid"
+            cells += [ours, "-" if reported is None else f"{reported[0]} ± {reported[1]}"]
         lines.append(f"| `{variant}` | " + " | ".join(cells) + " |")
     note = f"Profile `{settings.scale}`: {budget_note(settings.budget(extra=False))}"
     if settings.train.extra_variants and settings.budget(extra=True) != settings.budget(extra=False):
