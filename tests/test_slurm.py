@@ -7,6 +7,7 @@ fails these tests with the script's reason, it does not skip them.
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -48,13 +49,17 @@ def slurm_pipeline(cluster, pipeline, monkeypatch):  # noqa: F811 (the fixture i
     return pipeline
 
 
-def accounted_jobs(since: str) -> list[tuple[str, str, str, str]]:
-    """(job id, state, start, end) of the jobs since `since`, as Slurm's accounting records them."""
+def accounted_jobs(since: str, printed: str) -> tuple[list[str], list[tuple[str, str, str, str]]]:
+    """The arrays the sweep said it submitted (in `printed`, its output), in order, and (job id, state,
+    start, end) of their jobs as Slurm's accounting records them. sacct's window alone is not enough: a job
+    of the test before that ends in the same second as `since` is in it too."""
+    arrays = re.findall(r"submitted \d+ jobs: (\d+)_0", printed)
     out = subprocess.run(
         ["sacct", "-n", "-X", "-P", "-S", since, "-o", "JobID,State,Start,End"],
         capture_output=True, text=True, check=True,
     ).stdout  # fmt: skip
-    return [tuple(line.split("|")) for line in out.splitlines() if line]
+    jobs = [tuple(line.split("|")) for line in out.splitlines() if line]
+    return arrays, [job for job in jobs if job[0].split("_")[0] in arrays]
 
 
 def test_the_runs_go_out_as_job_arrays_and_are_committed(slurm_pipeline, capsys):
@@ -63,10 +68,9 @@ def test_the_runs_go_out_as_job_arrays_and_are_committed(slurm_pipeline, capsys)
     assert pending_status(slurm_pipeline) == set() and sorted(calls(slurm_pipeline)) == sorted(ALL_RUNS)
     out = capsys.readouterr().out
     assert "submitit (slurm) job arrays: partition debug" in out and "sweep summary" in out
-    jobs = accounted_jobs(since)
+    arrays, jobs = accounted_jobs(since, out)
     # Two waves, each one array of two tasks (<array id>_<index>), all completed.
-    arrays = {job.split("_")[0] for job, *_ in jobs}
-    assert len(jobs) == 4 and all("_" in job for job, *_ in jobs) and len(arrays) == 2
+    assert len(arrays) == 2 and sorted(job for job, *_ in jobs) == [f"{a}_{i}" for a in arrays for i in (0, 1)]
     assert {state for _, state, *_ in jobs} == {"COMPLETED"}
     # A following sweep finds nothing to do.
     assert sweep.main(ARGS) == 0 and "4 run stages were up to date" in capsys.readouterr().out
@@ -92,12 +96,12 @@ def test_sbatch_runs_on_the_debug_partition(cluster):
     assert done.returncode == 0 and done.stdout.strip() == "debug", done.stderr
 
 
-def test_a_run_s_evaluation_starts_after_its_own_training_not_after_the_whole_wave(slurm_pipeline):
+def test_a_run_s_evaluation_starts_after_its_own_training_not_after_the_whole_wave(slurm_pipeline, capsys):
     (slurm_pipeline / "slow-b").touch()  # train@b takes 15 s more than train@a
     since = time.strftime("%Y-%m-%dT%H:%M:%S")
     assert sweep.main(ARGS) == 0 and pending_status(slurm_pipeline) == set()
-    jobs = {job: (start, end) for job, state, start, end in accounted_jobs(since)}
-    train, evaluate = sorted({job.split("_")[0] for job in jobs}, key=int)  # the waves' arrays, in order
+    (train, evaluate), accounted = accounted_jobs(since, capsys.readouterr().out)  # the waves' arrays, in order
+    jobs = {job: (start, end) for job, state, start, end in accounted}
     # Index i of each array is run i (a, b): evaluate@a began while train@b was still running.
     assert jobs[f"{evaluate}_0"][0] >= jobs[f"{train}_0"][1] and jobs[f"{evaluate}_0"][0] < jobs[f"{train}_1"][1]
     assert jobs[f"{evaluate}_1"][0] >= jobs[f"{train}_1"][1]
