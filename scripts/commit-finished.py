@@ -66,6 +66,9 @@ def main() -> None:
                     print(f"committed {stage}", flush=True)
         finally:
             shutil.copy(saved, "params.yaml")
+    if late := set(finished_stages(args.params)) - set(stages):
+        # A run that finished while the others were committed: the README would show it, the lock not.
+        sys.exit(f"finished while committing: {' '.join(sorted(late))}; run this again")
     subprocess.run([sys.executable, "-m", "densepolicy.readme"], check=True)
     # The notebooks of the runs so far; the stages themselves run once the grid is complete.
     subprocess.run([sys.executable, "-m", "densepolicy.aggregate", "--params", args.params, "--finished"], check=True)
