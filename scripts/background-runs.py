@@ -41,18 +41,17 @@ def pending_runs(params: Path) -> list[Run]:
     return [run for run in runs if run not in done]
 
 
-def make_demos(task: str, params: Path, logs: Path) -> None:
-    """The demo store `task`'s runs read, made when a run first needs it (deterministic, so any instance may
-    make it), under a lock that another instance needing the same store waits on."""
-    settings = load_settings(params)
-    if Layout.of(settings).demo_store(task).exists():
+def make_demos(run: Run, params: Path, logs: Path) -> None:
+    """The demo store `run` reads, made when a run first needs it (deterministic, so any instance may make
+    it), under a lock that another instance needing the same store waits on."""
+    if run.demo_store.exists():
         return
-    with (logs / "claims" / f"demos-{task}.lock").open("w") as lock:
+    with (logs / "claims" / f"demos-{run.task}.lock").open("w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        if not Layout.of(settings).demo_store(task).exists():
-            print(f"making the {task} demos", flush=True)
-            command = [sys.executable, "-m", "densepolicy.demos", "--task", task, "--params", str(params)]
-            with (logs / f"demos-{task}.log").open("a") as out:
+        if not run.demo_store.exists():
+            print(f"making the {run.task} demos", flush=True)
+            command = [sys.executable, "-m", "densepolicy.demos", "--task", run.task, "--params", str(params)]
+            with (logs / f"demos-{run.task}.log").open("a") as out:
                 subprocess.run(command, check=True, stdout=out, stderr=subprocess.STDOUT, env=run_env())
 
 
@@ -75,7 +74,7 @@ def claim(run: Run, claims: Path) -> bool:
 def run_one(run: Run, params: Path, logs: Path) -> str:
     if not claim(run, logs / "claims") or run in finished([run]):
         return f"skipped {run.name}: another instance ran it or runs it now"
-    make_demos(run.task, params, logs)
+    make_demos(run, params, logs)
     env = run_env()
     log = logs / f"{run.stage}.log"
     started = time.monotonic()

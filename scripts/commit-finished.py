@@ -28,21 +28,23 @@ from dvc.repo import Repo
 
 from densepolicy.aggregate import finished
 from densepolicy.envs import suite_of
-from densepolicy.runs import Layout, grid
-from densepolicy.settings import load_settings
+from densepolicy.runs import Layout, Run, grid
+from densepolicy.settings import Settings, load_settings
 
 # The notebooks that read only committed results (not demo stores or videos, absent on another machine).
 PARTIAL_NOTEBOOKS = ("table_sim", "fig_ablation", "fig_training_efficiency")
 
 
-def finished_stages(params: Path) -> list[str]:
-    settings = load_settings(params)
+def finished_here(settings: Settings) -> tuple[list[Run], list[Run]]:
+    """The finished runs whose checkpoints are here, and those that are neither here nor in the lock."""
     runs = finished(grid(settings, Layout.of(settings)))
     locked = yaml.safe_load(Path("dvc.lock").read_text()).get("stages", {}) if Path("dvc.lock").exists() else {}
     lost = [run for run in runs if not run.checkpoint_dir.is_dir() and run.train_stage not in locked]
-    for run in lost:
-        print(f"{run.name}: eval.json but no checkpoints here and no lock entry: rerun it", file=sys.stderr)
-    runs = [run for run in runs if run.checkpoint_dir.is_dir()]
+    return [run for run in runs if run.checkpoint_dir.is_dir()], lost
+
+
+def stages_of(settings: Settings, runs: list[Run]) -> list[str]:
+    """The runs' demos, train and evaluate stages."""
     tasks = dict.fromkeys(run.task for run in runs)
     demos = [f"{suite_of(task).demos_stage}@{settings.scale}-{task}" for task in tasks]
     return demos + [stage for run in runs for stage in (run.train_stage, run.evaluate_stage)]
@@ -52,8 +54,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("params", type=Path)
     args = parser.parse_args()
-    stages = finished_stages(args.params)
-    if not stages:
+    settings = load_settings(args.params)
+    runs, lost = finished_here(settings)
+    for run in lost:
+        print(f"{run.name}: eval.json but no checkpoints here and no lock entry: rerun it", file=sys.stderr)
+    if not runs:
         sys.exit(f"{args.params}: no finished run with its checkpoints here")
     with tempfile.TemporaryDirectory() as keep:
         saved = Path(keep) / "params.yaml"
@@ -61,12 +66,12 @@ def main() -> None:
         try:
             shutil.copy(args.params, "params.yaml")
             with Repo() as repo:
-                for stage in stages:
+                for stage in stages_of(settings, runs):
                     repo.commit(stage, force=True)
                     print(f"committed {stage}", flush=True)
         finally:
             shutil.copy(saved, "params.yaml")
-    if late := set(finished_stages(args.params)) - set(stages):
+    if late := {run.name for run in finished_here(settings)[0]} - {run.name for run in runs}:
         # A run that finished while the others were committed: the README would show it, the lock not.
         sys.exit(f"finished while committing: {' '.join(sorted(late))}; run this again")
     subprocess.run([sys.executable, "-m", "densepolicy.readme"], check=True)

@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from densepolicy import sweep
+from densepolicy.render import NOTEBOOK_INPUTS
 
 from conftest import REPO, TASK, tiny_params
 
@@ -68,8 +69,7 @@ def test_dvc_repro_runs_every_stage_through_its_command_and_leaves_nothing_to_do
         f"demos@quick-{TASK}", "profile@quick", f"train@quick-dense-state-{TASK}-0",
         f"evaluate@quick-dense-state-{TASK}-0", f"train_extra@quick-diffusion-state-{TASK}-0",
         f"evaluate_extra@quick-diffusion-state-{TASK}-0", "aggregate@quick",
-        *(f"notebooks@quick-{name}" for name in
-          ("table_sim", "fig_ablation", "fig_inference", "fig_training_efficiency", "table_real", "demos")),
+        *(f"notebooks@quick-{name}" for name in NOTEBOOK_INPUTS),
     }  # fmt: skip
     results = root / "results" / "quick"
     main_run = json.loads((results / "runs" / "dense-state" / TASK / "seed0" / "eval.json").read_text())
@@ -78,7 +78,7 @@ def test_dvc_repro_runs_every_stage_through_its_command_and_leaves_nothing_to_do
     assert [point["epoch"] for point in extra_run["test_points"]] == [1]
     table = (results / "table_sim.csv").read_text()
     assert "dense-state" in table and "diffusion-state" in table
-    for notebook in ("table_sim", "fig_ablation", "fig_inference", "fig_training_efficiency", "table_real", "demos"):
+    for notebook in NOTEBOOK_INPUTS:
         assert (results / "figures" / notebook / f"{notebook}.html").stat().st_size > 0
     status = dvc(project, "status")
     assert status.returncode == 0 and "up to date" in status.stdout, status.stdout
