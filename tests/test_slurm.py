@@ -49,26 +49,28 @@ def slurm_pipeline(cluster, pipeline, monkeypatch):  # noqa: F811 (the fixture i
     return pipeline
 
 
-def accounted_jobs(since: str, printed: str) -> tuple[list[str], list[tuple[str, str, str, str]]]:
+def accounted_jobs(printed: str, tasks_per_array: int = 2) -> tuple[list[str], list[tuple[str, str, str, str]]]:
     """The arrays the sweep said it submitted (in `printed`, its output), in order, and (job id, state,
-    start, end) of their jobs as Slurm's accounting records them. sacct's window alone is not enough: a job
-    of the test before that ends in the same second as `since` is in it too."""
+    start, end) of their jobs as Slurm's accounting records them. slurmctld sends those records to slurmdbd
+    through a queue, so a job that has ended may be missing from sacct for a few seconds on a loaded
+    machine (CI saw none of the 4 right after the sweep): wait until every task has ended."""
     arrays = re.findall(r"submitted \d+ jobs: (\d+)_0", printed)
-    out = subprocess.run(
-        ["sacct", "-n", "-X", "-P", "-S", since, "-o", "JobID,State,Start,End"],
-        capture_output=True, text=True, check=True,
-    ).stdout  # fmt: skip
-    jobs = [tuple(line.split("|")) for line in out.splitlines() if line]
-    return arrays, [job for job in jobs if job[0].split("_")[0] in arrays]
+    command = ["sacct", "-n", "-X", "-P", "-j", ",".join(arrays), "-o", "JobID,State,Start,End"]
+    for _ in range(60):
+        out = subprocess.run(command, capture_output=True, text=True, check=True).stdout
+        jobs = [tuple(line.split("|")) for line in out.splitlines() if line]
+        if len(jobs) == tasks_per_array * len(arrays) and all(end != "Unknown" for *_, end in jobs):
+            break
+        time.sleep(1)
+    return arrays, jobs
 
 
 def test_the_runs_go_out_as_job_arrays_and_are_committed(slurm_pipeline, capsys):
-    since = time.strftime("%Y-%m-%dT%H:%M:%S")
     assert sweep.main(ARGS) == 0
     assert pending_status(slurm_pipeline) == set() and sorted(calls(slurm_pipeline)) == sorted(ALL_RUNS)
     out = capsys.readouterr().out
     assert "submitit (slurm) job arrays: partition debug" in out and "sweep summary" in out
-    arrays, jobs = accounted_jobs(since, out)
+    arrays, jobs = accounted_jobs(out)
     # Two waves, each one array of two tasks (<array id>_<index>), all completed.
     assert len(arrays) == 2 and sorted(job for job, *_ in jobs) == [f"{a}_{i}" for a in arrays for i in (0, 1)]
     assert {state for _, state, *_ in jobs} == {"COMPLETED"}
@@ -98,9 +100,8 @@ def test_sbatch_runs_on_the_debug_partition(cluster):
 
 def test_a_run_s_evaluation_starts_after_its_own_training_not_after_the_whole_wave(slurm_pipeline, capsys):
     (slurm_pipeline / "slow-b").touch()  # train@b takes 15 s more than train@a
-    since = time.strftime("%Y-%m-%dT%H:%M:%S")
     assert sweep.main(ARGS) == 0 and pending_status(slurm_pipeline) == set()
-    (train, evaluate), accounted = accounted_jobs(since, capsys.readouterr().out)  # the waves' arrays, in order
+    (train, evaluate), accounted = accounted_jobs(capsys.readouterr().out)  # the waves' arrays, in order
     jobs = {job: (start, end) for job, state, start, end in accounted}
     # Index i of each array is run i (a, b): evaluate@a began while train@b was still running.
     assert jobs[f"{evaluate}_0"][0] >= jobs[f"{train}_0"][1] and jobs[f"{evaluate}_0"][0] < jobs[f"{train}_1"][1]
