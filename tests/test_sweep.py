@@ -241,6 +241,26 @@ def test_a_dry_run_lists_the_waves_and_runs_nothing(pipeline, capsys):
     assert not (pipeline / "calls.txt").exists() and "train@a" in pending_status(pipeline)
 
 
+def test_a_tracked_param_deleted_from_params_yaml_stops_the_sweep_in_one_line_before_any_stage(pipeline):
+    # train.precision has a default in the settings, but DVC would take its absence for a change.
+    tracked = PIPELINE.replace(
+        "      - inputs/${item.run}.txt\n", "      - inputs/${item.run}.txt\n    params: [train.precision]\n"
+    )
+    (pipeline / "dvc.yaml").write_text(tracked)
+    assert sweep.main(BACKENDS["local-pool"]) == 0
+    params = json.loads(PARAMS)
+    del params["train"]["precision"]
+    (pipeline / "params.yaml").write_text(json.dumps(params))
+    (pipeline / "calls.txt").unlink()
+    with pytest.raises(SystemExit) as stopped:
+        sweep.main([*BACKENDS["local-pool"], "--dry-run"])
+    assert str(stopped.value) == (
+        "error: params.yaml: train.precision is missing; dvc.yaml tracks it (train@a and 1 more), so DVC would"
+        f" rerun those stages: put it back (dvc.lock has train.precision: {json.loads(PARAMS)['train']['precision']!r})"
+    )
+    assert not (pipeline / "calls.txt").exists()
+
+
 def test_a_stage_whose_commit_fails_is_reported_and_stops_what_reads_it(pipeline, monkeypatch, capsys):
     commit = Repo.commit
 

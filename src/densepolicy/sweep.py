@@ -33,6 +33,7 @@ from pathlib import Path
 
 import networkx as nx
 import submitit
+from dvc.dependency.param import ParamsDependency, read_param_file
 from dvc.exceptions import DvcException
 from dvc.parsing import JOIN
 from dvc.repo import Repo
@@ -115,6 +116,45 @@ def find_pending(repo: Repo, allow_missing: bool = False) -> Plan:
     ]
     up_to_date = sum(_is_swept(stage.addressing) for stage in graph) - len(swept)
     return Plan(sorted(stage.addressing for stage in upstream), waves, up_to_date)
+
+
+def missing_params(repo: Repo) -> str | None:
+    """A line naming the params that dvc.yaml's stages track and their params file lacks, or None.
+
+    DVC takes a deleted key for a changed one and reruns every stage that tracks it, although the
+    settings would fill in its default (train.precision, train.threads, ...): a user who trimmed
+    params.yaml would recompute the whole grid without a word."""
+    missing: dict[tuple[str, str], list[str]] = {}
+    locked: dict[str, object] = {}  # the value dvc.lock recorded for the key, if any
+    files: dict[str, dict] = {}  # each params file read once: DVC's own read per stage took 28 s for the paper grid
+    for stage in repo.index.stages:
+        for dep in stage.deps:
+            if isinstance(dep, ParamsDependency) and dep.exists:
+                if dep.fs_path not in files:
+                    files[dep.fs_path] = read_param_file(repo.fs, dep.fs_path)
+                for key in dep.params:
+                    if not _has_key(files[dep.fs_path], key):
+                        missing.setdefault((str(dep), key), []).append(stage.addressing)
+                        if isinstance(dep.hash_info.value, dict) and key in dep.hash_info.value:
+                            locked[key] = dep.hash_info.value[key]
+    if not missing:
+        return None
+    (path, key), stages = next(iter(missing.items()))
+    others = f" (and {len(missing) - 1} more keys)" if len(missing) > 1 else ""
+    tracked_by = stages[0] + (f" and {len(stages) - 1} more" if len(stages) > 1 else "")
+    put_back = f"dvc.lock has {key}: {locked[key]!r}" if key in locked else "every committed profile has it"
+    return (
+        f"{path}: {key} is missing{others}; dvc.yaml tracks it ({tracked_by}), so DVC would rerun those stages:"
+        f" put it back ({put_back})"
+    )
+
+
+def _has_key(params: dict, dotted: str) -> bool:
+    for part in dotted.split("."):
+        if not isinstance(params, dict) or part not in params:
+            return False
+        params = params[part]
+    return True
 
 
 def _reads_missing(stage, producer) -> bool:
@@ -409,6 +449,8 @@ def main(argv=None) -> int:
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None
     with Repo() as repo:
+        if problem := missing_params(repo):
+            raise SystemExit(f"error: {problem}")
         root = Path(repo.root_dir)
         plan = find_pending(repo, args.allow_missing)
         backend = LocalPool(root, args.jobs) if args.backend == "local" else SubmititArray(root, args.cluster, swept)
