@@ -164,9 +164,14 @@ def test_a_preempted_training_job_is_requeued_and_resumes_to_the_uninterrupted_b
         time.sleep(0.5)
     sweeping.join(timeout=600)
     assert result.get("code") == 0
-    states = subprocess.run(
-        ["sacct", "-n", "-X", "-D", "-P", "-j", job[0], "-o", "State"], capture_output=True, text=True, check=True
-    ).stdout.split()
+    # Every state the job went through (-D), once slurmdbd has recorded its end (see accounted_jobs).
+    for _ in range(60):
+        states = subprocess.run(
+            ["sacct", "-n", "-X", "-D", "-P", "-j", job[0], "-o", "State"], capture_output=True, text=True, check=True
+        ).stdout.split()
+        if states and states[-1] not in ("PENDING", "RUNNING", "REQUEUED"):
+            break
+        time.sleep(1)
     assert "REQUEUED" in states and states[-1] == "COMPLETED", states
     log = (root / ".scratch" / "sweep" / "logs" / f"{run.train_stage}.log").read_text()
     assert "resuming after epoch" in log
