@@ -241,6 +241,20 @@ def test_a_dry_run_lists_the_waves_and_runs_nothing(pipeline, capsys):
     assert not (pipeline / "calls.txt").exists() and "train@a" in pending_status(pipeline)
 
 
+def test_the_sweep_reads_the_repository_s_params_yaml_from_a_subfolder_and_names_it_when_missing(
+    pipeline, monkeypatch, capsys
+):
+    monkeypatch.chdir(pipeline / "inputs")
+    assert sweep.main([*BACKENDS["local-pool"], "--dry-run"]) == 0
+    assert capsys.readouterr().out.startswith("4 pending stages")
+    (pipeline / "params.yaml").unlink()
+    with pytest.raises(SystemExit, match=rf"^error: {pipeline / 'params.yaml'}: no params file; dvc.yaml's stages"):
+        sweep.main(["--dry-run"])
+    monkeypatch.chdir(pipeline.parent)
+    with pytest.raises(SystemExit, match="^error: you are not inside of a DVC repository"):
+        sweep.main(["--dry-run"])
+
+
 def test_a_tracked_param_deleted_from_params_yaml_stops_the_sweep_in_one_line_before_any_stage(pipeline):
     # train.precision has a default in the settings, but DVC would take its absence for a change.
     tracked = PIPELINE.replace(

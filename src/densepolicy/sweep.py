@@ -437,21 +437,31 @@ def main(argv=None) -> int:
         action="store_true",
         help="skip stages whose DVC-cached data is only missing (a fresh clone's committed runs), as dvc repro's flag",
     )
-    parser.add_argument("--params", default="params.yaml")
     args = parser.parse_args(argv)
     runtime.setup()
     try:
-        # Bad settings stop the sweep here, in one line, before any stage starts.
-        settings = load_settings(args.params)
+        # DVC names stages relative to the working directory (`../dvc.yaml:train@a` from a subfolder),
+        # and `dvc repro` reproduces the dvc.yaml it finds there: the sweep works from the root.
+        root = Path(Repo.find_root())
+        os.chdir(root)
+        # Bad settings stop the sweep here, in one line, before any stage starts. DVC's stages read
+        # params.yaml and no other file, so neither does the sweep (`make repro PROFILE=<profile>` copies
+        # params-<profile>.yaml over it).
+        params = Path("params.yaml")
+        if not params.is_file():
+            raise FileNotFoundError(
+                f"{root / params}: no params file; dvc.yaml's stages read it (`git checkout params.yaml`, or"
+                " `make repro PROFILE=<profile>` to copy params-<profile>.yaml over it)"
+            )
+        settings = load_settings(params)
         swept = settings.sweep
         flags = {key: getattr(args, key) for key in dataclasses.asdict(swept) if getattr(args, key) is not None}
         swept = build(SweepSettings, dataclasses.asdict(swept) | flags, "sweep (with the flags)")
-    except (ValueError, FileNotFoundError) as error:
+    except (ValueError, FileNotFoundError, DvcException) as error:
         raise SystemExit(f"error: {error}") from None
-    with Repo() as repo:
+    with Repo(root) as repo:
         if problem := missing_params(repo):
             raise SystemExit(f"error: {problem}")
-        root = Path(repo.root_dir)
         plan = find_pending(repo, args.allow_missing)
         backend = LocalPool(root, args.jobs) if args.backend == "local" else SubmititArray(root, args.cluster, swept)
         if args.dry_run:
