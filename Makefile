@@ -64,6 +64,7 @@ machine: venv
 # key, so results say which profile made them (`git checkout params.yaml` switches back).
 profile-params:
 ifneq ($(PROFILE),)
+	@test -f params-$(PROFILE).yaml || { echo "error: PROFILE=$(PROFILE): no params-$(PROFILE).yaml; expected one of: $(patsubst params-%.yaml,%,$(wildcard params-*.yaml))" >&2; exit 2; }
 	cp params-$(PROFILE).yaml params.yaml
 endif
 

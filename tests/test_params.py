@@ -1,5 +1,6 @@
 """Both profiles are complete and consistent; the paper profile holds the paper's protocol."""
 
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -66,3 +67,13 @@ def test_the_paper_profile_holds_every_setting_the_authors_state():
     params = load("params-paper.yaml")
     for path, value, source in SETTINGS:
         assert lookup(params, path) == value, f"{path}: {lookup(params, path)!r}, but {source} says {value!r}"
+
+
+def test_an_unknown_profile_stops_make_before_params_yaml_is_touched():
+    before = (REPO / "params.yaml").read_bytes()
+    done = subprocess.run(
+        ["make", "-s", "profile-params", "PROFILE=nope"], cwd=REPO, capture_output=True, text=True, timeout=60
+    )
+    assert done.returncode != 0 and (REPO / "params.yaml").read_bytes() == before
+    assert done.stderr.splitlines()[0].startswith("error: PROFILE=nope: no params-nope.yaml; expected one of: ")
+    assert {"cpu", "paper"} <= set(done.stderr.splitlines()[0].split(": ")[-1].split())
