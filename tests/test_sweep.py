@@ -255,6 +255,13 @@ def test_the_sweep_reads_the_repository_s_params_yaml_from_a_subfolder_and_names
         sweep.main(["--dry-run"])
 
 
+def test_the_slurm_backend_without_slurm_s_commands_stops_in_one_line(pipeline, monkeypatch, tmp_path_factory):
+    monkeypatch.setenv("PATH", str(tmp_path_factory.mktemp("no-slurm")))
+    with pytest.raises(SystemExit, match=r"^error: --backend slurm: no sbatch or srun on PATH; run the sweep where"):
+        sweep.main(["--backend", "slurm", "--dry-run"])
+    assert not (pipeline / "calls.txt").exists()
+
+
 def test_a_tracked_param_deleted_from_params_yaml_stops_the_sweep_in_one_line_before_any_stage(pipeline):
     # train.precision has a default in the settings, but DVC would take its absence for a change.
     tracked = PIPELINE.replace(

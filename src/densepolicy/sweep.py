@@ -24,6 +24,7 @@ import dataclasses
 import logging
 import os
 import queue
+import shutil
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -457,6 +458,11 @@ def main(argv=None) -> int:
         swept = settings.sweep
         flags = {key: getattr(args, key) for key in dataclasses.asdict(swept) if getattr(args, key) is not None}
         swept = build(SweepSettings, dataclasses.asdict(swept) | flags, "sweep (with the flags)")
+        if args.backend == "slurm" and args.cluster == "slurm" and not all(map(shutil.which, ("sbatch", "srun"))):
+            raise ValueError(
+                "--backend slurm: no sbatch or srun on PATH; run the sweep where Slurm's commands are (a login"
+                " node), or use --backend local (--cluster local runs the same job arrays on this machine)"
+            )
     except (ValueError, FileNotFoundError, DvcException) as error:
         raise SystemExit(f"error: {error}") from None
     with Repo(root) as repo:
