@@ -255,6 +255,24 @@ def test_the_sweep_reads_the_repository_s_params_yaml_from_a_subfolder_and_names
         sweep.main(["--dry-run"])
 
 
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["-j", "0"], "argument -j/--jobs: expected an integer >= 1, got '0'"),
+        (["-j", "-2"], "argument -j/--jobs: expected an integer >= 1, got '-2'"),
+        (["--timeout-min", "0"], "--timeout-min: expected an integer >= 1 or null, got 0"),
+        (["--mem-gb", "-1"], "--mem-gb: expected a number > 0 or null, got -1.0"),
+    ],
+)
+def test_a_bad_flag_stops_the_sweep_in_one_line_naming_the_flag(pipeline, capsys, flags, message):
+    with pytest.raises(SystemExit) as stopped:
+        sweep.main([*flags, "--dry-run"])
+    # Ours exit with the line; argparse's print usage, then the line, and exit 2.
+    code, err = stopped.value.code, capsys.readouterr().err
+    assert (code if isinstance(code, str) else err.splitlines()[-1]).endswith(message)
+    assert not (pipeline / "calls.txt").exists()
+
+
 def test_the_slurm_backend_without_slurm_s_commands_stops_in_one_line(pipeline, monkeypatch, tmp_path_factory):
     monkeypatch.setenv("PATH", str(tmp_path_factory.mktemp("no-slurm")))
     with pytest.raises(SystemExit, match=r"^error: --backend slurm: no sbatch or srun on PATH; run the sweep where"):

@@ -409,13 +409,19 @@ def _dvc(*args: str) -> int:
     return subprocess.run([sys.executable, "-m", "dvc", *args], env={**os.environ, **CHILD_ENV}).returncode
 
 
+def _at_least_one(text: str) -> int:
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return int(text)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--backend", choices=["local", "slurm"], default="local")
     parser.add_argument(
         "-j",
         "--jobs",
-        type=int,
+        type=_at_least_one,
         default=len(os.sched_getaffinity(0)),
         help="local: stages at once (default: one per core); the cores are split between them",
     )
@@ -457,7 +463,11 @@ def main(argv=None) -> int:
         settings = load_settings(params)
         swept = settings.sweep
         flags = {key: getattr(args, key) for key in dataclasses.asdict(swept) if getattr(args, key) is not None}
-        swept = build(SweepSettings, dataclasses.asdict(swept) | flags, "sweep (with the flags)")
+        try:
+            swept = build(SweepSettings, dataclasses.asdict(swept) | flags, "sweep")
+        except ValueError as error:  # name the flag that gave the value
+            key = str(error).partition(":")[0].removeprefix("sweep.")
+            raise ValueError(str(error).replace(f"sweep.{key}:", f"--{key.replace('_', '-')}:", 1)) from None
         if args.backend == "slurm" and args.cluster == "slurm" and not all(map(shutil.which, ("sbatch", "srun"))):
             raise ValueError(
                 "--backend slurm: no sbatch or srun on PATH; run the sweep where Slurm's commands are (a login"
