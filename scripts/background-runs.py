@@ -9,7 +9,8 @@ A run whose eval.json exists is skipped, and so is a run that another instance o
 now (it claims each run in .scratch/background-logs/claims/ first), so two instances, say one started
 after another profile's runs, share the pending runs; a killed run resumes from its saved state
 (`train`), so the same command continues where the last session stopped. A run's demo store is made
-when the first run that reads it starts. It runs the stage commands of dvc.yaml with
+when the first run that reads it starts; while another worker makes it, a worker takes the next run
+that does not read it instead of waiting. It runs the stage commands of dvc.yaml with
 `--params`; afterwards `make repro PROFILE=<scale>` (or `dvc commit` of the finished stages, with the
 profile's file copied over params.yaml) records them in dvc.lock.
 """
@@ -21,6 +22,7 @@ import fcntl
 import os
 import subprocess
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -71,9 +73,39 @@ def claim(run: Run, claims: Path) -> bool:
         return True
 
 
+def demos_being_made(run: Run, logs: Path) -> bool:
+    """Whether another process is making the demo store `run` reads now (it holds the store's lock)."""
+    if run.demo_store.exists():
+        return False
+    with (logs / "claims" / f"demos-{run.task}.lock").open("w") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        fcntl.flock(lock, fcntl.LOCK_UN)
+        return False
+
+
+def take(queue: list[Run], logs: Path) -> Run | None:
+    """The next run for this worker, removed from `queue`: the first that is not finished and not claimed
+    by another instance, passing over runs whose demos another instance is making (Door's take 15
+    minutes, which a worker would otherwise spend waiting on the lock). None when the queue is empty."""
+    while queue:
+        for run in list(queue):
+            if run in finished([run]):
+                queue.remove(run)
+            elif demos_being_made(run, logs):
+                continue
+            else:
+                queue.remove(run)
+                if claim(run, logs / "claims"):
+                    return run
+        if queue:
+            time.sleep(30)  # every remaining run waits on demos being made
+    return None
+
+
 def run_one(run: Run, params: Path, logs: Path) -> str:
-    if not claim(run, logs / "claims") or run in finished([run]):
-        return f"skipped {run.name}: another instance ran it or runs it now"
     make_demos(run, params, logs)
     env = run_env()
     log = logs / f"{run.stage}.log"
@@ -93,13 +125,24 @@ def main() -> None:
     parser.add_argument("-j", "--jobs", type=int, default=os.cpu_count())
     parser.add_argument("--variants", nargs="+", metavar="VARIANT", help="only these variants' runs (default: all)")
     args = parser.parse_args()
-    runs = [run for run in pending_runs(args.params) if not args.variants or run.variant in args.variants]
+    queue = [run for run in pending_runs(args.params) if not args.variants or run.variant in args.variants]
     logs = Path(".scratch") / "background-logs"
     (logs / "claims").mkdir(parents=True, exist_ok=True)
-    print(f"{len(runs)} pending runs of {args.params}, {args.jobs} at a time; logs in {logs}/", flush=True)
+    print(f"{len(queue)} pending runs of {args.params}, {args.jobs} at a time; logs in {logs}/", flush=True)
+    guard = threading.Lock()  # the workers take runs from one queue
+
+    def worker() -> None:
+        while True:
+            with guard:
+                run = take(queue, logs)
+            if run is None:
+                return
+            print(time.strftime("%H:%M:%S"), f"started {run.name}", flush=True)
+            print(time.strftime("%H:%M:%S"), run_one(run, args.params, logs), flush=True)
+
     with ThreadPoolExecutor(args.jobs) as pool:
-        for message in pool.map(lambda run: run_one(run, args.params, logs), runs):
-            print(time.strftime("%H:%M:%S"), message, flush=True)
+        for future in [pool.submit(worker) for _ in range(args.jobs)]:
+            future.result()
 
 
 if __name__ == "__main__":
