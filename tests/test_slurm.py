@@ -72,7 +72,7 @@ def test_the_runs_go_out_as_job_arrays_and_are_committed(slurm_pipeline, capsys)
     assert "submitit (slurm) job arrays: partition debug" in out and "sweep summary" in out
     arrays, jobs = accounted_jobs(out)
     # Two waves, each one array of two tasks (<array id>_<index>), all completed.
-    assert len(arrays) == 2 and sorted(job for job, *_ in jobs) == [f"{a}_{i}" for a in arrays for i in (0, 1)]
+    assert len(arrays) == 2 and sorted(job for job, *_ in jobs) == sorted(f"{a}_{i}" for a in arrays for i in (0, 1))
     assert {state for _, state, *_ in jobs} == {"COMPLETED"}
     # A following sweep finds nothing to do.
     assert sweep.main(ARGS) == 0 and "4 run stages were up to date" in capsys.readouterr().out
