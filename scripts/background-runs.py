@@ -34,11 +34,16 @@ from densepolicy.settings import load_settings
 
 def pending_runs(params: Path) -> list[Run]:
     """The grid's runs without an eval.json: the main grid task by task, seed by seed (the variants of a
-    cell side by side), then the extra grid the same way."""
+    cell side by side), then the extra grid the same way, its image variants last: a 2-D run trains 8 to
+    14 times longer than a 3-D one (README, "Profiles"), and the cheap cells finish first."""
     settings = load_settings(params)
     runs = grid(settings, Layout.of(settings))
     tasks = list(dict.fromkeys(run.task for run in runs))
-    runs.sort(key=lambda run: (run.extra, tasks.index(run.task), run.seed))  # stable: variants in params order
+
+    def order(run: Run) -> tuple:
+        return run.extra, settings.variant(run.variant).modality == "image", tasks.index(run.task), run.seed
+
+    runs.sort(key=order)  # stable: variants in params order
     done = finished(runs)
     return [run for run in runs if run not in done]
 
