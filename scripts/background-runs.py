@@ -143,7 +143,8 @@ def main() -> None:
             if run is None:
                 return
             print(time.strftime("%H:%M:%S"), f"started {run.name}", flush=True)
-            print(time.strftime("%H:%M:%S"), run_one(run, args.params, logs), flush=True)
+            outcome = run_one(run, args.params, logs)
+            print(time.strftime("%H:%M:%S"), outcome, flush=True)
 
     with ThreadPoolExecutor(args.jobs) as pool:
         for future in [pool.submit(worker) for _ in range(args.jobs)]:
