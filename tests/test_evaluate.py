@@ -156,9 +156,23 @@ def test_a_cell_still_to_come_reads_not_yet_and_one_outside_the_grid_says_so(wor
         if (run.variant, run.task) != ("dense-state", TASK):
             write_eval(run, [0.5])
     text = aggregate.markdown(settings, workdir)
-    assert "| variant | Hammer (ours) | Hammer (paper) | Reach (ours) | Reach (paper) |" in text
-    assert "| `dense-state` | 50 ± 0 (1 seed) | - | not yet | - |" in text
-    assert "| `diffusion-state` | not in the grid | - | 50 ± 0 (1 seed) | - |" in text
+    # The grid's order of tasks and variants, whether or not a run of them has finished.
+    assert "| variant | Reach (ours) | Reach (paper) | Hammer (ours) | Hammer (paper) |" in text
+    assert "| `dense-state` | not yet | - | 50 ± 0 (1 seed) | - |" in text
+    assert "| `diffusion-state` | 50 ± 0 (1 seed) | - | not in the grid | - |" in text
+
+
+def test_a_variant_and_a_task_with_no_finished_run_yet_have_their_row_and_column(workdir):
+    params = tiny_params(variants=["dense-state", "diffusion-state"], tasks=[TASK, "hammer-v3"], seeds=[0])
+    params["demos"]["tasks"] = [TASK, "hammer-v3"]
+    settings = parse_settings(params)
+    write_eval(grid(settings, workdir)[0], [0.5])  # dense-state on the first task only
+    lines = aggregate.markdown(settings, workdir).splitlines()
+    assert lines[2] == "| variant | Reach (ours) | Reach (paper) | Hammer (ours) | Hammer (paper) |"
+    assert lines[4:] == [
+        "| `dense-state` | 50 ± 0 (1 seed) | - | not yet | - |",
+        "| `diffusion-state` | not yet | - | not yet | - |",
+    ]
 
 
 def test_aggregate_of_the_finished_runs_writes_only_theirs_and_says_how_many(tmp_path, monkeypatch, capsys):

@@ -123,8 +123,9 @@ def table(evaluations: list[dict], settings: Settings) -> pd.DataFrame:
 
 
 def markdown(settings: Settings, layout: Layout) -> str:
-    """Top-5 success of the profile's finished runs, mean ± std over the seeds done, beside Table 1; "not yet"
-    where the grid has runs still to come, "not in the grid" where it has none (an extra variant's other tasks)."""
+    """Top-5 success of the profile's finished runs, mean ± std over the seeds done, beside Table 1: a row per
+    variant and a column per task of the grid, "not yet" where its runs are still to come, "not in the grid"
+    where it has none (an extra variant's other tasks)."""
     from . import paper
 
     runs = grid(settings, layout)
@@ -133,13 +134,13 @@ def markdown(settings: Settings, layout: Layout) -> str:
     if not done:
         return f"No run of profile `{settings.scale}` has finished yet."
     frame = table(load_evaluations(done), settings)
-    tasks = list(dict.fromkeys(frame["task"]))
+    tasks = list(dict.fromkeys(run.task for run in runs))
     names = {variant: method for method, variant in paper.SIM_ROWS.items()}
     header = ["variant"] + [
         f"{paper.TASK_COLUMNS.get(task, task)} {side}" for task in tasks for side in ("(ours)", "(paper)")
     ]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for variant in dict.fromkeys(frame["variant"]):
+    for variant in dict.fromkeys(run.variant for run in runs):
         cells = []
         for task in tasks:
             row = frame[(frame["variant"] == variant) & (frame["task"] == task)]
