@@ -48,12 +48,17 @@ def pending_runs(params: Path) -> list[Run]:
     return [run for run in runs if run not in done]
 
 
+def demos_lock(run: Run, logs: Path) -> Path:
+    """The file whose lock the maker of `run`'s demo store holds while it makes it."""
+    return logs / "claims" / f"demos-{run.task}.lock"
+
+
 def make_demos(run: Run, params: Path, logs: Path) -> None:
     """The demo store `run` reads, made when a run first needs it (deterministic, so any instance may make
     it), under a lock that another instance needing the same store waits on."""
     if run.demo_store.exists():
         return
-    with (logs / "claims" / f"demos-{run.task}.lock").open("w") as lock:
+    with demos_lock(run, logs).open("w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if not run.demo_store.exists():
             print(f"making the {run.task} demos", flush=True)
@@ -82,7 +87,7 @@ def demos_being_made(run: Run, logs: Path) -> bool:
     """Whether another process is making the demo store `run` reads now (it holds the store's lock)."""
     if run.demo_store.exists():
         return False
-    with (logs / "claims" / f"demos-{run.task}.lock").open("w") as lock:
+    with demos_lock(run, logs).open("w") as lock:
         try:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
