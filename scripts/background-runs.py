@@ -48,9 +48,15 @@ def pending_runs(params: Path) -> list[Run]:
     return [run for run in runs if run not in done]
 
 
+def demos_name(run: Run) -> str:
+    """A file name for `run`'s demo store, from its path: two profiles' stores of one task (data/cpu/... and
+    data/cpu-ourobs/...) are different stores, made side by side."""
+    return run.demo_store.with_suffix("").as_posix().strip("/").replace("/", "-")
+
+
 def demos_lock(run: Run, logs: Path) -> Path:
     """The file whose lock the maker of `run`'s demo store holds while it makes it."""
-    return logs / "claims" / f"demos-{run.task}.lock"
+    return logs / "claims" / f"{demos_name(run)}.lock"
 
 
 def make_demos(run: Run, params: Path, logs: Path) -> None:
@@ -63,7 +69,7 @@ def make_demos(run: Run, params: Path, logs: Path) -> None:
         if not run.demo_store.exists():
             print(f"making the {run.task} demos", flush=True)
             command = [sys.executable, "-m", "densepolicy.demos", "--task", run.task, "--params", str(params)]
-            with (logs / f"demos-{run.task}.log").open("a") as out:
+            with (logs / f"{demos_name(run)}.log").open("a") as out:
                 subprocess.run(command, check=True, stdout=out, stderr=subprocess.STDOUT, env=run_env())
 
 
