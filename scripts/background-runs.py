@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import fcntl
+import json
 import os
 import subprocess
 import sys
@@ -29,14 +30,13 @@ from pathlib import Path
 
 from densepolicy.aggregate import finished
 from densepolicy.runs import Layout, Run, grid
-from densepolicy.settings import load_settings
+from densepolicy.settings import Settings, load_settings
 
 
-def pending_runs(params: Path) -> list[Run]:
+def pending_runs(settings: Settings) -> list[Run]:
     """The grid's runs without an eval.json: the main grid task by task, seed by seed (the variants of a
     cell side by side), then the extra grid the same way, its image variants last: a 2-D run trains 8 to
     14 times longer than a 3-D one (README, "Profiles"), and the cheap cells finish first."""
-    settings = load_settings(params)
     runs = grid(settings, Layout.of(settings))
     tasks = list(dict.fromkeys(run.task for run in runs))
 
@@ -121,13 +121,25 @@ def take(queue: list[Run], logs: Path) -> Run | None:
     return None
 
 
-def run_one(run: Run, params: Path, logs: Path) -> str:
+def trained(run: Run, epochs: int) -> bool:
+    """Whether `run`'s training finished for `epochs` and only its evaluation is left (a session stopped
+    while it was evaluated): train publishes the checkpoints, then the log, then deletes its resumable
+    state, so the last epoch's checkpoint and log line without that state mean a whole run. Training it
+    again would take its 20-45 minutes to rewrite the same bytes."""
+    if run.scratch_dir.exists() or not run.train_log.is_file():
+        return False
+    last_epoch = json.loads(run.train_log.read_text().splitlines()[-1])["epoch"]
+    return last_epoch == epochs and (run.checkpoint_dir / f"epoch_{epochs:05d}.safetensors").is_file()
+
+
+def run_one(run: Run, settings: Settings, params: Path, logs: Path) -> str:
     make_demos(run, params, logs)
     env = run_env()
     log = logs / f"{run.stage}.log"
     started = time.monotonic()
+    stages = ["evaluate"] if trained(run, settings.budget(run.extra).epochs) else ["train", "evaluate"]
     with log.open("a") as out:
-        for stage in ("train", "evaluate"):
+        for stage in stages:
             command = [sys.executable, "-m", f"densepolicy.{stage}", "--variant", run.variant, "--task", run.task]
             command += ["--seed", str(run.seed), "--params", str(params)]
             if subprocess.run(command, stdout=out, stderr=subprocess.STDOUT, env=env).returncode:
@@ -141,7 +153,8 @@ def main() -> None:
     parser.add_argument("-j", "--jobs", type=int, default=os.cpu_count())
     parser.add_argument("--variants", nargs="+", metavar="VARIANT", help="only these variants' runs (default: all)")
     args = parser.parse_args()
-    queue = [run for run in pending_runs(args.params) if not args.variants or run.variant in args.variants]
+    settings = load_settings(args.params)
+    queue = [run for run in pending_runs(settings) if not args.variants or run.variant in args.variants]
     logs = Path(".scratch") / "background-logs"
     (logs / "claims").mkdir(parents=True, exist_ok=True)
     print(f"{len(queue)} pending runs of {args.params}, {args.jobs} at a time; logs in {logs}/", flush=True)
@@ -154,7 +167,7 @@ def main() -> None:
             if run is None:
                 return
             print(time.strftime("%H:%M:%S"), f"started {run.name}", flush=True)
-            outcome = run_one(run, args.params, logs)
+            outcome = run_one(run, settings, args.params, logs)
             print(time.strftime("%H:%M:%S"), outcome, flush=True)
 
     with ThreadPoolExecutor(args.jobs) as pool:
