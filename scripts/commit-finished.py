@@ -4,7 +4,8 @@ scripts/background-runs.py made outside DVC; then regenerate the README's blocks
     .venv/bin/python scripts/commit-finished.py params-cpu.yaml
 
 A run is finished when its eval.json exists (evaluation writes it last). The finished runs whose
-checkpoints are on this machine have their demos, train and evaluate stages committed: a run committed
+checkpoints are on this machine, and whose log and eval.json the lock does not yet hold, have their
+demos, train and evaluate stages committed: a run committed
 on another machine has none here and keeps its lock entry, and a finished run that is neither here nor
 in the lock is named, to be rerun (its checkpoints' hash cannot be recorded without them). They are
 committed with the profile's file in place of params.yaml (restored afterwards, whatever happens), so
@@ -17,6 +18,7 @@ and commit.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import shutil
 import subprocess
 import sys
@@ -35,12 +37,29 @@ from densepolicy.settings import Settings, load_settings
 PARTIAL_NOTEBOOKS = ("table_sim", "fig_ablation", "fig_training_efficiency")
 
 
+def locked_stages() -> dict:
+    return yaml.safe_load(Path("dvc.lock").read_text()).get("stages", {}) if Path("dvc.lock").exists() else {}
+
+
+def in_lock(run: Run, locked: dict) -> bool:
+    """Whether the lock already records `run` as it is here: its train and evaluate entries hold the md5 of
+    its training log and eval.json. Committing it again would only rehash its checkpoints (a minute per
+    run on a busy machine), or, after a code change, stamp its old outputs with the new code's hashes."""
+
+    def recorded(stage: str, path: Path) -> bool:
+        outs = {out["path"]: out.get("md5") for out in locked.get(stage, {}).get("outs", [])}
+        return outs.get(path.as_posix()) == hashlib.md5(path.read_bytes()).hexdigest()
+
+    return recorded(run.train_stage, run.train_log) and recorded(run.evaluate_stage, run.evaluation)
+
+
 def finished_here(settings: Settings) -> tuple[list[Run], list[Run]]:
-    """The finished runs whose checkpoints are here, and those that are neither here nor in the lock."""
+    """The finished runs whose checkpoints are here and that the lock does not yet record, and those that
+    are neither here nor in the lock."""
     runs = finished(grid(settings, Layout.of(settings)))
-    locked = yaml.safe_load(Path("dvc.lock").read_text()).get("stages", {}) if Path("dvc.lock").exists() else {}
+    locked = locked_stages()
     lost = [run for run in runs if not run.checkpoint_dir.is_dir() and run.train_stage not in locked]
-    return [run for run in runs if run.checkpoint_dir.is_dir()], lost
+    return [run for run in runs if run.checkpoint_dir.is_dir() and not in_lock(run, locked)], lost
 
 
 def stages_of(settings: Settings, runs: list[Run]) -> list[str]:
@@ -59,7 +78,7 @@ def main() -> None:
     for run in lost:
         print(f"{run.name}: eval.json but no checkpoints here and no lock entry: rerun it", file=sys.stderr)
     if not runs:
-        sys.exit(f"{args.params}: no finished run with its checkpoints here")
+        sys.exit(f"{args.params}: no finished run with its checkpoints here that the lock does not record")
     with tempfile.TemporaryDirectory() as keep:
         saved = Path(keep) / "params.yaml"
         shutil.copy("params.yaml", saved)
@@ -71,7 +90,7 @@ def main() -> None:
                     print(f"committed {stage}", flush=True)
         finally:
             shutil.copy(saved, "params.yaml")
-    if late := {run.name for run in finished_here(settings)[0]} - {run.name for run in runs}:
+    if late := {run.name for run in finished_here(settings)[0]}:
         # A run that finished while the others were committed: the README would show it, the lock not.
         sys.exit(f"finished while committing: {' '.join(sorted(late))}; run this again")
     subprocess.run([sys.executable, "-m", "densepolicy.readme"], check=True)
