@@ -221,6 +221,16 @@ def test_a_cell_with_fewer_seeds_than_the_rest_says_how_many(tmp_path):
     assert ablation.loc[plots.DENSE_ABLATIONS["dense-pointcloud"], "Hammer"].startswith("ours: 40 ± 10\n")
 
 
+def test_the_ablation_table_has_both_condition_forms():
+    """Each profile ablates the condition form its default is not: both rows, ours in the form's own row."""
+    rows = [("dense-pointcloud", "hammer-v3", 3, 5.0, 6.0), ("dense_per_step-pointcloud", "hammer-v3", 3, 9.0, 8.0)]
+    table = pd.DataFrame(rows, columns=["variant", "task", "seeds", "top5_mean", "top5_std"])
+    ablation = plots.dense_ablation_table(table)
+    per_step, flattened = (plots.DENSE_ABLATIONS[f"dense_{form}-pointcloud"] for form in ("per_step", "flattened"))
+    assert ablation.loc[per_step, "Hammer"] == "ours: 9 ± 8\npaper: not in the paper"
+    assert ablation.loc[flattened, "Hammer"].startswith(f"ours: {plots.NOT_RUN}\n")
+
+
 def test_the_profile_shown_is_the_newest_full_one_and_a_smoke_one_only_when_alone(tmp_path, monkeypatch):
     import IPython.display
 

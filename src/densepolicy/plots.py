@@ -57,9 +57,13 @@ SIM_ROWS = paper.SIM_ROWS
 NOT_REPRODUCIBLE = "DexArt"
 PARADIGMS = {"next_token-pointcloud": "next-token", "next_chunk-pointcloud": "next-chunk", "dense-pointcloud": "Dense"}
 DENSE_ABLATIONS = {
-    "dense-pointcloud": "Dense: paper's expansion, concat conditioning (default)",
+    "dense-pointcloud": "Dense: the profile's default (paper's expansion, concat conditioning, its policy.condition)",
     "dense_linear-pointcloud": "Dense: linear upsampling (authors' code)",
     "dense_cross-pointcloud": "Dense: true cross-attention",
+    # The condition form: the cpu and paper profiles default to the authors' flattened token and ablate
+    # per-step tokens; the quick profile the other way round.
+    "dense_flattened-pointcloud": "Dense: one condition token, flattened over To (the authors')",
+    "dense_per_step-pointcloud": "Dense: one condition token per step and key",
 }
 EFFICIENCY_VARIANTS = {"act-image": "ACT", "diffusion-image": "DP", "dense-image": "Dense"}
 # Profile heads -> labels; dp_small is the UNet whose size matches the paper's DP count.
@@ -247,7 +251,8 @@ def ablation_figure(curves: pd.DataFrame | None, path: str | Path, title: str):
 
 
 def dense_ablation_table(table: pd.DataFrame | None) -> pd.DataFrame:
-    """Expansion rule and conditioning: top-5 success per task for the Dense variants, beside the paper's 3D Dense."""
+    """Expansion rule, conditioning and condition form: top-5 success per task for the Dense variants, beside the
+    paper's 3D Dense."""
     ours = {} if table is None else {(r.variant, r.task): r for r in table.itertuples()}
     tasks = sorted({task for _, task in ours}) or sorted(paper.TASK_COLUMNS)
     seeds = _most_seeds(table)
