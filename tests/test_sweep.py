@@ -103,7 +103,7 @@ def calls(root) -> list[str]:
 def test_discovery_orders_the_runs_and_includes_what_waits_on_a_changed_run(pipeline):
     with Repo(pipeline) as repo:
         plan = sweep.find_pending(repo)
-    assert plan.upstream == []
+    assert plan.upstream == [] and plan.after == ["aggregate"]
     assert [[stage.name for stage in wave] for wave in plan.waves] == [
         ["train@a", "train@b"],
         ["evaluate@a", "evaluate@b"],
@@ -209,13 +209,13 @@ def test_with_allow_missing_committed_runs_are_not_redone_and_missing_inputs_onl
     with Repo(pipeline) as repo:
         assert {stage.name for wave in sweep.find_pending(repo).waves for stage in wave} == ALL_RUNS
         plan = sweep.find_pending(repo, allow_missing=True)
-        assert plan.waves == [] and plan.upstream == []
+        assert plan.waves == [] and plan.upstream == [] and plan.after == []
     # One run's settings change: only it and what reads it run, and the inputs it needs are remade first.
     (pipeline / "knobs.yaml").write_text(json.dumps({"a": 1, "b": 2}))
     with Repo(pipeline) as repo:
         plan = sweep.find_pending(repo, allow_missing=True)
     assert [[stage.name for stage in wave] for wave in plan.waves] == [["train@b"], ["evaluate@b"]]
-    assert plan.upstream == ["prepare"]
+    assert plan.upstream == ["prepare"] and plan.after == ["aggregate"]
     (pipeline / "calls.txt").unlink()
     assert sweep.main([*BACKENDS["local-pool"], "--allow-missing"]) == 0
     assert sorted(calls(pipeline)) == ["evaluate@b", "train@b"]
@@ -231,6 +231,7 @@ def test_a_dry_run_lists_the_waves_and_runs_nothing(pipeline, capsys):
         f"4 pending stages (0 up to date) on local pool of 2 ({THREADS['local-pool']} torch threads each)",
         "wave 1 (2 stages): train@a train@b",
         "wave 2 (2 stages): evaluate@a evaluate@b",
+        "then dvc repro: aggregate",
     ]
     assert sweep.main([*BACKENDS["submitit-local"], "--dry-run", "--partition", "debug"]) == 0
     assert capsys.readouterr().out.splitlines()[::2] == [

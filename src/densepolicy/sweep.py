@@ -29,7 +29,7 @@ import subprocess
 import sys
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import networkx as nx
@@ -67,6 +67,7 @@ class Plan:
     upstream: list[str]  # pending stages the runs depend on (demos): `dvc repro` brings them up to date first
     waves: list[list[PendingStage]]  # every stage of a wave needs only stages of earlier waves
     up_to_date: int = 0  # swept stages that are not pending
+    after: list[str] = field(default_factory=list)  # the other pending stages, the final `dvc repro`'s
 
 
 class StageFailed(RuntimeError):
@@ -116,7 +117,8 @@ def find_pending(repo: Repo, allow_missing: bool = False) -> Plan:
         for generation in nx.topological_generations(order)
     ]
     up_to_date = sum(_is_swept(stage.addressing) for stage in graph) - len(swept)
-    return Plan(sorted(stage.addressing for stage in upstream), waves, up_to_date)
+    after = sorted(stage.addressing for stage in pending - swept - upstream)
+    return Plan(sorted(stage.addressing for stage in upstream), waves, up_to_date, after)
 
 
 def missing_params(repo: Repo) -> str | None:
@@ -489,6 +491,8 @@ def main(argv=None) -> int:
             for index, wave in enumerate(plan.waves):
                 size = f"one array of {len(wave)}" if args.backend == "slurm" else f"{len(wave)} stages"
                 print(f"wave {index + 1} ({size}): {' '.join(stage.name for stage in wave)}")
+            if plan.after:
+                print(f"then dvc repro: {' '.join(plan.after)}")
             return 0
         if plan.upstream:
             print(f"sweep: `dvc repro` first for what the runs read: {' '.join(plan.upstream)}", flush=True)
