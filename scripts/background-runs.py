@@ -8,11 +8,10 @@ after its own training, task by task and every seed of a task together, so whole
 A run whose eval.json exists is skipped, and so is a run that another instance of this script is running
 now (it claims each run in .scratch/background-logs/claims/ first), so two instances, say one started
 after another profile's runs, share the pending runs; a killed run resumes from its saved state
-(`train`), and one killed during its evaluation is only evaluated, so the same command continues
-where the last session stopped. A run's demo store is made
-when the first run that reads it starts; while another worker makes it, a worker takes the next run
-that does not read it instead of waiting. It runs the stage commands of dvc.yaml with
-`--params`; afterwards `make repro PROFILE=<scale>` (or `dvc commit` of the finished stages, with the
+(`train`), and one killed during its evaluation is only evaluated, so the same command continues where
+the last session stopped. A run's demo store is made when the first run that reads it starts; while
+another worker makes it, a worker takes the next run that does not read it instead of waiting. It runs
+the stage commands of dvc.yaml with `--params`; afterwards `make repro PROFILE=<scale>` (or `dvc commit` of the finished stages, with the
 profile's file copied over params.yaml) records them in dvc.lock.
 """
 
