@@ -6,9 +6,10 @@ scripts/background-runs.py made outside DVC; then regenerate the README's blocks
 A run is finished when its eval.json exists (evaluation writes it last). The finished runs whose
 checkpoints are on this machine, and whose log and eval.json the lock does not yet hold, have their
 demos, train and evaluate stages committed: a run committed on another machine has none here and keeps
-its lock entry, and a finished run that is neither here nor in the lock is named, to be rerun (its checkpoints' hash cannot be recorded without them). They are
-committed with the profile's file in place of params.yaml (restored afterwards, whatever happens), so
-the lock records the values the runs used. Then the README's blocks are regenerated, and the
+its lock entry, and a finished run that is neither here nor in the lock is named, to be rerun (its
+checkpoints' hash cannot be recorded without them). They are committed with the profile's file in
+place of params.yaml (restored afterwards, whatever happens), so the lock records the values the runs
+used. Then the README's blocks are regenerated, and the
 profile's table, curves and the notebooks that read only them are rendered from the finished runs
 (`aggregate --finished`): `git add dvc.lock README.md results/<scale>/` with the finished runs' folders,
 and commit.
