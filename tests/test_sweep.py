@@ -1,9 +1,14 @@
 """The sweep on a tiny generated DVC pipeline: two train@ runs, an evaluate@ per run, an aggregate."""
 
+import contextlib
 import json
 import os
+import pickle
+import signal
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -330,3 +335,44 @@ def test_each_worker_slot_gets_its_own_gpu(tmp_path, monkeypatch):
     seen = [(tmp_path / f"gpu-{i}").read_text() for i in range(4)]
     # Two slots, two GPUs: every stage ran on one of them, and both were used.
     assert set(seen) == {"3", "5"} and "GPUs 3,5 shared round-robin" in pool.describe()
+
+
+def test_a_stage_in_a_job_outlives_the_requeue_signal_and_one_on_the_local_pool_does_not(tmp_path):
+    """Slurm sends the requeue signal (SIGUSR2) to every process of a job step: a stage inside a submitit job
+    ignores it, so the job is requeued by submitit's handler instead of recording the stage as failed."""
+    command = f"{sys.executable} -c \"import os, signal; os.kill(os.getpid(), signal.SIGUSR2); print('still here')\""
+    log = tmp_path / "stage.log"
+    sweep.run_stage(command, tmp_path, log, {}, job=sweep.StageJob())
+    assert log.read_text() == "still here\n"
+    # The shell reports the signal as 128 + its number, or the command as the signal's negative.
+    with pytest.raises(sweep.StageFailed, match=f"exited with (-{signal.SIGUSR2:d}|{128 + signal.SIGUSR2:d});"):
+        sweep.run_stage(command, tmp_path, log, {})
+
+
+def test_requeueing_a_job_stops_its_stage_and_every_process_the_stage_started(tmp_path):
+    """submitit's handler calls checkpoint() before the requeue, here from a thread while the stage runs: the
+    stage's shell and the command under it are gone when it returns, and the job pickles without them."""
+    (tmp_path / "child.py").write_text("import os, time\nopen('pid', 'w').write(str(os.getpid()))\ntime.sleep(600)\n")
+    command = f"{sys.executable} child.py; echo the shell ran on"  # the shell waits for python, not exec's it
+    job = sweep.StageJob()
+
+    def run_the_stage() -> None:
+        # In a job the handler's exit ends the job here; in this thread the stage ends killed (or reaped by
+        # checkpoint, which Popen reads as a clean exit).
+        with contextlib.suppress(sweep.StageFailed):
+            sweep.run_stage(command, tmp_path, tmp_path / "log", {}, job)
+
+    stage = threading.Thread(target=run_the_stage)
+    stage.start()
+    while not (tmp_path / "pid").exists() or not (tmp_path / "pid").read_text():
+        time.sleep(0.05)
+    child = int((tmp_path / "pid").read_text())
+    shell = job.process.pid
+    resubmission = job.checkpoint(command, tmp_path, tmp_path / "log", {})
+    assert job.process is None and resubmission.function is job and child != shell
+    for pid in (child, shell):
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    stage.join(timeout=10)
+    assert "the shell ran on" not in (tmp_path / "log").read_text()
+    pickle.dumps(resubmission)

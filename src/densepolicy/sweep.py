@@ -20,13 +20,16 @@ at a time, so DVC's lock is never contended.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import logging
 import os
 import queue
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -178,13 +181,33 @@ def _is_swept(name: str) -> bool:
     return group in SWEPT_GROUPS and bool(item)
 
 
-def run_stage(cmd: str, cwd: Path, log: Path, env: dict[str, str]) -> None:
-    """Run one stage's command with its output in `log`; a failure raises with the output's last lines."""
+def _ignore_requeue_signal() -> None:
+    signal.signal(signal.SIGUSR2, signal.SIG_IGN)
+
+
+def run_stage(cmd: str, cwd: Path, log: Path, env: dict[str, str], job: StageJob | None = None) -> None:
+    """Run one stage's command with its output in `log`; a failure raises with the output's last lines.
+
+    job: the submitit job this runs in. Slurm sends its signal to requeue (SIGUSR2, at a time limit or from
+    `scancel --signal`) to every process of the job step, so the command ignores it: dying of it, the
+    command made the job record a failure before submitit's handler had requeued it (the preemption test,
+    on a loaded machine). The handler stops the command instead (`StageJob.checkpoint`), in a process group
+    of its own, before the requeued job starts it again."""
     log.parent.mkdir(parents=True, exist_ok=True)
     with log.open("w") as output:
-        code = subprocess.run(
-            cmd, shell=True, cwd=cwd, env={**os.environ, **CHILD_ENV, **env}, stdout=output, stderr=subprocess.STDOUT
-        ).returncode
+        process = subprocess.Popen(
+            cmd,
+            shell=True,
+            cwd=cwd,
+            env={**os.environ, **CHILD_ENV, **env},
+            stdout=output,
+            stderr=subprocess.STDOUT,
+            preexec_fn=_ignore_requeue_signal if job else None,
+            start_new_session=job is not None,
+        )
+        if job:
+            job.process = process
+        code = process.wait()
     if code:
         # Progress bars redraw with carriage returns: only the last state of each line is worth showing.
         lines = [line.rsplit("\r", 1)[-1] for line in log.read_text(errors="replace").splitlines()]
@@ -250,8 +273,46 @@ class StageJob(submitit.helpers.Checkpointable):
     The requeued job runs the command again, and training resumes from its last epoch in .scratch/.
     """
 
+    process: subprocess.Popen | None = None  # the command running now (not pickled with the job)
+
     def __call__(self, cmd: str, wdir: Path, log: Path, env: dict[str, str]) -> None:
-        run_stage(cmd, wdir, log, env)
+        run_stage(cmd, wdir, log, env, job=self)
+
+    def checkpoint(self, *args, **kwargs) -> submitit.helpers.DelayedSubmission:
+        """Called by submitit's signal handler before it requeues the job: stop the command and wait until
+        none of its processes is left, or the requeued job would resume the run beside it (both wrote the
+        run's saved state, and one of them failed)."""
+        if self.process is not None:
+            _stop_process_group(self.process.pid)
+            self.process = None
+        return super().checkpoint(*args, **kwargs)
+
+
+def _stop_process_group(leader: int, grace_s: float = 30.0) -> None:
+    """SIGTERM to the process group `leader` leads; SIGKILL to what is left of it after `grace_s`."""
+    try:
+        os.killpg(leader, signal.SIGTERM)
+    except ProcessLookupError:  # the command had ended
+        return
+    deadline = time.monotonic() + grace_s
+    while _group_alive(leader) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    if _group_alive(leader):
+        # A killed process writes nothing more, even while it waits, a zombie, for a parent to reap it.
+        os.killpg(leader, signal.SIGKILL)
+
+
+def _group_alive(leader: int) -> bool:
+    """Whether any process of the group is left. This runs inside a signal handler that may have interrupted
+    Popen.wait, which holds the Popen's lock: the leader is reaped here with os.waitpid (its zombie would
+    keep the group alive)."""
+    with contextlib.suppress(ChildProcessError):  # reaped already
+        os.waitpid(leader, os.WNOHANG)
+    try:
+        os.killpg(leader, 0)
+    except ProcessLookupError:
+        return False
+    return True
 
 
 class SubmititArray:
