@@ -11,8 +11,8 @@ after another profile's runs, share the pending runs; a killed run resumes from 
 (`train`), and one killed during its evaluation is only evaluated, so the same command continues where
 the last session stopped. A run's demo store is made when the first run that reads it starts; while
 another worker makes it, a worker takes the next run that does not read it instead of waiting. It runs
-the stage commands of dvc.yaml with `--params`; afterwards `make repro PROFILE=<scale>` (or `dvc commit` of the finished stages, with the
-profile's file copied over params.yaml) records them in dvc.lock.
+the stage commands of dvc.yaml with `--params`; afterwards scripts/commit-finished.py (or `make repro
+PROFILE=<scale>`) records them in dvc.lock.
 """
 
 from __future__ import annotations
