@@ -17,10 +17,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import submitit
 
 from densepolicy import sweep
 from densepolicy.runs import Layout, Run
-from densepolicy.settings import parse_settings
+from densepolicy.settings import SweepSettings, parse_settings
 from densepolicy.store import write_store
 from densepolicy.train import train
 
@@ -106,6 +107,20 @@ def test_a_run_s_evaluation_starts_after_its_own_training_not_after_the_whole_wa
     # Index i of each array is run i (a, b): evaluate@a began while train@b was still running.
     assert jobs[f"{evaluate}_0"][0] >= jobs[f"{train}_0"][1] and jobs[f"{evaluate}_0"][0] < jobs[f"{train}_1"][1]
     assert jobs[f"{evaluate}_1"][0] >= jobs[f"{train}_1"][1]
+
+
+def test_a_job_that_sacct_reports_ended_is_watched_until_slurm_no_longer_holds_it(cluster, tmp_path, monkeypatch):
+    # sacct lags slurmctld: in CI it said FAILED for a job that Slurm was requeueing. Here submitit's watcher
+    # says every job has ended at once, and no result is waited for: the stage must still be yielded only
+    # after its job ran to the end, with no error.
+    for key, value in cluster.items():
+        monkeypatch.setenv(key, value)
+    monkeypatch.setattr(submitit.slurm.slurm.SlurmInfoWatcher, "is_done", lambda self, job_id, mode="standard": True)
+    monkeypatch.setattr(submitit.core.core.Job, "_results_timeout_s", 0)
+    array = sweep.SubmititArray(tmp_path, "slurm", SweepSettings(partition="debug", cpus_per_task=1, timeout_min=5))
+    stage = sweep.PendingStage("s", "sleep 3 && touch ran", tmp_path, frozenset())
+    assert list(array.run([stage])) == [(stage, None)]
+    assert (tmp_path / "ran").is_file()
 
 
 TRAIN_PIPELINE = """\
