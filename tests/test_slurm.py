@@ -90,6 +90,28 @@ def test_a_failed_job_is_reported_with_its_log_and_reason_and_the_others_are_com
     assert sweep.main(ARGS) == 0 and pending_status(slurm_pipeline) == set()
 
 
+def test_a_partition_that_slurm_lacks_stops_the_sweep_in_one_line_before_anything_runs(slurm_pipeline):
+    with pytest.raises(SystemExit, match=r"^error: --partition: Slurm has no partition 'gpu'; sinfo lists debug$"):
+        sweep.main([*ARGS, "--partition", "gpu"])
+    params = json.loads((slurm_pipeline / "params.yaml").read_text())
+    (slurm_pipeline / "params.yaml").write_text(json.dumps(params | {"sweep": {"partition": "gpu"}}))
+    with pytest.raises(SystemExit, match=r"^error: sweep.partition: Slurm has no partition 'gpu'"):
+        sweep.main([arg for arg in ARGS if arg not in ("--partition", "debug")])
+    assert not (slurm_pipeline / sweep.LOG_DIR).exists() and pending_status(slurm_pipeline) == ALL_RUNS | {"aggregate"}
+
+
+def test_a_controller_that_does_not_answer_stops_the_sweep_in_one_line(slurm_pipeline, monkeypatch):
+    # A cluster whose controller nobody runs: sinfo gives up after about 10 s.
+    conf = slurm_pipeline / "elsewhere.conf"
+    conf.write_text("ClusterName=elsewhere\nSlurmctldHost=localhost\nSlurmctldPort=6999\n")
+    monkeypatch.setenv("SLURM_CONF", str(conf))
+    with pytest.raises(
+        SystemExit, match=r"^error: --backend slurm: sinfo failed \(.*Unable to contact slurm controller"
+    ):
+        sweep.main(ARGS)
+    assert not (slurm_pipeline / sweep.LOG_DIR).exists()
+
+
 def test_sbatch_runs_on_the_debug_partition(cluster):
     env = {**os.environ, **cluster}
     done = subprocess.run(

@@ -419,6 +419,21 @@ def _held_by_slurm(job_ids: list[str]) -> set[str]:
     return set(listed.stdout.split()) & set(job_ids) if listed.returncode == 0 else set()
 
 
+def _check_partition(partition: str, key: str) -> None:
+    """Names a partition that Slurm does not have before anything runs: sbatch would refuse every array,
+    after the demos."""
+    try:
+        listed = subprocess.run(["sinfo", "-h", "-o", "%R"], capture_output=True, text=True, timeout=60)
+    except subprocess.TimeoutExpired:
+        raise ValueError("--backend slurm: sinfo did not answer in 60 s; is Slurm's controller up?") from None
+    if listed.returncode:
+        problem = listed.stderr.strip().splitlines()[-1] if listed.stderr.strip() else f"exit code {listed.returncode}"
+        raise ValueError(f"--backend slurm: sinfo failed ({problem}); is Slurm's controller up?")
+    partitions = listed.stdout.split()
+    if partition not in partitions:
+        raise ValueError(f"{key}: Slurm has no partition {partition!r}; sinfo lists {', '.join(partitions) or 'none'}")
+
+
 def _scontrol(*args: str) -> None:
     done = subprocess.run(["scontrol", *args], capture_output=True, text=True)
     if done.returncode:
@@ -562,6 +577,8 @@ def main(argv=None) -> int:
                 "--backend slurm: no sbatch or srun on PATH; run the sweep where Slurm's commands are (a login"
                 " node), or use --backend local (--cluster local runs the same job arrays on this machine)"
             )
+        if args.backend == "slurm" and args.cluster == "slurm" and swept.partition is not None:
+            _check_partition(swept.partition, "--partition" if args.partition is not None else "sweep.partition")
     except (ValueError, FileNotFoundError, DvcException) as error:
         raise SystemExit(f"error: {error}") from None
     with Repo(root) as repo:
