@@ -100,6 +100,23 @@ def test_a_partition_that_slurm_lacks_stops_the_sweep_in_one_line_before_anythin
     assert not (slurm_pipeline / sweep.LOG_DIR).exists() and pending_status(slurm_pipeline) == ALL_RUNS | {"aggregate"}
 
 
+def test_a_job_request_that_slurm_refuses_stops_the_sweep_in_one_line_naming_the_request(slurm_pipeline):
+    # The one-node cluster has this machine's cores and memory, and no GPUs.
+    cores = len(os.sched_getaffinity(0))
+    for flag, value, problem in [
+        ("--cpus-per-task", str(cores + 1), "Requested node configuration is not available"),
+        ("--mem-gb", "100000", "Requested node configuration is not available"),
+        ("--gpus-per-node", "1", "Invalid generic resource"),
+    ]:
+        args = [*ARGS, flag, value]
+        with pytest.raises(SystemExit) as stopped:
+            sweep.main(args)
+        message = str(stopped.value)
+        assert message.startswith("error: --backend slurm: Slurm refuses the job request (") and problem in message
+        assert f"{flag}={float(value) if flag == '--mem-gb' else value}" in message and "\n" not in message
+    assert not (slurm_pipeline / sweep.LOG_DIR).exists() and pending_status(slurm_pipeline) == ALL_RUNS | {"aggregate"}
+
+
 def test_a_controller_that_does_not_answer_stops_the_sweep_in_one_line(slurm_pipeline, monkeypatch):
     # A cluster whose controller nobody runs: sinfo gives up after about 10 s.
     conf = slurm_pipeline / "elsewhere.conf"

@@ -419,19 +419,49 @@ def _held_by_slurm(job_ids: list[str]) -> set[str]:
     return set(listed.stdout.split()) & set(job_ids) if listed.returncode == 0 else set()
 
 
-def _check_partition(partition: str, key: str) -> None:
-    """Names a partition that Slurm does not have before anything runs: sbatch would refuse every array,
-    after the demos."""
+def _slurm(command: list[str]) -> subprocess.CompletedProcess:
+    """A Slurm client command that talks to the controller; one that does not answer is named."""
     try:
-        listed = subprocess.run(["sinfo", "-h", "-o", "%R"], capture_output=True, text=True, timeout=60)
+        return subprocess.run(command, capture_output=True, text=True, timeout=60)
     except subprocess.TimeoutExpired:
-        raise ValueError("--backend slurm: sinfo did not answer in 60 s; is Slurm's controller up?") from None
-    if listed.returncode:
-        problem = listed.stderr.strip().splitlines()[-1] if listed.stderr.strip() else f"exit code {listed.returncode}"
-        raise ValueError(f"--backend slurm: sinfo failed ({problem}); is Slurm's controller up?")
-    partitions = listed.stdout.split()
-    if partition not in partitions:
-        raise ValueError(f"{key}: Slurm has no partition {partition!r}; sinfo lists {', '.join(partitions) or 'none'}")
+        raise ValueError(f"--backend slurm: {command[0]} did not answer in 60 s; is Slurm's controller up?") from None
+
+
+def _check_request(settings: SweepSettings, flags: dict[str, str]) -> None:
+    """Stops on a job request that Slurm would refuse, before anything runs: sbatch would refuse each
+    array only after the demos. `flags` names the settings that came from the command line (the others
+    are the params file's `sweep.<key>`). The request is submitit's for these settings, tried with
+    `sbatch --test-only`, which submits nothing."""
+    source = {key: flags.get(key, f"sweep.{key}") for key in dataclasses.asdict(settings)}
+    if settings.partition is not None:
+        listed = _slurm(["sinfo", "-h", "-o", "%R"])
+        if listed.returncode:
+            problem = (listed.stderr.strip().splitlines() or [f"exit code {listed.returncode}"])[-1]
+            raise ValueError(f"--backend slurm: sinfo failed ({problem}); is Slurm's controller up?")
+        partitions = listed.stdout.split()
+        if settings.partition not in partitions:
+            raise ValueError(
+                f"{source['partition']}: Slurm has no partition {settings.partition!r};"
+                f" sinfo lists {', '.join(partitions) or 'none'}"
+            )
+    # submitit's sbatch flags for these settings (its AutoExecutor's timeout_min, mem_gb and the rest).
+    request = {
+        "partition": settings.partition,
+        "time": settings.timeout_min,
+        "cpus-per-task": settings.cpus_per_task,
+        "gpus-per-node": settings.gpus_per_node,
+        "mem": None if settings.mem_gb is None else f"{round(settings.mem_gb * 1024)}M",
+    }
+    sbatch_flags = [f"--{key}={value}" for key, value in request.items() if value is not None]
+    tried = _slurm(["sbatch", "--test-only", *sbatch_flags, "--wrap", "true"])
+    if tried.returncode:
+        problem = (tried.stderr.strip().splitlines() or [f"exit code {tried.returncode}"])[-1]
+        asked = ", ".join(
+            f"{source[key]}={value}"
+            for key, value in dataclasses.asdict(settings).items()
+            if value is not None and key != "array_parallelism"
+        )
+        raise ValueError(f"--backend slurm: Slurm refuses the job request ({problem}): {asked or 'the defaults'}")
 
 
 def _scontrol(*args: str) -> None:
@@ -577,8 +607,8 @@ def main(argv=None) -> int:
                 "--backend slurm: no sbatch or srun on PATH; run the sweep where Slurm's commands are (a login"
                 " node), or use --backend local (--cluster local runs the same job arrays on this machine)"
             )
-        if args.backend == "slurm" and args.cluster == "slurm" and swept.partition is not None:
-            _check_partition(swept.partition, "--partition" if args.partition is not None else "sweep.partition")
+        if args.backend == "slurm" and args.cluster == "slurm":
+            _check_request(swept, {key: f"--{key.replace('_', '-')}" for key in flags})
     except (ValueError, FileNotFoundError, DvcException) as error:
         raise SystemExit(f"error: {error}") from None
     with Repo(root) as repo:
