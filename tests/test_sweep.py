@@ -279,6 +279,16 @@ def test_a_bad_flag_stops_the_sweep_in_one_line_naming_the_flag(pipeline, capsys
     assert not (pipeline / "calls.txt").exists()
 
 
+def test_a_dry_run_piped_into_a_reader_that_stops_early_ends_without_a_traceback(pipeline):
+    # `sweep --dry-run | head -1` on a long plan: here the reader has gone before the sweep prints its first line.
+    sweeping = subprocess.Popen(
+        [sys.executable, "-m", "densepolicy.sweep", "--dry-run"], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    sweeping.stdout.close()
+    _, err = sweeping.communicate(timeout=120)
+    assert sweeping.returncode == 1 and err == b""
+
+
 def test_the_slurm_backend_without_slurm_s_commands_stops_in_one_line(pipeline, monkeypatch, tmp_path_factory):
     monkeypatch.setenv("PATH", str(tmp_path_factory.mktemp("no-slurm")))
     with pytest.raises(SystemExit, match=r"^error: --backend slurm: no sbatch or srun on PATH; run the sweep where"):
