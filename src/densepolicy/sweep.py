@@ -54,6 +54,15 @@ LOG_TAIL_LINES = 20
 JOB_NAME = "densepolicy-sweep"  # every job the sweep submits to Slurm
 # The states in which slurmctld still holds a job: it has not ended, or it is ending to run again.
 HELD_STATES = "PENDING,CONFIGURING,RUNNING,COMPLETING,SUSPENDED,REQUEUED,REQUEUE_HOLD,REQUEUE_FED,RESIZING,SIGNALING"
+# The sbatch option submitit sets from each job setting (its AutoExecutor's names); array_parallelism is
+# the array's throttle, not a job's request.
+SBATCH_OPTIONS = {
+    "partition": "partition",
+    "timeout_min": "time",
+    "cpus_per_task": "cpus-per-task",
+    "gpus_per_node": "gpus-per-node",
+    "mem_gb": "mem",
+}
 # Children must find the venv's `python` and `dvc` first, as `make repro` arranges for `dvc repro`;
 # their OpenMP waits passively (runtime.setup), set before their torch loads.
 CHILD_PATH = os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])
@@ -419,12 +428,16 @@ def _held_by_slurm(job_ids: list[str]) -> set[str]:
     return set(listed.stdout.split()) & set(job_ids) if listed.returncode == 0 else set()
 
 
-def _slurm(command: list[str]) -> subprocess.CompletedProcess:
-    """A Slurm client command that talks to the controller; one that does not answer is named."""
+def _slurm(command: list[str]) -> tuple[str, str | None]:
+    """A Slurm client command that talks to the controller: its output, and the last line of its error if it
+    failed; one that does not answer is named."""
     try:
-        return subprocess.run(command, capture_output=True, text=True, timeout=60)
+        done = subprocess.run(command, capture_output=True, text=True, timeout=60)
     except subprocess.TimeoutExpired:
         raise ValueError(f"--backend slurm: {command[0]} did not answer in 60 s; is Slurm's controller up?") from None
+    if done.returncode == 0:
+        return done.stdout, None
+    return done.stdout, (done.stderr.strip().splitlines() or [f"exit code {done.returncode}"])[-1]
 
 
 def _check_request(settings: SweepSettings, flags: dict[str, str]) -> None:
@@ -434,34 +447,26 @@ def _check_request(settings: SweepSettings, flags: dict[str, str]) -> None:
     `sbatch --test-only`, which submits nothing."""
     source = {key: flags.get(key, f"sweep.{key}") for key in dataclasses.asdict(settings)}
     if settings.partition is not None:
-        listed = _slurm(["sinfo", "-h", "-o", "%R"])
-        if listed.returncode:
-            problem = (listed.stderr.strip().splitlines() or [f"exit code {listed.returncode}"])[-1]
+        listed, problem = _slurm(["sinfo", "-h", "-o", "%R"])
+        if problem:
             raise ValueError(f"--backend slurm: sinfo failed ({problem}); is Slurm's controller up?")
-        partitions = listed.stdout.split()
+        partitions = listed.split()
         if settings.partition not in partitions:
             raise ValueError(
                 f"{source['partition']}: Slurm has no partition {settings.partition!r};"
                 f" sinfo lists {', '.join(partitions) or 'none'}"
             )
-    # submitit's sbatch flags for these settings (its AutoExecutor's timeout_min, mem_gb and the rest).
-    request = {
-        "partition": settings.partition,
-        "time": settings.timeout_min,
-        "cpus-per-task": settings.cpus_per_task,
-        "gpus-per-node": settings.gpus_per_node,
-        "mem": None if settings.mem_gb is None else f"{round(settings.mem_gb * 1024)}M",
+    asked = {
+        key: value for key, value in dataclasses.asdict(settings).items() if key in SBATCH_OPTIONS and value is not None
     }
-    sbatch_flags = [f"--{key}={value}" for key, value in request.items() if value is not None]
-    tried = _slurm(["sbatch", "--test-only", *sbatch_flags, "--wrap", "true"])
-    if tried.returncode:
-        problem = (tried.stderr.strip().splitlines() or [f"exit code {tried.returncode}"])[-1]
-        asked = ", ".join(
-            f"{source[key]}={value}"
-            for key, value in dataclasses.asdict(settings).items()
-            if value is not None and key != "array_parallelism"
-        )
-        raise ValueError(f"--backend slurm: Slurm refuses the job request ({problem}): {asked or 'the defaults'}")
+    sbatch_flags = [
+        f"--{SBATCH_OPTIONS[key]}={f'{round(value * 1024)}M' if key == 'mem_gb' else value}"
+        for key, value in asked.items()
+    ]
+    _, problem = _slurm(["sbatch", "--test-only", *sbatch_flags, "--wrap", "true"])
+    if problem:
+        request = ", ".join(f"{source[key]}={value}" for key, value in asked.items())
+        raise ValueError(f"--backend slurm: Slurm refuses the job request ({problem}): {request or 'the defaults'}")
 
 
 def _scontrol(*args: str) -> None:
@@ -549,6 +554,11 @@ def _at_least_one(text: str) -> int:
     return int(text)
 
 
+def _flag(key: str) -> str:
+    """The command-line flag of the `sweep.<key>` setting."""
+    return f"--{key.replace('_', '-')}"
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--backend", choices=["local", "slurm"], default="local")
@@ -567,7 +577,7 @@ def main(argv=None) -> int:
     for setting in dataclasses.fields(SweepSettings):
         kind = {"partition": str, "mem_gb": float}.get(setting.name, int)
         parser.add_argument(
-            f"--{setting.name.replace('_', '-')}",
+            _flag(setting.name),
             dest=setting.name,
             type=kind,
             help=f"slurm: default params.yaml sweep.{setting.name}",
@@ -601,14 +611,14 @@ def main(argv=None) -> int:
             swept = build(SweepSettings, dataclasses.asdict(swept) | flags, "sweep")
         except ValueError as error:  # name the flag that gave the value
             key = str(error).partition(":")[0].removeprefix("sweep.")
-            raise ValueError(str(error).replace(f"sweep.{key}:", f"--{key.replace('_', '-')}:", 1)) from None
+            raise ValueError(str(error).replace(f"sweep.{key}:", f"{_flag(key)}:", 1)) from None
         if args.backend == "slurm" and args.cluster == "slurm" and not all(map(shutil.which, ("sbatch", "srun"))):
             raise ValueError(
                 "--backend slurm: no sbatch or srun on PATH; run the sweep where Slurm's commands are (a login"
                 " node), or use --backend local (--cluster local runs the same job arrays on this machine)"
             )
         if args.backend == "slurm" and args.cluster == "slurm":
-            _check_request(swept, {key: f"--{key.replace('_', '-')}" for key in flags})
+            _check_request(swept, {key: _flag(key) for key in flags})
     except (ValueError, FileNotFoundError, DvcException) as error:
         raise SystemExit(f"error: {error}") from None
     with Repo(root) as repo:
