@@ -17,11 +17,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import submitit
 
 from densepolicy import sweep
 from densepolicy.runs import Layout, Run
-from densepolicy.settings import SweepSettings, parse_settings
+from densepolicy.settings import parse_settings
 from densepolicy.store import write_store
 from densepolicy.train import train
 
@@ -148,20 +147,6 @@ def test_a_run_s_evaluation_starts_after_its_own_training_not_after_the_whole_wa
     assert jobs[f"{evaluate}_1"][0] >= jobs[f"{train}_1"][1]
 
 
-def test_a_job_that_sacct_reports_ended_is_watched_until_slurm_no_longer_holds_it(cluster, tmp_path, monkeypatch):
-    # sacct lags slurmctld: in CI it said FAILED for a job that Slurm was requeueing. Here submitit's watcher
-    # says every job has ended at once, and no result is waited for: the stage must still be yielded only
-    # after its job ran to the end, with no error.
-    for key, value in cluster.items():
-        monkeypatch.setenv(key, value)
-    monkeypatch.setattr(submitit.slurm.slurm.SlurmInfoWatcher, "is_done", lambda self, job_id, mode="standard": True)
-    monkeypatch.setattr(submitit.core.core.Job, "_results_timeout_s", 0)
-    array = sweep.SubmititArray(tmp_path, "slurm", SweepSettings(partition="debug", cpus_per_task=1, timeout_min=5))
-    stage = sweep.PendingStage("s", "sleep 3 && touch ran", tmp_path, frozenset())
-    assert list(array.run([stage])) == [(stage, None)]
-    assert (tmp_path / "ran").is_file()
-
-
 TRAIN_PIPELINE = """\
 stages:
   train:
@@ -209,11 +194,14 @@ def test_a_preempted_training_job_is_requeued_and_resumes_to_the_uninterrupted_b
     assert len(job) == 1
     # Slurm's preemption notice (submitit's signal): the job checkpoints and requeues itself.
     subprocess.run(["scancel", "--signal=USR2", job[0]], check=True)
-    # Slurm holds a requeued job back two minutes (reason BeginTime); let it start again at once.
+    # Slurm holds a requeued job back two minutes (reason BeginTime, the credentials' lifetime); start it
+    # in 5 s. Not at once: the node may refuse it ("Killing non-startable batch JobId: Job credential
+    # revoked") and the job FAILS; so did 5 of 10 sbatch jobs requeued and started at once, none of 10
+    # started 5 s later.
     while sweeping.is_alive() and time.monotonic() < deadline + 120:
         reason = subprocess.run(["squeue", "-h", "-j", job[0], "-o", "%r"], capture_output=True, text=True).stdout
         if reason.strip() == "BeginTime":
-            subprocess.run(["scontrol", "update", f"JobId={job[0]}", "StartTime=now"], check=True)
+            subprocess.run(["scontrol", "update", f"JobId={job[0]}", "StartTime=now+5"], check=True)
             break
         time.sleep(0.5)
     sweeping.join(timeout=600)

@@ -51,9 +51,6 @@ from .settings import SweepSettings, load_settings
 SWEPT_GROUPS = ("demos", "adroit_demos", "train", "evaluate", "train_extra", "evaluate_extra")
 LOG_DIR = Path(".scratch") / "sweep"
 LOG_TAIL_LINES = 20
-JOB_NAME = "densepolicy-sweep"  # every job the sweep submits to Slurm
-# The states in which slurmctld still holds a job: it has not ended, or it is ending to run again.
-HELD_STATES = "PENDING,CONFIGURING,RUNNING,COMPLETING,SUSPENDED,REQUEUED,REQUEUE_HOLD,REQUEUE_FED,RESIZING,SIGNALING"
 # The sbatch option submitit sets from each job setting (its AutoExecutor's names); array_parallelism is
 # the array's throttle, not a job's request.
 SBATCH_OPTIONS = {
@@ -335,7 +332,7 @@ class SubmititArray:
         self.executor = submitit.AutoExecutor(folder=root / LOG_DIR / "submitit", cluster=cluster)
         # None leaves a setting to the cluster's default.
         self.executor.update_parameters(
-            name=JOB_NAME,
+            name="densepolicy-sweep",
             timeout_min=settings.timeout_min,
             cpus_per_task=settings.cpus_per_task,
             gpus_per_node=settings.gpus_per_node,
@@ -394,38 +391,15 @@ class SubmititArray:
         yield from self._watch(stage_of)
 
     def _watch(self, stage_of: dict) -> Iterator[tuple[PendingStage, BaseException | None]]:
-        """Yields each job's stage as it ends. A job is over when it wrote its result, or when submitit's
-        watcher says so (from sacct) and, on Slurm, the controller no longer holds it: sacct reads
-        slurmdbd, which slurmctld feeds through a queue, and in CI it said FAILED for a job that Slurm was
-        requeueing after a preemption (submitit caches that answer for good)."""
-        waiting = list(stage_of)
         try:
-            while waiting:
-                # submitit's watcher rate-limits its queries to the cluster itself, so polling often is cheap.
-                ended = [job for job in waiting if job.done()]
-                unconfirmed = [job.job_id for job in ended if not job.paths.result_pickle.exists()]
-                if unconfirmed and self.executor.cluster == "slurm":
-                    held = _held_by_slurm(unconfirmed)
-                    ended = [job for job in ended if job.job_id not in held]
-                for job in ended:
-                    waiting.remove(job)
-                    yield stage_of[job], job.exception()
-                if waiting:
-                    time.sleep(1)
+            # submitit's watcher rate-limits its queries to the cluster itself, so polling often is cheap.
+            for job in submitit.helpers.as_completed(list(stage_of), poll_frequency=1):
+                yield stage_of[job], job.exception()
         finally:
             # On an interrupt, leave no job behind that a rerun would submit a second time.
-            for job in waiting:
-                job.cancel(check=False)
-
-
-def _held_by_slurm(job_ids: list[str]) -> set[str]:
-    """Which of `job_ids` (submitit's: `<array>_<index>` or `<job>`) slurmctld holds now. squeue -j fails
-    as a whole on one id that the controller has forgotten, so the sweep's jobs are listed by name. An
-    squeue that fails holds none: sacct's answer stands."""
-    listed = subprocess.run(
-        ["squeue", "-h", "-r", "-n", JOB_NAME, "-t", HELD_STATES, "-o", "%i"], capture_output=True, text=True
-    )
-    return set(listed.stdout.split()) & set(job_ids) if listed.returncode == 0 else set()
+            for job in stage_of:
+                if not job.done():
+                    job.cancel(check=False)
 
 
 def _slurm(command: list[str]) -> tuple[str, str | None]:
