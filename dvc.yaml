@@ -269,6 +269,8 @@ stages:
       - results/${item.scale}/curves.csv
       - results/${item.scale}/profile
       - results/${item.scale}/demos
+      # The demos notebook's rollout outcome (eval.json); the page leaves out the DVC-cached videos.
+      - results/${item.scale}/runs
     outs:
       # PNGs and the executed notebook as HTML, committed to git. persist: DVC leaves the committed
       # figures in place until the render has succeeded and swapped the new ones in.

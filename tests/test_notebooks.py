@@ -20,9 +20,6 @@ from densepolicy.profiled import HEADS
 from densepolicy.runs import Layout, Run
 from densepolicy.schema import build
 from densepolicy.settings import ProfileSettings, load_settings
-from densepolicy.store import write_store
-
-from conftest import synthetic_episode
 
 REPO = Path(__file__).resolve().parents[1]
 NOTEBOOKS = REPO / "notebooks"
@@ -93,12 +90,7 @@ def fixture_results(tmp_path_factory) -> Path:
         }
         (results / "demos").mkdir(parents=True, exist_ok=True)
         (results / "demos" / f"{task}.json").write_text(json.dumps(summary))
-    # One task with its store, figure and video, the other without: both branches of the demos notebook.
-    write_store(
-        root / "data/demos" / f"{TASKS[0]}.zarr",
-        [synthetic_episode(rng, 20), synthetic_episode(rng, 15)],
-        {"task": TASKS[0]},
-    )
+    # One task with its figure and video, the other without: both branches of the demos notebook.
     (results / "figures").mkdir()
     plots.rgb_and_point_cloud(
         rng.integers(0, 255, (8, 8, 3), dtype=np.uint8),
@@ -119,7 +111,7 @@ def execute(name: str, root: Path, out: Path) -> nbformat.NotebookNode:
     out.mkdir(parents=True, exist_ok=True)
     parameters = {"results_dir": str(root / "results"), "figures_dir": str(out / "figures")}
     if name == "demos":
-        parameters |= {"data_dir": str(root / "data/demos"), "runs_dir": str(root / "runs")}
+        parameters |= {"runs_dir": str(root / "runs")}
     # python3: ipykernel's own kernelspec, which starts the interpreter running this test (the DVC stage's choice too).
     return papermill.execute_notebook(NOTEBOOKS / f"{name}.ipynb", out / f"{name}.ipynb", parameters=parameters,
                                       kernel_name="python3", cwd=NOTEBOOKS, progress_bar=False)  # fmt: skip
@@ -265,6 +257,20 @@ def test_start_bias_table_compares_kept_failed_and_evaluation_starts():
     )
     assert table.loc["adroit-pen", "evaluation starts"].startswith("60 ±") and table.loc["adroit-pen", "attempts"] == 3
     assert plots.start_bias_table(demos.drop(columns="start_stats")) is None
+
+
+def test_the_demos_page_is_the_same_with_and_without_the_cached_video(fixture_results, tmp_path):
+    """The stage renders from its declared inputs only: a machine with the DVC-cached video and a fresh clone
+    without it make the same page, with the rollout's outcome from the committed eval.json."""
+    root = tmp_path / "project"
+    shutil.copytree(fixture_results, root)
+    shutil.copytree(NOTEBOOKS, root / "notebooks")
+    layout = Layout(root)
+    page = (render.render("demos", layout) / "demos.html").read_text()
+    assert "<video" not in page and "seed 0, final test point, evaluation episode 0: succeeded" in page
+    assert "make lab" in page
+    shutil.rmtree(layout.runs)
+    assert (render.render("demos", layout) / "demos.html").read_text() == page
 
 
 def test_the_render_stage_swaps_in_a_whole_folder_reproducibly_and_refuses_missing_inputs(fixture_results, tmp_path):

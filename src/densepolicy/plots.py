@@ -13,7 +13,6 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-import zarr
 from matplotlib.ticker import MaxNLocator
 
 from . import paper
@@ -444,31 +443,16 @@ def real_table() -> pd.DataFrame:
     return pd.DataFrame.from_dict(rows, orient="index", columns=columns)
 
 
-def load_demos(demos_dir: str | Path, data_dir: str | Path) -> pd.DataFrame | None:
-    """Per task: the expert's success and the demo lengths (min/max from the zarr store where it is present)."""
+def load_demos(demos_dir: str | Path) -> pd.DataFrame | None:
+    """Per task, the demos stage's summary: the expert's success, attempts and mean demo length. Read from the
+    committed JSONs only, not the DVC-cached stores, so that the rendered page is the same on every machine."""
     from IPython.display import display
 
     paths = sorted(Path(demos_dir).glob("*.json"))
     if not paths:
         display(missing(Path(demos_dir) / "<task>.json", "dvc repro demos"))
         return None
-    rows = []
-    for path in paths:
-        summary = json.loads(path.read_text())
-        store = Path(data_dir) / f"{summary['task']}.zarr"
-        lengths = (
-            np.diff(np.asarray(zarr.open_group(store, mode="r")["meta/episode_ends"]), prepend=0)
-            if store.exists()
-            else None
-        )
-        rows.append(
-            {
-                **summary,
-                "shortest": NOT_RUN if lengths is None else int(lengths.min()),
-                "longest": NOT_RUN if lengths is None else int(lengths.max()),
-            }
-        )
-    return pd.DataFrame(rows).set_index("task")
+    return pd.DataFrame([json.loads(path.read_text()) for path in paths]).set_index("task")
 
 
 def demos_figure(demos: pd.DataFrame | None, path: str | Path):
@@ -524,15 +508,21 @@ def point_cloud_figure(figures_dir: str | Path, task: str):
     )
 
 
-def rollout_video(results_dir: str | Path, runs_dir: str | Path, variant: str, task: str, seed: int):
-    """The final test point's first evaluation episode, embedded, with its outcome; or how to get it."""
+def rollout_video(results_dir: str | Path, runs_dir: str | Path, variant: str, task: str, seed: int, embed: bool):
+    """The final test point's first evaluation episode with its outcome (from the committed eval.json), and,
+    with `embed`, the video itself, or how to get it. Videos are DVC-cached, absent from a fresh clone: the
+    notebooks stage renders without them, so that its page depends only on the stage's declared inputs."""
     from IPython.display import HTML, Video
 
-    video = Path(runs_dir) / variant / task / f"seed{seed}" / "rollout.mp4"
-    if not video.is_file():
-        return missing(video, f"dvc pull {video} (or `dvc repro` its evaluate stage)")
-    evaluation = Path(results_dir) / "runs" / variant / task / f"seed{seed}" / "eval.json"
+    run = Path(variant) / task / f"seed{seed}"
+    evaluation = Path(results_dir) / "runs" / run / "eval.json"
     outcome = json.loads(evaluation.read_text())["video_success"] if evaluation.is_file() else None
     caption = {True: "succeeded", False: "failed", None: "outcome unknown (no eval.json)"}[outcome]
-    player = Video(str(video), embed=True, width=320)._repr_html_()
-    return HTML(f"<p>{variant} on {task}, seed {seed}, final test point, evaluation episode 0: {caption}</p>{player}")
+    heading = f"<p>{variant} on {task}, seed {seed}, final test point, evaluation episode 0: {caption}</p>"
+    video = Path(runs_dir) / run / "rollout.mp4"
+    if not embed:
+        return HTML(f"{heading}<p>Its video, <code>{video}</code>, plays when this notebook runs in JupyterLab "
+                    "(<code>make lab</code>) on a machine that has it.</p>")  # fmt: skip
+    if not video.is_file():
+        return missing(video, f"dvc pull {video} (or `dvc repro` its evaluate stage)")
+    return HTML(heading + Video(str(video), embed=True, width=320)._repr_html_())

@@ -55,12 +55,11 @@ def render(name: str, layout: Layout) -> Path:
         executed = staging / f"{name}.ipynb"
         # python3: ipykernel's own kernelspec, which starts this interpreter (the venv's, under make).
         # Paths relative to notebooks/, as the notebooks' own defaults, so the page is the same on any machine.
-        folders = {
-            "results_dir": layout.results, "figures_dir": staging,
-            "data_dir": layout.demos, "runs_dir": layout.runs,
-        }  # fmt: skip
+        folders = {"results_dir": layout.results, "figures_dir": staging, "runs_dir": layout.runs}
         declared = papermill.inspect_notebook(notebooks / f"{name}.ipynb")
         parameters = {key: os.path.relpath(path, notebooks) for key, path in folders.items() if key in declared}
+        # The page shows only what the stage declares as inputs: not the DVC-cached videos a fresh clone lacks.
+        parameters |= {"show_videos": False} if "show_videos" in declared else {}
         figures_dir = parameters["figures_dir"]
         papermill.execute_notebook(
             notebooks / f"{name}.ipynb", executed, kernel_name="python3", cwd=notebooks, progress_bar=False,
