@@ -46,8 +46,8 @@ KERNEL_VARIABLES = {key for variables in KERNEL_SETTINGS.values() for key in var
 
 
 def cpu_description() -> str:
-    info = dict(line.split(":", 1) for line in Path("/proc/cpuinfo").read_text().splitlines()[:30] if ":" in line)
-    info = {key.strip(): value.strip() for key, value in info.items()}
+    first_processor = Path("/proc/cpuinfo").read_text().split("\n\n")[0]
+    info = {key.strip(): value.strip() for key, value in (line.split(":", 1) for line in first_processor.splitlines())}
     flags = [flag for flag in ("avx2", "avx512f", "avx512_bf16", "avx_vnni") if flag in info.get("flags", "").split()]
     return (
         f"{info.get('model name', '?')}, family {info.get('cpu family', '?')} model {info.get('model', '?')}, "
