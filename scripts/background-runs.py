@@ -6,7 +6,8 @@ after its own training, task by task and every seed of a task together, so whole
 `--variants dense_per_step-pointcloud ...` takes only those variants' runs, to put one comparison first.
 
 A run whose eval.json exists is skipped, and so is a run that another instance of this script is running
-now (it claims each run in .scratch/background-logs/claims/ first), so two instances, say one started
+now (it claims each run in .scratch/background-logs/claims/ first, and the claim lasts while that
+instance or a stage it started lives), so two instances, say one started
 after another profile's runs, share the pending runs; a killed run resumes from its saved state
 (`train`), and one killed during its evaluation is only evaluated, so the same command continues where
 the last session stopped. A run's demo store is made when the first run that reads it starts; while
@@ -77,15 +78,35 @@ def run_env() -> dict[str, str]:
     return {**os.environ, "OMP_NUM_THREADS": "1", "OMP_WAIT_POLICY": "PASSIVE", "MUJOCO_GL": "egl"}
 
 
-def claim(run: Run, claims: Path) -> bool:
-    """Whether this process may run `run`: no live process of another instance holds its claim."""
-    path = claims / run.stage
+def process_start(pid: int) -> str | None:
+    """When process `pid` started (clock ticks after boot, field 22 of /proc/<pid>/stat), None if there is
+    none: with its pid, this names one process, where a pid alone may name a later one that reused it."""
     try:
-        holder = int(path.read_text())
-        os.kill(holder, 0)
-        return holder == os.getpid()
-    except (FileNotFoundError, ValueError, ProcessLookupError):
-        path.write_text(str(os.getpid()))
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]
+    except (FileNotFoundError, ProcessLookupError):
+        return None
+
+
+def hold(claim_file: Path, pid: int) -> None:
+    """Add process `pid` to the holders of the claim in `claim_file`."""
+    with claim_file.open("a") as out:
+        out.write(f"{pid} {process_start(pid)}\n")
+
+
+def claim(run: Run, claims: Path) -> bool:
+    """Whether this process may run `run`: no live process of another instance holds its claim. The holders
+    are the instance that claimed it and each stage it started, so a stage left running by a killed
+    instance keeps the run: another instance must not train it beside that orphan, the two writing the
+    same resumable state."""
+    path = claims / run.stage
+    with (claims / ".lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # between reading the holders and writing this one
+        holders = [line.split() for line in path.read_text().splitlines()] if path.exists() else []
+        live = [int(fields[0]) for fields in holders if len(fields) == 2 and process_start(int(fields[0])) == fields[1]]
+        if live:
+            return os.getpid() in live
+        path.unlink(missing_ok=True)
+        hold(path, os.getpid())
         return True
 
 
@@ -142,7 +163,9 @@ def run_one(run: Run, settings: Settings, params: Path, logs: Path) -> str:
         for stage in stages:
             command = [sys.executable, "-m", f"densepolicy.{stage}", "--variant", run.variant, "--task", run.task]
             command += ["--seed", str(run.seed), "--params", str(params)]
-            if subprocess.run(command, stdout=out, stderr=subprocess.STDOUT, env=env).returncode:
+            process = subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT, env=env)
+            hold(logs / "claims" / run.stage, process.pid)
+            if process.wait():
                 return f"FAILED {run.name} in {stage} (log: {log})"
     return f"done {run.name} in {(time.monotonic() - started) / 60:.1f} min"
 
