@@ -3,6 +3,8 @@
     python -m densepolicy.bench obs [--task bin-picking-v3] [--steps 200]
     python -m densepolicy.bench train --params params-paper.yaml --variant dense-pointcloud [--steps 3]
     python -m densepolicy.bench cloud --params params-paper.yaml [--task hammer-v3] [--steps 200]
+    python -m densepolicy.bench evaluate --params params-paper.yaml --variant dense-pointcloud \
+        --task hammer-v3 [--episodes 6] [--workers 2]
 
 `obs` times an environment step and each part of its observations along a scripted-expert rollout.
 `cloud` follows a scripted-expert rollout of a MetaWorld task and counts, per step, the depth pixels
@@ -13,6 +15,12 @@ steps), the per-sample loop (one `dataset[i]` and `default_collate` per sample, 
 against the batched one (`dataset.batch`, sums on the device), side by side in one run, and the save
 of the full training state, which the old loop did after every epoch and the new one at test points
 and every `train.save_every_min` minutes.
+`evaluate` times evaluation episodes of a variant's untrained policy (sized from the synthetic store)
+on the real task, serially and then on `--workers` processes (`evaluate.workers`), each recording
+episode 0's video as the stage does, checks that both give the same outcomes, and scales the
+seconds per episode to a run's evaluation in the profile (the paper's: 15 test points of 20
+episodes). An untrained policy never succeeds, so every episode runs its full length: the
+protocol's most expensive case.
 """
 
 from __future__ import annotations
@@ -148,14 +156,50 @@ def bench_train(settings, variant: str, task: str, steps: int, root: Path) -> di
     return medians
 
 
+def bench_evaluate(settings, variant: str, task: str, episodes: int, workers: int, root: Path) -> dict[str, float]:
+    """Seconds per evaluation episode, serial and on `workers` processes (their start-up included, as
+    the stage pays it once per run), and the outcomes of both."""
+    import torch
+
+    from .evaluate import evaluate_in_parallel, evaluate_policy
+    from .policy import load_policy
+    from .store import array_shapes, synthetic_store
+    from .train import fitted_policy
+
+    store = synthetic_store(root / "bench.zarr", settings.task_shapes(task), task)
+    policy, _ = fitted_policy(settings.policy_config(variant, array_shapes(store)), store, torch.device("cpu"))
+    path = root / "policy.safetensors"
+    policy.save(path)
+    env_settings = settings.env_settings(task)
+    start = time.perf_counter()
+    serial = evaluate_policy(load_policy(path), task, episodes, env_settings, frames=[], progress=False)
+    serial_seconds = time.perf_counter() - start
+    start = time.perf_counter()
+    (parallel,) = evaluate_in_parallel([path], task, episodes, env_settings, workers, [], progress=False)
+    parallel_seconds = time.perf_counter() - start
+    if (serial["successes"], serial["env_steps"]) != (parallel["successes"], parallel["env_steps"]):
+        raise RuntimeError(f"{workers} workers gave other outcomes than a serial evaluation: {parallel} != {serial}")
+    return {
+        "serial s/episode": serial_seconds / episodes,
+        f"{workers} workers s/episode": parallel_seconds / episodes,
+        "env steps/episode": serial["env_steps"] / episodes,
+        "successes": sum(serial["successes"]),
+    }
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("what", choices=["obs", "train", "cloud"])
+    parser.add_argument("what", choices=["obs", "train", "cloud", "evaluate"])
     parser.add_argument("--variant", default="dense-pointcloud")
     parser.add_argument("--task", default="bin-picking-v3")
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
+    parser.add_argument("--episodes", type=int, default=6, help="evaluate: episodes per timing")
+    parser.add_argument("--workers", type=int, default=2, help="evaluate: worker processes beside the serial run")
     args = parser.parse_args(argv)
+    for flag in ("steps", "episodes", "workers"):
+        if getattr(args, flag) < 1:
+            parser.error(f"--{flag}: expected an integer >= 1, got {getattr(args, flag)}")
     if args.what == "train":
         import tempfile
 
@@ -167,6 +211,23 @@ def main(argv=None) -> None:
             print(f"  {name:<16} {value:8.3f}")
         print(f"  per-sample / batched: step {medians['per-sample step'] / medians['batched step']:.2f}x, "
               f"data {medians['per-sample data'] / medians['batched data']:.1f}x")  # fmt: skip
+        return
+    if args.what == "evaluate":
+        import tempfile
+
+        runtime.setup(gl=True, threads=1)  # batch-1 inference on one thread, as the evaluate stage runs it
+        settings = load_settings(args.params)
+        with tempfile.TemporaryDirectory() as root:
+            result = bench_evaluate(settings, args.variant, args.task, args.episodes, args.workers, Path(root))
+        print(f"{args.variant} on {args.task} ({args.params}): {args.episodes} episodes of an untrained policy")
+        for name, value in result.items():
+            print(f"  {name:<22} {value:8.2f}")
+        serial, parallel = result["serial s/episode"], result[f"{args.workers} workers s/episode"]
+        points = -(-settings.train.epochs // settings.train.eval_every)  # and the last epoch
+        hours = points * settings.evaluate.episodes / 3600
+        print(f"  serial / {args.workers} workers: {serial / parallel:.2f}x")
+        print(f"  a run's evaluation ({points} test points of {settings.evaluate.episodes} episodes): "
+              f"{hours * serial:.2f} h serial, {hours * parallel:.2f} h on {args.workers} workers")  # fmt: skip
         return
     runtime.setup(gl=True)
     if args.what == "cloud":
