@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from densepolicy import PolicyConfig
+from densepolicy.heads import build_head
 from densepolicy.heads.dense import expand
 
 from conftest import fitted_policy, tiny_batch, tiny_config
@@ -131,3 +132,19 @@ def test_concat_and_cross_conditioning_both_depend_on_the_observation():
         a = policy.predict_action(batch["obs"])["action_pred"]
         b = policy.predict_action(other)["action_pred"]
         assert not torch.allclose(a, b)
+
+
+def test_concat_conditioning_keeps_the_outputs_at_the_action_positions():
+    # The encoder runs over [L action tokens; condition] and keeps the first L outputs. With every
+    # attention output zeroed, a position's output depends on its own input alone: the kept outputs
+    # must then follow the action tokens and ignore the condition.
+    config = tiny_config(head={"conditioning": "concat"})
+    encoder = build_head(config).eval().encoder
+    for block in encoder.layers.blocks:
+        torch.nn.init.zeros_(block.attn.out.weight)
+        torch.nn.init.zeros_(block.attn.out.bias)
+    actions, cond = torch.randn(2, 4, config.d_model), torch.randn(2, config.n_cond_tokens, config.d_model)
+    kept = encoder(actions, cond)
+    assert kept.shape == actions.shape
+    assert torch.equal(kept, encoder(actions, torch.randn_like(cond)))
+    assert not torch.allclose(kept, encoder(torch.randn_like(actions), cond))
