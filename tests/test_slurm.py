@@ -89,6 +89,22 @@ def test_a_failed_job_is_reported_with_its_log_and_reason_and_the_others_are_com
     assert sweep.main(ARGS) == 0 and pending_status(slurm_pipeline) == set()
 
 
+def test_the_sweep_section_s_resources_are_those_of_the_submitted_jobs(slurm_pipeline, capsys):
+    # GPUs cannot be granted on this node; that a request for one reaches Slurm is shown by its refusal below.
+    params = json.loads((slurm_pipeline / "params.yaml").read_text())
+    resources = {"partition": "debug", "timeout_min": 7, "cpus_per_task": 2, "mem_gb": 0.5, "array_parallelism": 1}
+    (slurm_pipeline / "params.yaml").write_text(json.dumps(params | {"sweep": resources}))
+    assert sweep.main(["--backend", "slurm"]) == 0 and pending_status(slurm_pipeline) == set()
+    arrays, _ = accounted_jobs(capsys.readouterr().out)
+    for array in arrays:
+        shown = subprocess.run(["scontrol", "show", "job", f"{array}_0"], capture_output=True, text=True, check=True)
+        fields = dict(field.split("=", 1) for field in shown.stdout.split() if "=" in field)
+        assert {key: fields[key] for key in ("Partition", "TimeLimit", "CPUs/Task", "MinMemoryNode")} == {
+            "Partition": "debug", "TimeLimit": "00:07:00", "CPUs/Task": "2", "MinMemoryNode": "512M",
+        }  # fmt: skip
+        assert fields["ArrayTaskThrottle"] == "1"
+
+
 def test_a_partition_that_slurm_lacks_stops_the_sweep_in_one_line_before_anything_runs(slurm_pipeline):
     with pytest.raises(SystemExit, match=r"^error: --partition: Slurm has no partition 'gpu'; sinfo lists debug$"):
         sweep.main([*ARGS, "--partition", "gpu"])
