@@ -47,11 +47,11 @@ repro: venv profile-params machine
 repro-serial: venv profile-params machine
 	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/dvc repro
 
-# Did you reproduce us? Reruns every stage of the profile from scratch (one at a time: the quick profile
-# takes about 15 minutes on 2 cores), then lists what differs from the commit: timings only means
+# Did you reproduce us? Reruns every stage of the profile from scratch through the sweep (its runs
+# JOBS at a time, or SWEEP's backend), then lists what differs from the commit: timings only means
 # every result was reproduced bit for bit.
 check-reproduced: venv profile-params machine
-	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/dvc repro --force
+	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/python -m densepolicy.sweep --force $(SWEEP)
 	$(VENV)/bin/python -m densepolicy.reproduced
 
 # The profile stage depends on the name of the device it would time, so its timings are redone on

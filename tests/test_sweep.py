@@ -139,6 +139,24 @@ def test_a_pending_stage_the_runs_read_is_reproduced_before_them(pipeline):
     assert sorted(calls(pipeline)) == sorted(ALL_RUNS)
 
 
+def test_force_reruns_every_stage_once_each_in_order_and_commits_them(pipeline):
+    (pipeline / "inputs").rename(pipeline / "seeds")
+    with (pipeline / "dvc.yaml").open("a") as dvc_yaml:
+        dvc_yaml.write("  prepare:\n    cmd: cp -r seeds inputs && echo prepare >> calls.txt\n    deps: [seeds]\n")
+        dvc_yaml.write("    outs: [inputs]\n  report:\n    cmd: cp total.txt report.txt && echo report >> calls.txt\n")
+        dvc_yaml.write("    deps: [total.txt]\n    outs: [report.txt]\n")
+    assert sweep.main(BACKENDS["local-pool"]) == 0 and pending_status(pipeline) == set()
+    (pipeline / "calls.txt").unlink()
+    with Repo(pipeline) as repo:
+        assert sweep.find_pending(repo).waves == []
+        plan = sweep.find_pending(repo, force=True)
+    assert plan.upstream == ["prepare"] and plan.after == ["aggregate", "report"]  # report reads aggregate's output
+    assert sweep.main([*BACKENDS["local-pool"], "--force"]) == 0 and pending_status(pipeline) == set()
+    # Each stage once: prepare before the runs, report after them (aggregate records no call).
+    ran = calls(pipeline)
+    assert sorted(ran) == sorted(ALL_RUNS | {"prepare", "report"}) and ran[0] == "prepare" and ran[-1] == "report"
+
+
 def test_runs_are_committed_and_the_downstream_stage_reproduced(pipeline, capsys):
     assert sweep.main(BACKENDS["local-pool"]) == 0
     out = capsys.readouterr().out

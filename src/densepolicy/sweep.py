@@ -15,6 +15,7 @@ at a time, so DVC's lock is never contended.
     python -m densepolicy.sweep --backend local -j 4
     python -m densepolicy.sweep --backend slurm --partition gpu --timeout-min 720
     python -m densepolicy.sweep --allow-missing --dry-run   # what a fresh clone would run (make repro's way)
+    python -m densepolicy.sweep --force                     # every stage again (make check-reproduced)
 """
 
 from __future__ import annotations
@@ -86,7 +87,7 @@ class StageFailed(RuntimeError):
     pass
 
 
-def find_pending(repo: Repo, allow_missing: bool = False) -> Plan:
+def find_pending(repo: Repo, allow_missing: bool = False, force: bool = False) -> Plan:
     """The pending swept stages in dependency order, and the pending stages they depend on.
 
     `dvc status` lists a stage whose own dependencies changed, but not evaluate@X while train@X is
@@ -96,9 +97,13 @@ def find_pending(repo: Repo, allow_missing: bool = False) -> Plan:
     allow_missing (`dvc repro --allow-missing`): a stage whose outputs or inputs are only missing, as
     the DVC-cached ones are in a fresh clone, is not pending. A pending stage that reads a missing
     output still needs it: the stage that makes it (demos, deterministic and hash-checked) is pending.
+
+    force (`dvc repro --force`): every stage is pending, changed or not.
     """
     graph = repo.index.graph  # edges point from a stage to the stages it depends on
-    if allow_missing:
+    if force:
+        pending = set(graph)
+    elif allow_missing:
         with repo.lock:  # Stage.changed reads the workspace under DVC's lock, as `dvc repro` does
             pending = {stage for stage in graph if stage.changed(allow_missing=True)}
     else:
@@ -129,8 +134,24 @@ def find_pending(repo: Repo, allow_missing: bool = False) -> Plan:
         for generation in nx.topological_generations(order)
     ]
     up_to_date = sum(_is_swept(stage.addressing) for stage in graph) - len(swept)
-    after = sorted(stage.addressing for stage in pending - swept - upstream)
-    return Plan(sorted(stage.addressing for stage in upstream), waves, up_to_date, after)
+    return Plan(_in_order(graph, upstream), waves, up_to_date, _in_order(graph, pending - swept - upstream))
+
+
+def _in_order(graph: nx.DiGraph, stages: set) -> list[str]:
+    """The stages' names, each after every stage it depends on (by name where the order is free)."""
+    ordered = nx.lexicographical_topological_sort(graph.subgraph(stages).reverse(), key=lambda stage: stage.addressing)
+    return [stage.addressing for stage in ordered]
+
+
+def _repro(stages: list[str], force: bool, *flags: str) -> int:
+    """`dvc repro` for what the waves do not run. Forced, each of `stages` runs once, in order; DVC's
+    own `--force` would also rerun every stage they depend on, the waves' runs included."""
+    if not force:
+        return _dvc("repro", *flags, *stages)
+    for name in stages:
+        if code := _dvc("repro", "--force", "--single-item", name):
+            return code
+    return 0
 
 
 def missing_params(repo: Repo) -> str | None:
@@ -557,6 +578,7 @@ def main(argv=None) -> int:
             help=f"slurm: default params.yaml sweep.{setting.name}",
         )
     parser.add_argument("--dry-run", action="store_true", help="list the pending stages and stop")
+    parser.add_argument("--force", action="store_true", help="rerun every stage, changed or not, as dvc repro's flag")
     parser.add_argument(
         "--allow-missing",
         action="store_true",
@@ -598,7 +620,7 @@ def main(argv=None) -> int:
     with Repo(root) as repo:
         if problem := missing_params(repo):
             raise SystemExit(f"error: {problem}")
-        plan = find_pending(repo, args.allow_missing)
+        plan = find_pending(repo, args.allow_missing, args.force)
         backend = LocalPool(root, args.jobs) if args.backend == "local" else SubmititArray(root, args.cluster, swept)
         if args.dry_run:
             # What would be submitted, and where; nothing is.
@@ -614,14 +636,15 @@ def main(argv=None) -> int:
             return 0
         if plan.upstream:
             print(f"sweep: `dvc repro` first for what the runs read: {' '.join(plan.upstream)}", flush=True)
-            if code := _dvc("repro", *plan.upstream):
+            if code := _repro(plan.upstream, args.force):
                 return code
         status = new_status(root, plan.waves, backend, Layout.of(settings, root))
         # The "done" lines say that a stage is committed; DVC's own "Updating lock file" would break the
         # status line in two.
         logging.getLogger("dvc").setLevel(logging.WARNING)
         failures = sweep(repo, plan.waves, backend, status)
-    code = 1 if failures else _dvc("repro", *(["--allow-missing"] if args.allow_missing else []))
+    missing = ["--allow-missing"] if args.allow_missing else []
+    code = 1 if failures else _repro(plan.after if args.force else [], args.force, *missing)
     print(status.summary(failures, plan.up_to_date, Layout.of(settings).results), flush=True)
     if failures:
         print(f"sweep: {len(failures)} stages did not finish; rerun to retry only these:", file=sys.stderr)
