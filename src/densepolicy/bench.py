@@ -16,8 +16,9 @@ against the batched one (`dataset.batch`, sums on the device), side by side in o
 of the full training state, which the old loop did after every epoch and the new one at test points
 and every `train.save_every_min` minutes.
 `evaluate` times evaluation episodes of a variant's untrained policy (sized from the synthetic store)
-on the real task, serially and then on `--workers` processes (`evaluate.workers`), each recording
-episode 0's video as the stage does, checks that both give the same outcomes, and scales the
+on the real task, serially as the stage evaluates a test point without its video, then on
+`--workers` processes as it evaluates its last test point (the video's episode rendered beside them
+in the stage's process), checks that both give the same outcomes, and scales the
 seconds per episode to a run's evaluation in the profile (the paper's: 15 test points of 20
 episodes). An untrained policy never succeeds, so every episode runs its full length: the
 protocol's most expensive case.
@@ -172,7 +173,7 @@ def bench_evaluate(settings, variant: str, task: str, episodes: int, workers: in
     policy.save(path)
     env_settings = settings.env_settings(task)
     start = time.perf_counter()
-    serial = evaluate_policy(load_policy(path), task, episodes, env_settings, frames=[], progress=False)
+    serial = evaluate_policy(load_policy(path), task, episodes, env_settings, progress=False)
     serial_seconds = time.perf_counter() - start
     start = time.perf_counter()
     (parallel,) = evaluate_in_parallel([path], task, episodes, env_settings, workers, [], progress=False)
