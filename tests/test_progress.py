@@ -2,6 +2,7 @@
 
 import io
 import json
+import time
 
 from densepolicy import progress
 from densepolicy.runs import Layout, Run
@@ -69,3 +70,16 @@ def test_the_time_left_is_unknown_while_a_stage_has_neither_a_record_nor_progres
     logs["a"].write_text("\ra:  25%|##        | 1/4 [00:01<00:03]")
     assert "about " in status.line()
     status.close()
+
+
+def test_a_stage_s_start_is_noted_within_a_second_though_lines_come_once_a_minute(tmp_path):
+    logs = {"a": tmp_path / "a.log"}
+    out = io.StringIO()
+    status = progress.Status(logs, {"a": None}, slots=1, waves=1, stream=out, interval=60)
+    status.start_wave(["a"])
+    logs["a"].write_text("\ra:   0%|          | 0/4 [00:00<?]")
+    started = time.time()
+    while "a" not in status.seen_running and time.time() - started < 10:
+        time.sleep(0.1)
+    status.close()
+    assert status.seen_running["a"] - started < 5 and out.getvalue() == ""

@@ -136,9 +136,7 @@ class Status:
         """The status now: elapsed, the wave and its stages done, the time left, the running stages with
         their progress (each as its matrix item: `quick-dense-state-hammer-v3-0 57/100`)."""
         now = time.time()
-        running = [name for name in self.wave_stages if name not in self.done and self._started(name)]
-        for name in running:
-            self.seen_running.setdefault(name, now)
+        running = self._note_running(now)
         progress = {name: log_progress(self.logs[name]) for name in running}
         shown = []
         for name, bar in progress.items():
@@ -159,6 +157,13 @@ class Status:
         if self.live:
             self.stream.write("\r\x1b[K")
             self.stream.flush()
+
+    def _note_running(self, now: float) -> list[str]:
+        """The wave's stages running now; each one's start is when it was first seen running."""
+        running = [name for name in self.wave_stages if name not in self.done and self._started(name)]
+        for name in running:
+            self.seen_running.setdefault(name, now)
+        return running
 
     def _started(self, name: str) -> bool:
         """Whether the stage runs now: its log was written since the wave began (the stage opens it)."""
@@ -189,9 +194,17 @@ class Status:
         return total / min(self.slots, max(1, unfinished))
 
     def _refresh(self) -> None:
-        while not self._stop.wait(self.interval):
+        # Stages are looked for every second, whatever the printing interval: off a terminal a line comes
+        # every minute, and a stage first seen then would have its rate, so the time left, from a minute
+        # too little (the quick profile's first line said about 1:08 left of a wave that took minutes).
+        printed = time.time()
+        while not self._stop.wait(min(1.0, self.interval)):
             with self._lock:
-                self._print(None)
+                now = time.time()
+                self._note_running(now)
+                if now - printed >= self.interval:
+                    self._print(None)
+                    printed = now
 
     def _print(self, message: str | None) -> None:
         """A message line (None: only the status); on a terminal the status is then redrawn below it."""
