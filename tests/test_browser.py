@@ -38,8 +38,12 @@ def lab(tmp_path):
         sys.executable, "-m", "jupyterlab", "--no-browser", f"--ServerApp.port={port}", "--ServerApp.ip=127.0.0.1",
         f"--IdentityProvider.token={token}", f"--ServerApp.root_dir={tmp_path}", "--ServerApp.open_browser=False", "--allow-root",
     ]  # fmt: skip
+    # Its own HOME: no user settings, workspaces or cookies come in, none are left behind. One setting of
+    # its own: no news or update prompt over the table in the screenshot.
+    news = tmp_path / ".jupyter/lab/user-settings/@jupyterlab/apputils-extension/notification.jupyterlab-settings"
+    news.parent.mkdir(parents=True)
+    news.write_text('{"fetchNews": "false", "checkForUpdates": false}')
     with (tmp_path / "lab.log").open("w") as log:
-        # Its own HOME: no user settings, workspaces or cookies come in, none are left behind.
         env = {**os.environ, "HOME": str(tmp_path)}
         server = subprocess.Popen(command, cwd=tmp_path, stdout=log, stderr=subprocess.STDOUT, env=env)
     url = f"http://127.0.0.1:{port}"
