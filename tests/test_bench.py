@@ -31,3 +31,8 @@ def test_a_count_below_one_stops_the_bench_in_one_line(flag, capsys):
     with pytest.raises(SystemExit):
         bench.main(["evaluate", flag, "0"])
     assert f"{flag}: expected an integer >= 1, got 0" in capsys.readouterr().err.splitlines()[-1]
+
+
+def test_a_missing_params_file_stops_the_bench_in_one_line(tmp_path):
+    with pytest.raises(SystemExit, match=r"^error: .*nope.yaml: no params file"):
+        bench.main(["train", "--params", str(tmp_path / "nope.yaml")])

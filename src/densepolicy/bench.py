@@ -201,6 +201,13 @@ def main(argv=None) -> None:
     for flag in ("steps", "episodes", "workers"):
         if getattr(args, flag) < 1:
             parser.error(f"--{flag}: expected an integer >= 1, got {getattr(args, flag)}")
+    try:
+        run_bench(args)
+    except (ValueError, FileNotFoundError) as error:  # bad params or task: one line, as every stage says it
+        raise SystemExit(f"error: {error}") from None
+
+
+def run_bench(args: argparse.Namespace) -> None:
     if args.what == "train":
         import tempfile
 
