@@ -27,6 +27,7 @@ protocol's most expensive case.
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -105,18 +106,23 @@ def cloud_contents(task: str, steps: int, env_settings: dict) -> dict[str, dict[
     return {name: {"median": float(np.median(v)), "min": min(v), "max": max(v)} for name, v in counts.items()}
 
 
-def bench_train(settings, variant: str, task: str, steps: int, root: Path) -> dict[str, float]:
-    """Median seconds per training step, per-sample loop and batched loop, alternating step by step."""
-    import tempfile
-
+def untrained_policy(settings, variant: str, task: str, root: Path):
+    """A variant's new policy, its normalizer fitted on a synthetic store of the task's sizes (the
+    paper's 10 demos of 200 steps), and the store's windows, on the CPU."""
     import torch
 
     from .store import array_shapes, synthetic_store
     from .train import fitted_policy
 
-    store = synthetic_store(root / "bench.zarr", settings.task_shapes(task), task)  # the paper's 10 demos of 200 steps
-    config = settings.policy_config(variant, array_shapes(store))
-    policy, dataset = fitted_policy(config, store, torch.device("cpu"))
+    store = synthetic_store(root / "bench.zarr", settings.task_shapes(task), task)
+    return fitted_policy(settings.policy_config(variant, array_shapes(store)), store, torch.device("cpu"))
+
+
+def bench_train(settings, variant: str, task: str, steps: int, root: Path) -> dict[str, float]:
+    """Median seconds per training step, per-sample loop and batched loop, alternating step by step."""
+    import torch
+
+    policy, dataset = untrained_policy(settings, variant, task, root)
     optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-4, fused=True)
     batch_size, state_file = settings.train.batch_size, Path(tempfile.mkdtemp(dir=root)) / "state.pt"
 
@@ -160,15 +166,10 @@ def bench_train(settings, variant: str, task: str, steps: int, root: Path) -> di
 def bench_evaluate(settings, variant: str, task: str, episodes: int, workers: int, root: Path) -> dict[str, float]:
     """Seconds per evaluation episode, serial and on `workers` processes (their start-up included, as
     the stage pays it once per run), and the outcomes of both."""
-    import torch
-
     from .evaluate import evaluate_in_parallel, evaluate_policy
     from .policy import load_policy
-    from .store import array_shapes, synthetic_store
-    from .train import fitted_policy
 
-    store = synthetic_store(root / "bench.zarr", settings.task_shapes(task), task)
-    policy, _ = fitted_policy(settings.policy_config(variant, array_shapes(store)), store, torch.device("cpu"))
+    policy, _ = untrained_policy(settings, variant, task, root)
     path = root / "policy.safetensors"
     policy.save(path)
     env_settings = settings.env_settings(task)
@@ -209,8 +210,6 @@ def main(argv=None) -> None:
 
 def run_bench(args: argparse.Namespace) -> None:
     if args.what == "train":
-        import tempfile
-
         runtime.setup(threads=1)
         with tempfile.TemporaryDirectory() as root:
             medians = bench_train(load_settings(args.params), args.variant, args.task, args.steps, Path(root))
@@ -221,8 +220,6 @@ def run_bench(args: argparse.Namespace) -> None:
               f"data {medians['per-sample data'] / medians['batched data']:.1f}x")  # fmt: skip
         return
     if args.what == "evaluate":
-        import tempfile
-
         runtime.setup(gl=True, threads=1)  # batch-1 inference on one thread, as the evaluate stage runs it
         settings = load_settings(args.params)
         with tempfile.TemporaryDirectory() as root:
@@ -231,10 +228,11 @@ def run_bench(args: argparse.Namespace) -> None:
         for name, value in result.items():
             print(f"  {name:<22} {value:8.2f}")
         serial, parallel = result["serial s/episode"], result[f"{args.workers} workers s/episode"]
-        points = -(-settings.train.epochs // settings.train.eval_every)  # and the last epoch
-        hours = points * settings.evaluate.episodes / 3600
+        budget = settings.budget(extra=False)
+        points = len(budget.test_points)
+        hours = points * budget.episodes / 3600
         print(f"  serial / {args.workers} workers: {serial / parallel:.2f}x")
-        print(f"  a run's evaluation ({points} test points of {settings.evaluate.episodes} episodes): "
+        print(f"  a run's evaluation ({points} test points of {budget.episodes} episodes): "
               f"{hours * serial:.2f} h serial, {hours * parallel:.2f} h on {args.workers} workers")  # fmt: skip
         return
     runtime.setup(gl=True)
