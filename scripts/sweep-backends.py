@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from test_sweep import PARAMS, PIPELINE, STEP  # noqa: E402 (the tests' tiny pipeline, not a copy of it)
+from test_sweep import write_pipeline  # noqa: E402 (the tests' tiny pipeline, not a copy of it)
 
 BACKENDS = {
     "local pool -j 2": ["--backend", "local", "-j", "2"],
@@ -31,14 +31,7 @@ BACKENDS = {
 
 def tiny_pipeline(slow_b: bool = False) -> Path:
     root = Path(tempfile.mkdtemp(prefix="sweep-backends-"))
-    for command in (["git", "init", "-q"], [sys.executable, "-m", "dvc", "init", "-q"]):
-        subprocess.run(command, cwd=root, check=True)
-    for name, text in (("step.py", STEP), ("dvc.yaml", PIPELINE), ("params.yaml", PARAMS)):
-        (root / name).write_text(text)
-    (root / "inputs").mkdir()
-    (root / "out").mkdir()
-    for run in "ab":
-        (root / "inputs" / f"{run}.txt").write_text(f"input {run}\n")
+    write_pipeline(root)
     if slow_b:
         (root / "slow-b").touch()
     return root

@@ -71,6 +71,19 @@ CORES = 8
 THREADS = {"local-pool": 4, "submitit-local": 1}
 
 
+def write_pipeline(root: Path) -> None:
+    """The tiny pipeline in a new git and DVC repository at root (also scripts/sweep-backends.py's)."""
+    for command in (["git", "init", "-q"], [sys.executable, "-m", "dvc", "init", "-q"]):
+        subprocess.run(command, cwd=root, check=True)
+    (root / "step.py").write_text(STEP)
+    (root / "dvc.yaml").write_text(PIPELINE)
+    (root / "params.yaml").write_text(PARAMS)
+    (root / "inputs").mkdir()
+    (root / "out").mkdir()
+    for run in "ab":
+        (root / "inputs" / f"{run}.txt").write_text(f"input {run}\n")
+
+
 @pytest.fixture
 def pipeline(tmp_path, monkeypatch):
     # Nothing from the user running the tests: their home, git configuration, DVC analytics.
@@ -78,15 +91,7 @@ def pipeline(tmp_path, monkeypatch):
     monkeypatch.setenv("GIT_CONFIG_NOSYSTEM", "1")
     monkeypatch.setenv("DVC_NO_ANALYTICS", "1")
     monkeypatch.setattr(sweep.os, "sched_getaffinity", lambda pid: set(range(CORES)))
-    for command in (["git", "init", "-q"], [sys.executable, "-m", "dvc", "init", "-q"]):
-        subprocess.run(command, cwd=tmp_path, check=True)
-    (tmp_path / "step.py").write_text(STEP)
-    (tmp_path / "dvc.yaml").write_text(PIPELINE)
-    (tmp_path / "params.yaml").write_text(PARAMS)
-    (tmp_path / "inputs").mkdir()
-    (tmp_path / "out").mkdir()
-    for run in "ab":
-        (tmp_path / "inputs" / f"{run}.txt").write_text(f"input {run}\n")
+    write_pipeline(tmp_path)
     monkeypatch.chdir(tmp_path)
     # The children's `python` must be this interpreter, whatever PATH the tests run with: here, one without
     # this interpreter's folder (git and the rest stay where the user has them).
