@@ -1,18 +1,18 @@
-"""The README's generated blocks, rewritten in place: `python -m densepolicy.readme`.
+"""The generated blocks of README.md and docs/, rewritten in place: `python -m densepolicy.readme`.
 
     <!-- name:begin --> ... <!-- name:end -->
 
 Each block is the output of one function over committed files, so no number in them is typed by
-hand; `tests/test_readme.py` fails when one is stale.
+hand. A block may stand in any page (README.md or docs/**/*.md), and in more than one;
+`tests/test_readme.py` fails when one is stale.
 """
 
 from __future__ import annotations
 
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
+from functools import cache
 from pathlib import Path
-
-README = Path("README.md")
 
 
 def _of_profile(table: str, params: str, **options) -> Callable[[], str]:
@@ -87,19 +87,53 @@ BLOCKS: dict[str, Callable[[], str]] = {
 }
 
 
+BEGIN = re.compile(r"<!-- ([\w-]+):begin -->")
+
+
+def pages(root: Path = Path(".")) -> list[Path]:
+    """Where generated blocks may stand: README.md and every markdown page under docs/."""
+    return [root / "README.md", *sorted((root / "docs").rglob("*.md"))]
+
+
+def names_in(text: str) -> list[str]:
+    """The blocks a page holds, in order of first appearance."""
+    return list(dict.fromkeys(BEGIN.findall(text)))
+
+
 def pattern(name: str) -> re.Pattern:
     return re.compile(rf"<!-- {name}:begin -->\n(.*?)<!-- {name}:end -->", re.S)
 
 
-def regenerate(text: str, names=BLOCKS) -> str:
-    for name in names:
+@cache
+def made(name: str) -> str:
+    """Block `name` as its function makes it; made once per process, since a block may stand in several pages."""
+    if name not in BLOCKS:
+        raise ValueError(f"<!-- {name}:begin -->: no such generated block; expected one of {', '.join(BLOCKS)}")
+    return BLOCKS[name]().strip()
+
+
+def regenerate(text: str, names: Iterable[str] | None = None) -> str:
+    """`text` with each of `names` (by default every block it holds) made afresh."""
+    for name in names_in(text) if names is None else names:
         if not pattern(name).search(text):
-            raise ValueError(f"{README}: no <!-- {name}:begin --> ... <!-- {name}:end --> block")
-        block = f"<!-- {name}:begin -->\n{BLOCKS[name]().strip()}\n<!-- {name}:end -->"
+            raise ValueError(f"no <!-- {name}:begin --> ... <!-- {name}:end --> block")
+        block = f"<!-- {name}:begin -->\n{made(name)}\n<!-- {name}:end -->"
         text = pattern(name).sub(lambda _, block=block: block, text)
     return text
 
 
+def main() -> None:
+    held = set()
+    for page in pages():
+        text = page.read_text()
+        if names := names_in(text):
+            if (current := regenerate(text, names)) != text:
+                page.write_text(current)
+            print(f"{page}: {', '.join(names)}")
+            held.update(names)
+    if missing := set(BLOCKS) - held:
+        raise SystemExit(f"error: no page holds the block(s) {', '.join(sorted(missing))}")
+
+
 if __name__ == "__main__":
-    README.write_text(regenerate(README.read_text()))
-    print(f"regenerated {', '.join(BLOCKS)} in {README}")
+    main()
