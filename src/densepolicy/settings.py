@@ -9,19 +9,20 @@ one line naming the key path:
 
     train.seeds: expected a non-empty list of integers, got []
 
-Parsing imports no simulator and no torch: task names are checked against the static suite
+Parsing imports no simulator and no torch: task and camera names are checked against the static suite
 registry (`envs.SUITES`), head and encoder settings against the method and modality registries.
 """
 
 from __future__ import annotations
 
+import functools
 import re
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import yaml
 
-from .config import METHOD_SPECS, MODALITY_SPECS, PolicyConfig
+from .config import METHOD_SPECS, MODALITY_SPECS, ImageEncoderConfig, PolicyConfig
 from .envs import CLOUD_FRAMES, SUITES, Suite, suite_of
 from .profiled import selected_heads
 from .schema import (
@@ -406,6 +407,17 @@ class Settings:
         merged = {key: getattr(self.demos, key) for key in _DEMO_KEYS} | section.shared | section.per_task[task]
         return DemoSettings(**merged)
 
+    def demo_key(self, task: str, key: str) -> str:
+        """The params key that gives `task` its demo setting `key`: its own section's, its suite section's
+        shared one, or `demos.<key>`."""
+        suite = suite_of(task)
+        section = self.suites.get(suite.name)
+        if section is not None and key in section.per_task.get(task, {}):
+            return f"{suite.section}.{task}.{key}"
+        if section is not None and key in section.shared:
+            return f"{suite.section}.{key}"
+        return f"demos.{key}"
+
     def check_expert(self, task: str) -> None:
         """The task's expert settings, checked against its suite's settings dataclass."""
         suite, expert = suite_of(task), self.demo_settings(task).expert
@@ -502,6 +514,7 @@ def parse_settings(params, where: str = "params.yaml") -> Settings:
         sweep=build(SweepSettings, params.get("sweep"), "sweep"),
     )  # fmt: skip
     _check_grid(settings)
+    _check_demos(settings)
     return settings
 
 
@@ -541,16 +554,76 @@ def _check_grid(settings: Settings) -> None:
     sectioned = (task for section in settings.suites.values() for task in section.per_task)
     for task in dict.fromkeys((*with_demos, *sectioned)):
         settings.check_expert(task)
-    # Cross-field rules (heads divide d_model, the UNet's levels divide the horizon, ...) with
-    # placeholder dimensions: the store sets only action, proprio and state sizes.
     for name in (*train.variants, *train.extra_variants):
-        shapes = {"action": (1,), "agent_pos": (1,), "state": (1,)}
-        try:
-            settings.policy_config(name, shapes)
-        except SettingsError as error:
-            message = str(error)
-            prefix = f"variants.{name}." if message.startswith(("head.", "encoder.")) else "policy."
-            raise SettingsError(prefix + message) from None
+        _placeholder_config(settings, name)
+
+
+def _placeholder_config(settings: Settings, name: str) -> PolicyConfig:
+    """A variant's PolicyConfig with placeholder dimensions (the store sets only action, proprio and state
+    sizes): its cross-field rules (heads divide d_model, the UNet's levels divide the horizon, ...) hold."""
+    try:
+        return settings.policy_config(name, {"action": (1,), "agent_pos": (1,), "state": (1,)})
+    except SettingsError as error:
+        message = str(error)
+        prefix = f"variants.{name}." if message.startswith(("head.", "encoder.")) else "policy."
+        raise SettingsError(prefix + message) from None
+
+
+def _check_demos(settings: Settings) -> None:
+    """Each task's demo settings against its suite's model and against every variant that may train on
+    it: rules that the demos stage would find only after its rollouts, or training at its first batch."""
+    with_demos = settings.tasks_with_demos()
+    sectioned = (task for section in settings.suites.values() for task in section.per_task)
+    for task in dict.fromkeys((*with_demos, *sectioned)):
+        demo, key = settings.demo_settings(task), functools.partial(settings.demo_key, task)
+        cameras = suite_of(task).camera_names(task)
+        if cameras is not None and demo.camera not in cameras:
+            fail(key("camera"), f"unknown camera {demo.camera!r} for {task}; expected one of {', '.join(cameras)}")
+        # An upper bound only: how many pixels fall in the crop box depends on the scene.
+        if demo.n_points > demo.depth_size**2:
+            fail(
+                key("n_points"),
+                f"{demo.n_points} is more than the {demo.depth_size**2} pixels of the depth frames "
+                f"({key('depth_size')} {demo.depth_size}); every point cloud would repeat points",
+            )
+        if demo.max_attempts < demo.n_demos:
+            fail(
+                key("max_attempts"),
+                f"{demo.max_attempts} expert episodes cannot give {key('n_demos')} {demo.n_demos} successful ones",
+            )
+    # Every variant, not only the grid's: `train --variant` runs any of them on a task with demos.
+    for name in settings.variants:
+        config = _placeholder_config(settings, name)
+        for task in with_demos:
+            _check_variant_on_task(settings, name, config, task)
+
+
+def _check_variant_on_task(settings: Settings, name: str, config: PolicyConfig, task: str) -> None:
+    demo, key = settings.demo_settings(task), functools.partial(settings.demo_key, task)
+    encoder = config.encoder
+    if isinstance(encoder, ImageEncoderConfig):
+        images = [array for array, shape in settings.task_shapes(task).items() if len(shape) == 3]
+        for camera in encoder.cameras:
+            if camera not in images:
+                fail(
+                    f"variants.{name}.encoder.cameras",
+                    f"{camera!r} is not an image of the {task} demos; expected some of {', '.join(images)}",
+                )
+        if encoder.crop_size > demo.image_size:
+            fail(
+                f"variants.{name}.encoder.crop_size",
+                f"{encoder.crop_size} is larger than {key('image_size')} {demo.image_size}",
+            )
+    # The shortest episode that holds a training window (`data.SequenceDataset`: the first To - 1 steps
+    # and the last Ta - 1 padded); demo episodes are at most episode_length steps long.
+    shortest = config.horizon - config.n_obs_steps - config.n_action_steps + 2
+    if demo.episode_length < shortest:
+        fail(
+            key("episode_length"),
+            f"{demo.episode_length} steps are fewer than the {shortest} of {name}'s shortest training window "
+            f"(horizon {config.horizon} - n_obs_steps {config.n_obs_steps} - n_action_steps "
+            f"{config.n_action_steps} + 2); no {task} demo could train it",
+        )
 
 
 def load_settings(path: str | Path = PARAMS) -> Settings:

@@ -64,9 +64,17 @@ class Suite:
     start_difficulty: Mapping[str, str] = field(default_factory=dict)
     """task -> what the environment's `start_difficulty()` measures; the demos stage reports how the
     kept demos' starts compare with the failed and the evaluation ones (empty: not measured)."""
+    cameras: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    """task (or `*` for every task) -> the names of the cameras its model has, which `demos.camera` may
+    name (checked with params.yaml, against the simulator's models by the suite's tests); empty: the
+    suite lists none, and only its environment checks the name, when it is built."""
 
     def proprio_forms(self, task: str) -> tuple[str, ...]:
         return tuple(self._dims(task)["agent_pos"])
+
+    def camera_names(self, task: str) -> tuple[str, ...] | None:
+        """The cameras of the task's model, None if the suite does not list them."""
+        return self.cameras.get(task) or self.cameras.get("*")
 
     def array_shapes(
         self, task: str, image_size: int, n_points: int, proprio: str | None = None
@@ -97,6 +105,7 @@ SUITES: dict[str, Suite] = {
         "metaworld", METAWORLD_TASKS, "demos", "densepolicy.envs.metaworld:MetaWorldEnv",
         "densepolicy.experts:scripted_expert", scored_at_last_step=False,
         dims={"*": {"action": 4, "agent_pos": {"hand_gripper": 4, "hand_fingers": 9}, "state": 39}},
+        cameras={"*": ("topview", "corner", "corner2", "corner3", "corner4", "behindGripper", "gripperPOV")},
     ),
     "adroit": Suite(
         "adroit", ("adroit-door", "adroit-pen"), "adroit", "densepolicy.envs.adroit:AdroitEnv",
@@ -108,6 +117,9 @@ SUITES: dict[str, Suite] = {
             "adroit-door": "distance from the palm to the handle at the start (m)",
             "adroit-pen": "rotation from the pen's axis to the target's at the start (degrees)",
         },
+        # Door's `top` is the camera DP3 adds (envs/adroit.py).
+        cameras={"adroit-door": ("fixed", "vil_camera", "top"),
+                 "adroit-pen": ("fixed", "vil_camera", "view_1", "view_2", "view_3", "view_4", "view_5")},
     ),
 }  # fmt: skip
 
