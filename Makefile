@@ -60,12 +60,14 @@ machine: venv
 	$(VENV)/bin/python -m densepolicy.profile --which-device > .machine.new
 	cmp -s .machine.new .machine && rm .machine.new || mv .machine.new .machine
 
-# `PROFILE=paper` first copies params-paper.yaml over params.yaml; every stage records the `scale`
-# key, so results say which profile made them (`git checkout params.yaml` switches back).
-profile-params:
+# `PROFILE=cpu` first writes params-cpu.yaml over params.yaml, materialised: a profile holds only what it
+# changes over the profile it `extends` (densepolicy/paramsfile.py), and DVC tracks the one params.yaml. Every
+# stage records the `scale` key, so results say which profile made them (`git checkout params.yaml` switches back).
+profile-params: $(if $(PROFILE),venv)
 ifneq ($(PROFILE),)
 	@test -f params-$(PROFILE).yaml || { echo "error: PROFILE=$(PROFILE): no params-$(PROFILE).yaml; expected one of: $(patsubst params-%.yaml,%,$(wildcard params-*.yaml))" >&2; exit 2; }
-	cp params-$(PROFILE).yaml params.yaml
+	$(VENV)/bin/python -m densepolicy.paramsfile params-$(PROFILE).yaml > params.yaml.new
+	mv params.yaml.new params.yaml
 endif
 
 test: venv

@@ -73,9 +73,9 @@ profile:
   # 2 threads against 42 ms at 1, at load average 3.6 on 2 cores). Batch-1 passes are memory-bound anyway.
   threads: null
 
-# Which profile these settings are: `paper` (this file: the paper's protocol, as DP3 ran it on
-# MetaWorld) or `cpu` (params.yaml, smoke scale). Every result file records it.
-# Switch with `make repro PROFILE=paper`, which copies this file over params.yaml.
+# Which profile these settings are: `paper` (this file: the paper's protocol, as DP3 ran it on MetaWorld).
+# Every result file records it. The other profiles extend this file (their `extends:` key) and hold only what
+# they change; `make repro PROFILE=paper` writes it, materialised, over params.yaml.
 scale: paper
 
 # PolicyConfig fields shared by every run (T = horizon, To = n_obs_steps, Ta = n_action_steps).
@@ -92,6 +92,9 @@ policy:
   d_model: 256          # BertConfig(hidden_size=256)
   condition: flattened  # one token: DP3's 128-d per-step feature (64 points + 64 proprio) flattened over To
   proprio_hidden: [64, 64]  # DP3 state_mlp_size (64, 64)
+  # No proprio mask: the authors ran Dense in DP3's workspace, whose encoder masks nothing (the paper's mask,
+  # section 3.2, is their real-robot recipe: the dense_real_robot variant below).
+  proprio_mask_prob: 0.0
 
 # Settings each variant below refers to by YAML anchor (*name); edit them here.
 heads:
@@ -108,10 +111,16 @@ encoders:
   image: &image_encoder {cameras: [image], crop_size: 76}
   pointcloud: &pointcloud_encoder {point_dims: [64, 128, 256], out_dim: 64}
   state: &state_encoder {hidden: [256, 256]}
-# AdamW; cosine schedule after `warmup_steps` of linear warm-up; `ema`: evaluate EMA weights.
+# Training recipes: AdamW; cosine schedule after `warmup_steps` of linear warm-up; `ema`: evaluate (and save)
+# EMA weights. With the proprio mask (`policy.proprio_mask_prob`) they are a variant's whole recipe.
 optimizers:
-  dense: &dense_optim {lr: 3.0e-4, betas: [0.95, 0.999], weight_decay: 1.0e-6, warmup_steps: 500, ema: false}
+  # The Dense family's: DP3's workspace (dp3.yaml `optimizer:` and `training:`), as the authors ran Dense in
+  # simulation ("built on top of the DP3 implementation", DensePolicy issue #3). The same values as DP3's own
+  # below, kept apart so that a profile can change one family's recipe in one place.
+  dense: &dense_optim {lr: 1.0e-4, betas: [0.95, 0.999], weight_decay: 1.0e-6, warmup_steps: 500, ema: true}
   diffusion: &diffusion_optim {lr: 1.0e-4, betas: [0.95, 0.999], weight_decay: 1.0e-6, warmup_steps: 500, ema: true}
+  # The authors' real-robot training (their public code: lr 3e-4, 2000 warm-up steps, no EMA).
+  real_robot: &real_robot_optim {lr: 3.0e-4, betas: [0.95, 0.999], weight_decay: 1.0e-6, warmup_steps: 2000, ema: false}
   act: &act_optim {lr: 1.0e-5, betas: [0.9, 0.999], weight_decay: 1.0e-4, warmup_steps: 0, ema: false}
 
 # A variant = method x modality with its head, encoder and optimizer; runs are variant x task x seed.
@@ -133,6 +142,10 @@ variants:
   dense_cross-pointcloud: {method: dense, modality: pointcloud, head: {<<: *dense_head, conditioning: cross}, encoder: *pointcloud_encoder, optim: *dense_optim}
   # The condition form: one d_model token per step and key instead of the authors' one flattened token.
   dense_per_step-pointcloud: {method: dense, modality: pointcloud, head: *dense_head, encoder: *pointcloud_encoder, optim: *dense_optim, policy: {condition: per_step}}
+  # The recipe: 3D Dense trained as the authors' public (real-robot) code trains it, with the paper's proprio
+  # mask (section 3.2: 30% of agent_pos elements zeroed, in training only; their code's random_mask_qpos also
+  # masks at inference, which the paper does not describe, so evaluation here sees agent_pos whole).
+  dense_real_robot-pointcloud: {method: dense, modality: pointcloud, head: *dense_head, encoder: *pointcloud_encoder, optim: *real_robot_optim, policy: {proprio_mask_prob: 0.3}}
 
 train:
   # Table 1: the four methods on the paper's nine simulated tasks (DexArt's assets are not public).

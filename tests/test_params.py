@@ -1,12 +1,12 @@
-"""Both profiles are complete and consistent; the paper profile holds the paper's protocol."""
+"""Every profile is complete and consistent; the paper profile holds the paper's protocol."""
 
 import subprocess
 from pathlib import Path
 
 import pytest
-import yaml
 
 from densepolicy.authors import SETTINGS, lookup
+from densepolicy.paramsfile import read_params
 from densepolicy.settings import load_settings
 
 REPO = Path(__file__).resolve().parents[1]
@@ -14,7 +14,8 @@ METAWORLD_SHAPES = {"action": (4,), "agent_pos": (4,), "state": (39,)}
 
 
 def load(name):
-    return yaml.safe_load((REPO / name).read_text())
+    """A profile materialised (overlays laid over what they extend), anchors resolved."""
+    return read_params(REPO / name)[0]
 
 
 @pytest.mark.parametrize("name", ["params.yaml", "params-paper.yaml"])
@@ -27,16 +28,19 @@ def test_every_variant_builds_a_valid_policy_and_the_grid_is_runnable(name):
 
 
 def test_every_profile_has_the_same_keys():
+    """Sections and their keys; `policy` may leave a PolicyConfig field to its default (the paper profile
+    writes proprio_mask_prob, the committed quick runs were made without it)."""
+
     def keys(tree, prefix=""):
-        return {f"{prefix}{k}" for k, v in tree.items()} | {
+        return {f"{prefix}{k}" for k, v in tree.items() if prefix != "policy."} | {
             key
             for k, v in tree.items()
-            if isinstance(v, dict) and k not in ("heads", "variants")
+            if isinstance(v, dict) and k not in ("heads", "variants", "optimizers")
             for key in keys(v, f"{prefix}{k}.")
         }
 
     profiles = sorted(path.name for path in REPO.glob("params-*.yaml"))
-    assert {"params-paper.yaml", "params-cpu.yaml", "params-cpu-ourobs.yaml"} <= set(profiles)
+    assert {"params-paper.yaml", "params-cpu.yaml", "params-cpu-ourobs.yaml", "params-evidence.yaml"} <= set(profiles)
     for name in profiles:
         assert keys(load("params.yaml")) == keys(load(name)), name
 
@@ -51,6 +55,7 @@ def test_the_paper_profile_is_the_papers_protocol():
         "d_model": 256,
         "condition": "flattened",
         "proprio_hidden": [64, 64],
+        "proprio_mask_prob": 0.0,
     }
     assert (settings.train.epochs, settings.train.eval_every, settings.train.seeds) == (3000, 200, (0, 1, 2))
     assert (settings.evaluate.episodes, settings.evaluate.episode_length, settings.demos.n_demos) == (20, 200, 10)
@@ -58,7 +63,13 @@ def test_the_paper_profile_is_the_papers_protocol():
     door = settings.demo_settings("adroit-door")
     assert door.episode_length == 200 and door.depth_size == 84
     dense = settings.variant("dense-pointcloud")
-    assert (dense.head["n_layers"], dense.head["n_heads"], dense.head["ffn_dim"], dense.optim.lr) == (4, 8, 1024, 3e-4)
+    assert (dense.head["n_layers"], dense.head["n_heads"], dense.head["ffn_dim"]) == (4, 8, 1024)
+    # One recipe for both heads in simulation: DP3's workspace (authors.py).
+    assert dense.optim == settings.variant("diffusion-pointcloud").optim
+    assert (dense.optim.lr, dense.optim.warmup_steps, dense.optim.ema) == (1e-4, 500, True)
+    real_robot = settings.variant("dense_real_robot-pointcloud")
+    assert (real_robot.optim.lr, real_robot.optim.warmup_steps, real_robot.optim.ema) == (3e-4, 2000, False)
+    assert real_robot.policy == {"proprio_mask_prob": 0.3}
     assert settings.variant("diffusion-pointcloud").head["down_dims"] == [512, 1024, 2048]
     assert settings.variant("act-image").optim.lr == 1e-5
 

@@ -1,7 +1,9 @@
 """The settings the authors state for simulation, each with where it comes from.
 
 The paper profile (params-paper.yaml) must hold every value here (tests/test_params.py), and the
-README's table of them is generated from this list (`python -m densepolicy.authors`).
+README's table of them is generated from this list (`python -m densepolicy.authors`). The recipe rows
+say which training each Dense variant gets in simulation: DP3's workspace (the authors' statement) for
+`dense-pointcloud` and the rest of the Dense family, their real-robot code's for `dense_real_robot`.
 """
 
 from __future__ import annotations
@@ -13,6 +15,17 @@ WRAPPER = "DP3's MetaWorld wrapper (diffusion_policy_3d/env/metaworld/metaworld_
 TASK_YAML = "DP3's MetaWorld task yamls (config/task/metaworld_*.yaml): shape_meta"
 ACT = "the ACT paper (Zhao et al. 2023), its hyperparameter table"
 BERT = "BertConfig(hidden_size=256, num_attention_heads=8, intermediate_size=1024, num_hidden_layers=4)"
+# Dense in simulation trains as DP3's workspace trains DP3 (its `optimizer:` and `training:` sections).
+IN_DP3 = (
+    "the authors: simulation 'built on top of the DP3 implementation to ensure a fair comparison' (DensePolicy "
+    f"issue #3), 'the same configuration in simulation as used in DP3' (issue #2), so {DP3}"
+)
+PUBLIC_CODE = "the authors' public code, real-robot only (Selen-Suyue/DensePolicy)"
+MASK = (
+    "the paper, section 3.2 (masks the end-effector pose in training); the authors' public code: "
+    "random_mask_qpos(mask_ratio=0.3) in policy/dense_policy.py, which also runs at inference (not taken: the paper "
+    "says training)"
+)
 
 # (key path in params-paper.yaml, value, source)
 SETTINGS: tuple[tuple[str, object, str], ...] = (
@@ -59,6 +72,16 @@ SETTINGS: tuple[tuple[str, object, str], ...] = (
     ("variants.diffusion-pointcloud.optim.warmup_steps", 500, f"{DP3}: lr_warmup_steps 500, cosine"),
     ("variants.diffusion-pointcloud.optim.ema", True, f"{DP3}: use_ema (power 0.75, max 0.9999: train.py)"),
     ("variants.diffusion-pointcloud.encoder.out_dim", 64, f"{DP3}: encoder_output_dim 64"),
+    ("policy.proprio_mask_prob", 0.0, f"{IN_DP3}: DP3's encoder (DP3Encoder) masks nothing"),
+    ("variants.dense-pointcloud.optim.lr", 1e-4, f"{IN_DP3}: AdamW lr 1e-4"),
+    ("variants.dense-pointcloud.optim.betas", [0.95, 0.999], f"{IN_DP3}: betas (0.95, 0.999)"),
+    ("variants.dense-pointcloud.optim.weight_decay", 1e-6, f"{IN_DP3}: weight_decay 1e-6"),
+    ("variants.dense-pointcloud.optim.warmup_steps", 500, f"{IN_DP3}: lr_warmup_steps 500, cosine"),
+    ("variants.dense-pointcloud.optim.ema", True, f"{IN_DP3}: use_ema, the EMA model rolled out"),
+    ("variants.dense_real_robot-pointcloud.optim.lr", 3e-4, f"{PUBLIC_CODE}: train.py, lr 3e-4"),
+    ("variants.dense_real_robot-pointcloud.optim.warmup_steps", 2000, f"{PUBLIC_CODE}: train.py, 2000 warm-up steps"),
+    ("variants.dense_real_robot-pointcloud.optim.ema", False, f"{PUBLIC_CODE}: train.py, no EMA"),
+    ("variants.dense_real_robot-pointcloud.policy.proprio_mask_prob", 0.3, MASK),
     ("variants.act-image.policy.horizon", 100, f"{ACT}: chunk size 100"),
     ("variants.act-image.policy.n_obs_steps", 1, f"{ACT}: the current observation"),
     ("variants.act-image.policy.d_model", 512, f"{ACT}: hidden dimension 512"),

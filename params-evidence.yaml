@@ -1,0 +1,41 @@
+# The CPU evidence profile (`make repro PROFILE=evidence`, issue 29): the paper profile, params-paper.yaml,
+# with one training recipe for both heads (DP3's workspace, as the authors ran Dense in simulation), DP3's
+# top-5 protocol over 10 test points, and a budget where the budget pilot (params-cpu-pilot.yaml) found that
+# both heads have stopped rising. What 2 CPU cores cannot afford is cut, each such key marked `CPU budget:`.
+extends: params-paper.yaml
+scale: evidence
+
+demos:
+  # Four of the paper's tasks where its margin over DP3 is large (Table 1: Hammer 100 vs 76, Shelf Place
+  # 77 vs 17, Box Close 69 vs 42, Disassemble 98 vs 69).
+  tasks: [hammer-v3, shelf-place-v3, box-close-v3, disassemble-v3]
+adroit:
+  # CPU budget: none (the 100-epoch cpu profile put both heads near 0 on Door).
+  tasks: []
+
+heads:
+  # CPU budget: DP3-small, UNet 64-128-256 (DP3: 512-1024-2048); 5.4M parameters with the encoder, 3D Dense 3.2M.
+  dp3: {down_dims: [64, 128, 256]}
+encoders:
+  # CPU budget: two point layers (DP3: 64-128-256): 11 ms per training sample instead of 22 on one thread.
+  pointcloud: {point_dims: [64, 128]}
+
+train:
+  # 3D Dense against DP3-small on the four MetaWorld tasks, 3 seeds, both in DP3's workspace.
+  variants: [dense-pointcloud, diffusion-pointcloud]
+  tasks: [hammer-v3, shelf-place-v3, box-close-v3, disassemble-v3]
+  # CPU budget: chosen from the budget pilot (results/cpu-pilot): both heads' success had stopped rising.
+  epochs: 400
+  # 10 test points, the top-5 mean over them (DP3: 15 points, every 200 of 3000 epochs).
+  eval_every: 40
+  # CPU budget: 64 (DP3: 128). An epoch costs the same at any batch size; 64 gives it twice the updates.
+  batch_size: 64
+  # Torch threads per run: one run per core.
+  threads: 1
+  # The paper's ablation (section 4.3), generation order beside Dense, on two of its ablation tasks.
+  extra_variants: [next_token-pointcloud, next_chunk-pointcloud]
+  extra_tasks: [box-close-v3, shelf-place-v3]
+
+evaluate:
+  # One worker per run: the background runner puts one run on each core.
+  workers: 1
