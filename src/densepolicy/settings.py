@@ -20,10 +20,9 @@ import re
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-import yaml
-
 from .config import METHOD_SPECS, MODALITY_SPECS, ImageEncoderConfig, PolicyConfig
 from .envs import CLOUD_FRAMES, SUITES, Suite, suite_of
+from .paramsfile import read_params
 from .profiled import selected_heads
 from .schema import (
     SettingsError,
@@ -627,16 +626,47 @@ def _check_variant_on_task(settings: Settings, name: str, config: PolicyConfig, 
 
 
 def load_settings(path: str | Path = PARAMS) -> Settings:
+    """The settings of a params file or profile (`paramsfile`: strict YAML, overlays laid over what they
+    extend); an error names the key path and, where it was written, the file and line."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no params file (run from the repository root)")
+    params, lines = read_params(path)
     try:
-        params = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as error:
-        mark = getattr(error, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark else ""
-        problem = getattr(error, "problem", None) or str(error).splitlines()[0]
-        if "undefined alias" in problem:
-            problem += f" (the variants refer to anchors defined in the {', '.join(ANCHOR_SECTIONS)} sections)"
-        raise SettingsError(f"{path}: not valid YAML{where}: {problem}") from None
-    return parse_settings(params, str(path))
+        return parse_settings(params, str(path))
+    except SettingsError as error:
+        raise SettingsError(lines.annotate(_belongs_elsewhere(str(error)))) from None
+
+
+def _belongs_elsewhere(message: str) -> str:
+    """An unknown key's error, with where that key is valid when it is valid at another depth (`epochs`
+    indented under `evaluate` instead of `train`)."""
+    key, _, problem = message.partition(": ")
+    if not problem.startswith(("unknown key", "unknown section")):
+        return message
+    name = key.rpartition(".")[2]
+    homes = [where for where, names in _KEYS_BY_SECTION.items() if name in names and where != key.rpartition(".")[0]]
+    return f"{message}; `{name}` is a key of {' and '.join(homes)}" if homes else message
+
+
+_KEYS_BY_SECTION = {
+    "the top level": (
+        "scale",
+        "demos",
+        "policy",
+        "variants",
+        "train",
+        "evaluate",
+        "profile",
+        "sweep",
+        *ANCHOR_SECTIONS,
+    ),
+    "demos": ("tasks", *_DEMO_KEYS),
+    "policy": POLICY_KEYS,
+    "variants.<name>": tuple(f.name for f in fields(VariantSettings)),
+    "variants.<name>.optim": tuple(f.name for f in fields(OptimizerSettings)),
+    "train": tuple(f.name for f in fields(TrainSettings)),
+    "evaluate": tuple(f.name for f in fields(EvaluateSettings)),
+    "profile": tuple(f.name for f in fields(ProfileSettings)),
+    "sweep": tuple(f.name for f in fields(SweepSettings)),
+}
