@@ -27,6 +27,7 @@ from tqdm import tqdm
 from . import runtime
 from .atomic import write_text
 from .envs import make_env, suite_of
+from .lock import demos_lock, exclusive
 from .runs import Layout
 from .settings import DemoSettings, load_settings
 from .store import read_arrays, write_store
@@ -171,12 +172,15 @@ def main(argv=None) -> None:
     try:
         settings = load_settings(args.params)
         layout = Layout.of(settings)
-        if args.figure:
-            runtime.setup(plots=True)
-            print(figure(args.task, layout))
-            return
-        runtime.setup(gl=True)
-        print(json.dumps(generate(args.task, settings.demo_settings(args.task), layout)))
+        demo_settings = settings.demo_settings(args.task)  # before the lock: its file is named after the task
+        # The figure too: it reads the store, which a demos run replaces.
+        with exclusive(demos_lock(layout, args.task), f"the {args.task} demo store"):
+            if args.figure:
+                runtime.setup(plots=True)
+                print(figure(args.task, layout))
+                return
+            runtime.setup(gl=True)
+            print(json.dumps(generate(args.task, demo_settings, layout)))
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None
 

@@ -32,6 +32,7 @@ from .atomic import replacing, write_text
 from .config import PolicyConfig
 from .encoders import policy_layout
 from .envs import make_env
+from .lock import exclusive, run_lock
 from .metrics import top_k_mean
 from .policy import Policy, load_policy, saved_config
 from .runs import Run, check_run, run_of
@@ -238,7 +239,11 @@ def main(argv=None) -> None:
         elif args.variant is None or args.seed is None:
             parser.error("give --variant and --seed (a pipeline run) or --checkpoint")
         else:
-            metrics = evaluate_run(run_of(settings, args.variant, args.task, args.seed), settings)
+            run = run_of(settings, args.variant, args.task, args.seed)
+            check_run(settings, run)  # before the lock: its file is named after the run
+            # The run's lock, as its training holds it: no evaluation of checkpoints being replaced.
+            with exclusive(run_lock(run), f"run {run.name}"):
+                metrics = evaluate_run(run, settings)
             top5, final = metrics["top5_success"], metrics["final_success"]
             print(f"{args.variant}/{args.task}/seed{args.seed}: top-5 success {top5:.2f}, final {final:.2f}")
     except (ValueError, FileNotFoundError) as error:

@@ -44,6 +44,7 @@ from dvc.parsing import JOIN
 from dvc.repo import Repo
 
 from . import runtime
+from .lock import exclusive, sweep_lock
 from .progress import Status, estimates
 from .runs import Layout
 from .schema import build
@@ -586,6 +587,9 @@ def main(argv=None) -> int:
     )
     args = parser.parse_args(argv)
     runtime.setup()
+    # The checkout's lock, from the settings' check to the end: one sweep of dvc.yaml's outputs at a time.
+    # Its stages take their own runs' locks (other files); a dry run writes nothing and takes none.
+    held = contextlib.ExitStack()
     try:
         # DVC names stages relative to the working directory (`../dvc.yaml:train@a` from a subfolder),
         # and `dvc repro` reproduces the dvc.yaml it finds there: the sweep works from the root.
@@ -615,42 +619,46 @@ def main(argv=None) -> int:
             )
         if args.backend == "slurm" and args.cluster == "slurm":
             _check_request(swept, {key: _flag(key) for key in flags})
+        if not args.dry_run:
+            held.enter_context(exclusive(sweep_lock(root), "this checkout's sweep"))
     except (ValueError, FileNotFoundError, DvcException) as error:
         raise SystemExit(f"error: {error}") from None
-    with Repo(root) as repo:
-        if problem := missing_params(repo):
-            raise SystemExit(f"error: {problem}")
-        plan = find_pending(repo, args.allow_missing, args.force)
-        backend = LocalPool(root, args.jobs) if args.backend == "local" else SubmititArray(root, args.cluster, swept)
-        if args.dry_run:
-            # What would be submitted, and where; nothing is.
-            pending = sum(len(wave) for wave in plan.waves)
-            print(f"{pending} pending stages ({plan.up_to_date} up to date) on {backend.describe()}")
-            for name in plan.upstream:
-                print(f"dvc repro first: {name}")
-            for index, wave in enumerate(plan.waves):
-                size = f"one array of {len(wave)}" if args.backend == "slurm" else f"{len(wave)} stages"
-                print(f"wave {index + 1} ({size}): {' '.join(stage.name for stage in wave)}")
-            if plan.after:
-                print(f"then dvc repro: {' '.join(plan.after)}")
-            return 0
-        if plan.upstream:
-            print(f"sweep: `dvc repro` first for what the runs read: {' '.join(plan.upstream)}", flush=True)
-            if code := _repro(plan.upstream, args.force):
-                return code
-        status = new_status(root, plan.waves, backend, Layout.of(settings, root))
-        # The "done" lines say that a stage is committed; DVC's own "Updating lock file" would break the
-        # status line in two.
-        logging.getLogger("dvc").setLevel(logging.WARNING)
-        failures = sweep(repo, plan.waves, backend, status)
-    missing = ["--allow-missing"] if args.allow_missing else []
-    code = 1 if failures else _repro(plan.after if args.force else [], args.force, *missing)
-    print(status.summary(failures, plan.up_to_date, Layout.of(settings).results), flush=True)
-    if failures:
-        print(f"sweep: {len(failures)} stages did not finish; rerun to retry only these:", file=sys.stderr)
-        for name, reason in failures.items():
-            print(f"  {name}: {reason}", file=sys.stderr)
-    return code
+    with held:
+        with Repo(root) as repo:
+            if problem := missing_params(repo):
+                raise SystemExit(f"error: {problem}")
+            plan = find_pending(repo, args.allow_missing, args.force)
+            local = args.backend == "local"
+            backend = LocalPool(root, args.jobs) if local else SubmititArray(root, args.cluster, swept)
+            if args.dry_run:
+                # What would be submitted, and where; nothing is.
+                pending = sum(len(wave) for wave in plan.waves)
+                print(f"{pending} pending stages ({plan.up_to_date} up to date) on {backend.describe()}")
+                for name in plan.upstream:
+                    print(f"dvc repro first: {name}")
+                for index, wave in enumerate(plan.waves):
+                    size = f"one array of {len(wave)}" if args.backend == "slurm" else f"{len(wave)} stages"
+                    print(f"wave {index + 1} ({size}): {' '.join(stage.name for stage in wave)}")
+                if plan.after:
+                    print(f"then dvc repro: {' '.join(plan.after)}")
+                return 0
+            if plan.upstream:
+                print(f"sweep: `dvc repro` first for what the runs read: {' '.join(plan.upstream)}", flush=True)
+                if code := _repro(plan.upstream, args.force):
+                    return code
+            status = new_status(root, plan.waves, backend, Layout.of(settings, root))
+            # The "done" lines say that a stage is committed; DVC's own "Updating lock file" would break the
+            # status line in two.
+            logging.getLogger("dvc").setLevel(logging.WARNING)
+            failures = sweep(repo, plan.waves, backend, status)
+        missing = ["--allow-missing"] if args.allow_missing else []
+        code = 1 if failures else _repro(plan.after if args.force else [], args.force, *missing)
+        print(status.summary(failures, plan.up_to_date, Layout.of(settings).results), flush=True)
+        if failures:
+            print(f"sweep: {len(failures)} stages did not finish; rerun to retry only these:", file=sys.stderr)
+            for name, reason in failures.items():
+                print(f"  {name}: {reason}", file=sys.stderr)
+        return code
 
 
 if __name__ == "__main__":

@@ -31,6 +31,7 @@ from tqdm import tqdm
 from . import runtime
 from .atomic import replacing, write_text
 from .data import SequenceDataset
+from .lock import exclusive, run_lock
 from .policy import Policy
 from .runs import Run, check_run, run_of
 from .settings import Budget, OptimizerSettings, Settings, TrainSettings, load_settings
@@ -238,7 +239,10 @@ def main(argv=None) -> None:
     try:
         settings = load_settings(args.params)
         runtime.setup(threads=settings.train.threads)
-        train(run_of(settings, args.variant, args.task, args.seed), settings)
+        run = run_of(settings, args.variant, args.task, args.seed)
+        check_run(settings, run)  # before the lock: its file is named after the run
+        with exclusive(run_lock(run), f"run {run.name}"):
+            train(run, settings)
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None
 
