@@ -77,7 +77,7 @@ def test_missing_keys_and_stores_are_named(store, tmp_path):
         SequenceDataset(store, (ObsKey("point_cloud", "points"),), 4, 2, 2)
     with pytest.raises(ValueError, match="missing.zarr: no demo store"):
         SequenceDataset(tmp_path / "missing.zarr", (STATE,), 4, 2, 2)
-    with pytest.raises(ValueError, match="no episode is long enough for a window of horizon=16"):
+    with pytest.raises(ValueError, match="tiny.zarr: episode 0 has 6 steps, fewer than the 14 of the shortest"):
         SequenceDataset(store, (STATE,), 16, 2, 2)
 
 

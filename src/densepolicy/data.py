@@ -14,6 +14,7 @@ import torch
 
 from .config import ObsKey, PolicyConfig
 from .encoders import policy_layout
+from .schema import fail
 from .store import read_arrays
 
 
@@ -35,6 +36,16 @@ class SequenceDataset(torch.utils.data.Dataset):
         self.data = {key: torch.from_numpy(values) for key, values in arrays.items()}
         starts = np.concatenate([[0], ends[:-1]])
         pad_before, pad_after = n_obs_steps - 1, n_action_steps - 1
+        # The padding stands in for up to To - 1 + Ta - 1 of a window's steps; an episode shorter than the
+        # rest holds no window, and training would leave it out without a word.
+        shortest = horizon - pad_before - pad_after
+        if (ends - starts < shortest).any():
+            k = int(np.argmax(ends - starts < shortest))
+            fail(
+                str(path),
+                f"episode {k} has {ends[k] - starts[k]} steps, fewer than the {shortest} of the shortest training "
+                f"window (horizon {horizon} - n_obs_steps {n_obs_steps} - n_action_steps {n_action_steps} + 2)",
+            )
         self.windows = np.array(
             [
                 (t, start, end)
@@ -43,8 +54,6 @@ class SequenceDataset(torch.utils.data.Dataset):
             ],
             dtype=np.int64,
         ).reshape(-1, 3)
-        if not len(self.windows):
-            raise ValueError(f"{path}: no episode is long enough for a window of horizon={horizon}")
         self.windows = torch.from_numpy(self.windows)
         self.offsets = torch.arange(horizon)
 

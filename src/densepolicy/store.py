@@ -8,6 +8,12 @@ SHA-256 of its bytes, and the episode count. `read_arrays` checks what it reads 
 deleted chunk (which zarr reads back as zeros), a truncated one or a changed value stops the run
 with one line naming the store and the array, instead of training on corrupt data. The stores are
 tens of MB: hashing them costs well under a second.
+
+A hash proves the bytes are the ones written, not that they make a store: both the writer and the
+reader also check its invariants (`check_invariants`): float values finite, `meta/episode_ends`
+strictly increasing from 0 to the row count that every data array holds; the writer also checks that
+every episode holds the same arrays with the same per-step shapes. The finite check costs 0.1 ms on
+the CPU profile's Hammer store (4.4 MB of floats, 18.9 MB in all; images are integers).
 """
 
 from __future__ import annotations
@@ -28,8 +34,10 @@ def _digest(values: np.ndarray) -> str:
 
 def write_store(path: str | Path, episodes: list[dict], attrs: dict) -> Path:
     """Write the replay buffer and its manifest to `path` (replaced in one swap, never half-written)."""
+    _check_episodes(Path(path), episodes)
     arrays = {f"data/{key}": np.concatenate([episode[key] for episode in episodes]) for key in episodes[0]}
     arrays["meta/episode_ends"] = np.cumsum([len(episode["action"]) for episode in episodes]).astype(np.int64)
+    check_invariants(Path(path), arrays)  # before any file: a store that breaks them is never written
     manifest = {
         "episodes": len(episodes),
         "arrays": {
@@ -45,6 +53,52 @@ def write_store(path: str | Path, episodes: list[dict], attrs: dict) -> Path:
             root.create_array(name, data=values, **chunks)
         root.attrs.update({**attrs, "manifest": manifest})
     return Path(path)
+
+
+def _check_episodes(path: Path, episodes: list[dict]) -> None:
+    """Every episode holds the first one's arrays, with its per-step shapes and dtypes, all of one length."""
+    if not episodes:
+        fail(str(path), "no episodes to store")
+    first = episodes[0]
+    for k, episode in enumerate(episodes):
+        if episode.keys() != first.keys():
+            fail(str(path), f"episode {k} holds {', '.join(episode)}, episode 0 {', '.join(first)}")
+        for key, values in episode.items():
+            if (values.shape[1:], values.dtype) != (first[key].shape[1:], first[key].dtype):
+                fail(
+                    str(path),
+                    f"episode {k}'s {key} holds {values.dtype} steps of shape {values.shape[1:]}, "
+                    f"episode 0's {first[key].dtype} steps of shape {first[key].shape[1:]}",
+                )
+            if len(values) != len(episode["action"]):
+                fail(str(path), f"episode {k} holds {len(values)} steps of {key} but {len(episode['action'])} actions")
+
+
+def check_invariants(path: Path, arrays: dict[str, np.ndarray], hint: str = "") -> None:
+    """What a store must hold, whatever its hashes say: `meta/episode_ends` a 1-D integer array that
+    strictly increases from 0 to the row count of every data array in `arrays`, and finite floats
+    (the first non-finite value named by row and episode). `hint` ends each message."""
+    ends, name = arrays["meta/episode_ends"], "meta/episode_ends"
+    if ends.ndim != 1 or ends.dtype.kind not in "iu" or not len(ends):
+        shape = f"{ends.dtype} values of shape {ends.shape}"
+        fail(str(path), f"{name} holds {shape}, not the episodes' ends (1-D integers){hint}")
+    lengths = np.diff(ends, prepend=0)
+    if (lengths <= 0).any():
+        k = int(np.argmax(lengths <= 0))
+        after = f"episode {k - 1}'s end, {ends[k - 1]}" if k else "0"
+        fail(str(path), f"{name} does not increase strictly: episode {k} ends at {ends[k]}, not after {after}{hint}")
+    for array, values in arrays.items():
+        rows = values.shape[0] if values.ndim else 0
+        if array.startswith("data/") and rows != ends[-1]:
+            fail(str(path), f"{name} ends at row {ends[-1]}, but {array} holds {rows} rows{hint}")
+    for array, values in arrays.items():
+        # np.isfinite(...).all(): 0.1 ms on the 4.2 MB of point clouds of the CPU profile's Hammer store.
+        if values.dtype.kind == "f" and not np.isfinite(values).all():
+            row = int(np.argmin(np.isfinite(values).reshape(len(values), -1).all(1)))
+            step = values[row].reshape(-1)
+            k = int(np.searchsorted(ends, row, side="right"))
+            value = step[~np.isfinite(step)][0]
+            fail(str(path), f"{array} holds a non-finite value ({value}) at row {row} (episode {k}){hint}")
 
 
 def synthetic_store(path: str | Path, shapes: dict[str, tuple[int, ...]], task: str) -> Path:
@@ -94,7 +148,8 @@ def array_shapes(path: str | Path) -> dict[str, tuple[int, ...]]:
 
 
 def read_arrays(path: str | Path, keys) -> dict[str, np.ndarray]:
-    """The data arrays `keys` and `episode_ends`, each checked against the manifest."""
+    """The data arrays `keys` and `episode_ends`, each checked against the manifest, and together
+    against the store's invariants (`check_invariants`)."""
     path = Path(path)
     listed = manifest(path)["arrays"]
     root = zarr.open_group(path, mode="r")
@@ -111,8 +166,9 @@ def read_arrays(path: str | Path, keys) -> dict[str, np.ndarray]:
         if found != listed[name]:
             hint = _stage_hint(path)
             fail(str(path), f"{name} does not match the store's manifest (shape, dtype or content); {hint}")
-        out[name.rpartition("/")[2]] = values
-    return out
+        out[name] = values
+    check_invariants(path, out, f"; {_stage_hint(path)}")
+    return {name.rpartition("/")[2]: values for name, values in out.items()}
 
 
 def check_shapes(path: str | Path, expected: dict[str, tuple[int, ...]], what: str) -> None:
