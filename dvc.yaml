@@ -164,6 +164,7 @@ stages:
     params:
       - evaluate.episodes
       - evaluate.episode_length
+      - evaluate.batch_episodes
       - adroit
       - demos.seed
       - demos.camera
@@ -214,6 +215,7 @@ stages:
       - evaluate.episodes
       - evaluate.extra_episodes
       - evaluate.episode_length
+      - evaluate.batch_episodes
       - adroit
       - demos.seed
       - demos.camera

@@ -7,7 +7,7 @@ scale: cpu-ourobs
 demos:
   tasks: [hammer-v3]
   # Ours, not DP3's: the model's own corner2 pose and clipping, world-frame crop above the table top, 4-d
-  # agent_pos (docs, "Observations").
+  # agent_pos (docs/observations-and-demos.md).
   camera_pos: null
   depth_clip: null
   cloud_frame: world

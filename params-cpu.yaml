@@ -40,3 +40,7 @@ train:
   # rule, condition form) beside 3D Dense of the main grid, on Hammer, 3 seeds.
   extra_variants: [dense-image, diffusion-image, next_token-pointcloud, next_chunk-pointcloud, dense_linear-pointcloud, dense_per_step-pointcloud]
   extra_tasks: [hammer-v3]
+
+evaluate:
+  # One episode at a time, as its runs were evaluated.
+  batch_episodes: 1

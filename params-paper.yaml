@@ -175,6 +175,10 @@ evaluate:
   # Episodes per test point of the extra grid's runs; null: `episodes`.
   extra_episodes: null
   episode_length: 200
+  # Episodes run in lockstep, one batched policy call for all: a test point's 20 in one batch, as Diffusion
+  # Policy's vectorised runners step their environments (1: one at a time). Tracked by DVC: a batch changes the
+  # policy's arithmetic in its last bits.
+  batch_episodes: 20
   # Processes running the episodes in parallel (results identical for any number); not tracked by DVC.
   workers: 8
 

@@ -155,6 +155,8 @@ evaluate:
   episodes: 20
   extra_episodes: 2
   episode_length: 200
+  # Episodes run in lockstep, one batched policy call for all (1: one at a time); tracked by DVC.
+  batch_episodes: 1
   # Processes running the episodes in parallel (results identical for any number); not tracked by DVC.
   workers: 1
 

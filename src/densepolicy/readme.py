@@ -62,6 +62,48 @@ def _profile_markdown(path: str) -> Callable[[], str]:
     return block
 
 
+def _comparison(params: str) -> Callable[[], str]:
+    """A block of one profile's Dense-against-baseline differences with their 95% intervals."""
+
+    def block() -> str:
+        from .comparison import markdown
+        from .runs import Layout
+        from .settings import load_settings
+
+        settings = load_settings(params)
+        return markdown(settings, Layout.of(settings))
+
+    return block
+
+
+def _recipes() -> str:
+    """Which training recipe each trained variant of each profile gets: optimizer, warm-up, EMA, proprio mask."""
+    from .config import PolicyConfig
+    from .settings import load_settings
+
+    lines = [
+        "| profile | variant | lr | warm-up steps | EMA evaluated | proprio mask (training) |",
+        "|---|---|---:|---:|---|---:|",
+    ]
+    for params in RECIPE_PROFILES:
+        settings = load_settings(params)
+        for name in dict.fromkeys((*settings.train.variants, *settings.train.extra_variants)):
+            variant, policy = settings.variant(name), {**settings.policy, **settings.variant(name).policy}
+            mask = PolicyConfig(method=variant.method, modality=variant.modality, **policy).proprio_mask_prob
+            optim = variant.optim
+            lines.append(
+                f"| `{settings.scale}` | `{name}` | {optim.lr:g} | {optim.warmup_steps} | "
+                f"{'yes' if optim.ema else 'no'} | {mask:g} |"
+            )
+    return "\n".join(lines)
+
+
+RECIPE_PROFILES = (
+    "params-evidence.yaml", "params-evidence-recipe.yaml", "params-evidence-ourobs.yaml", "params-cpu-pilot.yaml",
+    "params-cpu.yaml", "params-paper.yaml",
+)  # fmt: skip
+
+
 def _authors() -> str:
     from .authors import markdown
 
@@ -82,6 +124,9 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "results-cpu-ourobs": _of_profile("markdown", "params-cpu-ourobs.yaml"),
     "curve-cpu-ourobs": _of_profile("curve_markdown", "params-cpu-ourobs.yaml"),
     "profile-quick": _profile_markdown("results/quick/profile/amd-epyc.json"),
+    "comparison-cpu": _comparison("params-cpu.yaml"),
+    "comparison-cpu-plateau": _comparison("params-cpu-plateau.yaml"),
+    "recipes": _recipes,
     "authors": _authors,
     "paramcount": _paramcount,
 }

@@ -276,9 +276,13 @@ class EvaluateSettings:
     """Steps per MetaWorld episode at most (DP3: 200); suites scored at their last step keep their own."""
     extra_episodes: int | None = field(default=None, metadata=at_least(1))
     """Episodes per test point of the extra grid's runs (`train.extra_variants`); null: `episodes`."""
+    batch_episodes: int = field(default=1, metadata=at_least(1))
+    """Episodes of a test point run in lockstep, one batched policy call for all of them (Diffusion Policy's
+    vectorised runners); 1: one at a time. A batch changes the policy's arithmetic in its last bits, so an
+    outcome can depend on it: DVC tracks it."""
     workers: int = field(default=1, metadata=at_least(1))
-    """Worker processes that run a run's evaluation episodes in parallel (each with its own simulator and
-    one torch thread); the successes are the same for any number."""
+    """Worker processes that run a run's evaluation episodes in parallel (each with its own simulators and
+    one torch thread), a batch of episodes at a time; the successes are the same for any number."""
 
 
 @dataclass(frozen=True)

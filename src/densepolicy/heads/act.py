@@ -63,5 +63,5 @@ class ACTHead(nn.Module):
         kl = (-0.5 * (1 + logvar - mu.pow(2) - logvar.exp())).sum(-1).mean()
         return l1 + self.kl_weight * kl, {"l1": l1.detach(), "kl": kl.detach()}
 
-    def sample(self, cond):
+    def sample(self, cond, generators=None):  # the prior mean: no noise to draw
         return self._decode(cond, cond.new_zeros(cond.shape[0], self.latent_dim))

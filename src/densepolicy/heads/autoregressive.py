@@ -50,7 +50,7 @@ class AutoregressiveHead(nn.Module):
         loss = F.mse_loss(self(cond, action), action)
         return loss, {"mse": loss.detach()}
 
-    def sample(self, cond: torch.Tensor) -> torch.Tensor:
+    def sample(self, cond: torch.Tensor, generators=None) -> torch.Tensor:  # greedy: no noise to draw
         caches = [{} for _ in self.layers.blocks]
         first = torch.cat([cond, self.start.expand(cond.shape[0], -1, -1)], 1)
         n_first = first.shape[1]

@@ -74,5 +74,5 @@ class DenseHead(nn.Module):
         loss = F.mse_loss(self(cond), action)
         return loss, {"mse": loss.detach()}
 
-    def sample(self, cond):
+    def sample(self, cond, generators=None):  # deterministic: no noise to draw
         return self(cond)

@@ -122,9 +122,13 @@ class DiffusionHead(nn.Module):
         loss = F.mse_loss(self.unet(noisy, step, cond.flatten(1)), target)
         return loss, {"mse": loss.detach()}
 
-    def sample(self, cond: torch.Tensor) -> torch.Tensor:
+    def sample(self, cond: torch.Tensor, generators: list[torch.Generator] | None = None) -> torch.Tensor:
         global_cond = cond.flatten(1)
-        x = torch.randn(cond.shape[0], self.horizon, self.action_dim, device=cond.device, dtype=cond.dtype)
+        shape, like = (self.horizon, self.action_dim), {"device": cond.device, "dtype": cond.dtype}
+        if generators is None:
+            x = torch.randn(cond.shape[0], *shape, **like)
+        else:  # row i's noise from its own generator (CPU ones: the same numbers on any device)
+            x = torch.stack([torch.randn(shape, generator=generator) for generator in generators]).to(**like)
         self.scheduler.set_timesteps(self.steps, device=cond.device)
         for step in self.scheduler.timesteps:
             model_output = self.unet(x, step.expand(x.shape[0]), global_cond)

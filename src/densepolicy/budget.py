@@ -1,0 +1,106 @@
+"""What a profile's grid will cost on this CPU, estimated from a measured profile's committed timings.
+
+    python -m densepolicy.budget params-evidence.yaml --measured params-cpu.yaml
+
+Per run: its epochs times the seconds per epoch that the measured profile's runs of the same variant
+and task took (an epoch costs about the same at any batch size or recipe, so a variant that is another's
+network under another recipe takes that one's figures), plus its test points times
+its episodes times the env steps per episode and CPU seconds per env step (wall time x workers) of
+those runs. Where the measured profile has no run of the variant on the task, the variant's cost on
+another task is scaled by the 3D Dense cost ratio of the two tasks. The measured runs learned little,
+so their episodes ran long: the evaluation part is an upper bound for heads that succeed and stop early.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from statistics import mean
+
+from .runs import Layout, Run, grid
+from .settings import Settings, load_settings
+
+REFERENCE = "dense-pointcloud"  # the variant whose task-to-task ratio scales a missing cell
+
+
+def _measured(settings: Settings) -> dict[tuple[str, str], dict[str, float]]:
+    """(variant, task) -> seconds per epoch, env steps per episode, CPU seconds per env step."""
+    cells: dict[tuple[str, str], list[tuple[float, float, float]]] = {}
+    for run in grid(settings, Layout.of(settings)):
+        if not (run.train_timing.is_file() and run.eval_timing.is_file() and run.evaluation.is_file()):
+            continue
+        epochs = [json.loads(line)["seconds"] for line in run.train_timing.read_text().splitlines()]
+        points = json.loads(run.evaluation.read_text())["test_points"]
+        timing = json.loads(run.eval_timing.read_text())
+        steps = sum(point["env_steps"] for point in points)
+        episodes = sum(len(point["successes"]) for point in points)
+        cells.setdefault((run.variant, run.task), []).append(
+            (mean(epochs), steps / episodes, timing["seconds"] * timing["workers"] / steps)
+        )
+    keys = ("epoch_s", "steps_per_episode", "cpu_s_per_step")
+    return {cell: {key: mean(row[i] for row in rows) for i, key in enumerate(keys)} for cell, rows in cells.items()}
+
+
+def _cost_of(run: Run, settings: Settings, measured: dict, measured_variants: dict) -> tuple[float, float, str]:
+    """(training CPU-hours, evaluation CPU-hours, where the figures come from) of one planned run."""
+    variant = settings.variant(run.variant)
+    network = (variant.method, variant.modality, variant.head, variant.encoder)
+    same_network = [
+        name
+        for name, other in measured_variants.items()
+        if (other.method, other.modality, other.head, other.encoder) == network
+    ]
+    cell, source = measured.get((run.variant, run.task)), "measured"
+    if cell is None and same_network and (same_network[0], run.task) in measured:  # another recipe, one network
+        cell, source = measured[same_network[0], run.task], f"measured, as `{same_network[0]}`"
+    if cell is None:
+        other = next((task for variant, task in measured if variant == run.variant), None)
+        if other is None or (REFERENCE, run.task) not in measured or (REFERENCE, other) not in measured:
+            raise ValueError(f"{run.name}: no measured run of {run.variant} to estimate it from")
+        ratio = measured[REFERENCE, run.task]["epoch_s"] / measured[REFERENCE, other]["epoch_s"]
+        base = measured[run.variant, other]
+        cell = {**base, "epoch_s": base["epoch_s"] * ratio}
+        source = f"{other} x {REFERENCE}'s {run.task}/{other} ratio {ratio:.2f}"
+    budget = settings.budget(run.extra)
+    train = budget.epochs * cell["epoch_s"] / 3600
+    steps = len(budget.test_points) * budget.episodes * cell["steps_per_episode"]
+    return train, steps * cell["cpu_s_per_step"] / 3600, source
+
+
+def markdown(settings: Settings, measured_settings: Settings) -> str:
+    measured = _measured(measured_settings)
+    totals: dict[str, list[float]] = {}
+    lines = [
+        "| variant | task | runs | training CPU-h per run | evaluation CPU-h per run | from |",
+        "|---|---|---:|---:|---:|---|",
+    ]
+    runs = grid(settings, Layout.of(settings))
+    for variant, task in dict.fromkeys((run.variant, run.task) for run in runs):
+        cell = [run for run in runs if (run.variant, run.task) == (variant, task)]
+        train, evaluation, source = _cost_of(cell[0], settings, measured, measured_settings.variants)
+        totals.setdefault("training", []).append(train * len(cell))
+        totals.setdefault("evaluation", []).append(evaluation * len(cell))
+        lines.append(f"| `{variant}` | {task} | {len(cell)} | {train:.2f} | {evaluation:.2f} | {source} |")
+    train, evaluation = sum(totals["training"]), sum(totals["evaluation"])
+    lines += [
+        "",
+        f"`{settings.scale}`: {len(runs)} runs, {train:.1f} CPU-hours of training and at most {evaluation:.1f} of "
+        f"evaluation (one-at-a-time episodes, as measured in `{measured_settings.scale}`): {train + evaluation:.1f} "
+        f"CPU-hours, {(train + evaluation) / 2:.1f} hours on 2 cores.",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("params", help="the profile to estimate, e.g. params-evidence.yaml")
+    parser.add_argument("--measured", default="params-cpu.yaml", help="the profile whose committed timings to use")
+    args = parser.parse_args(argv)
+    try:
+        print(markdown(load_settings(args.params), load_settings(args.measured)))
+    except (ValueError, FileNotFoundError) as error:
+        raise SystemExit(f"error: {error}") from None
+
+
+if __name__ == "__main__":
+    main()
