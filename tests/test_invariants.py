@@ -1,4 +1,5 @@
-"""Bad input that a hash cannot see (issue 31): a store that breaks its invariants stops its entry point
+"""Bad input that a hash cannot see, by class (issue 31): a store that breaks its invariants, a
+training that goes non-finite, a checkpoint of non-finite weights. Each case stops its entry point
 with one line naming the invariant, a non-zero exit, and every output's md5 unchanged."""
 
 from __future__ import annotations
@@ -10,10 +11,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 import zarr
+from safetensors import safe_open
+from safetensors.torch import load_file, save_file
 from test_reliability import digest_tree
 
+from densepolicy import evaluate
 from densepolicy.evaluate import evaluate_run
+from densepolicy.evaluate import main as evaluate_main
+from densepolicy.policy import Policy
 from densepolicy.runs import Run, run_of
 from densepolicy.settings import parse_settings
 from densepolicy.store import _digest, write_store
@@ -165,3 +172,95 @@ def test_the_writer_refuses_a_store_that_would_break_an_invariant_and_keeps_the_
     with pytest.raises(ValueError, match=f"^{re.escape(str(path))}: {message}$"):
         write_store(path, change(episodes()), {"task": TASK})
     assert digest_tree(tmp_path) == before
+
+
+# --- Training that goes non-finite: stopped at the epoch's end, naming the first bad step; 4 steps an epoch here
+# (windows 17 + 12 of the two episodes, batches of 8).
+
+
+def diverging(params: dict) -> dict:
+    dense = params["variants"]["dense-state"]
+    return params | {"variants": params["variants"] | {"dense-state": dense | {"optim": dense["optim"] | {"lr": 1e30}}}}
+
+
+def spoiled_at(step: int, loss: bool):
+    """Policy.compute_loss with its `step`-th call (from 1) spoiled: a NaN loss, or (`loss` False) the same
+    finite loss with a NaN gradient (0 times the infinite slope of sqrt at 0)."""
+    real, calls = Policy.compute_loss, []
+
+    def compute_loss(self, batch):
+        value, logs = real(self, batch)
+        calls.append(step)
+        if len(calls) == step:
+            weight = next(self.parameters())
+            value = value * np.nan if loss else value + 0 * torch.sqrt((weight - weight.detach()).sum())
+        return value, logs
+
+    return compute_loss
+
+
+SCRATCH = ".scratch/quick/dense-state/reach-v3/seed0"
+NON_FINITE_CASES = {
+    # lr 0 at step 1 (warm-up), weights of 1e29 after step 2, an overflowing forward pass at step 3.
+    "a learning rate that diverges": (diverging, None, r"non-finite loss at epoch 1, step 3 \(the epoch's step 3 of 4\); nothing is published, and no state was saved before it", 0),
+    "a NaN loss in the second epoch": (None, spoiled_at(7, loss=True), rf"non-finite loss at epoch 2, step 7 \(the epoch's step 3 of 4\); nothing is published, and {SCRATCH}/state\.pt holds epoch 1", 1),
+    "a NaN gradient with a finite loss": (None, spoiled_at(6, loss=False), rf"non-finite gradient at epoch 2, step 6 \(the epoch's step 2 of 4\); nothing is published, and {SCRATCH}/state\.pt holds epoch 1", 1),
+    # A bad gradient at an epoch's last step shows in no loss of that epoch.
+    "a NaN gradient at an epoch's last step": (None, spoiled_at(4, loss=False), r"non-finite gradient at epoch 1, step 4 \(the epoch's step 4 of 4\); nothing is published, and no state was saved before it", 0),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", NON_FINITE_CASES)
+def test_a_non_finite_loss_or_gradient_stops_training_at_its_epoch_and_keeps_the_state_before_it(
+    project, monkeypatch, case
+):
+    edit, compute_loss, message, saved_epoch = NON_FINITE_CASES[case]
+    if edit:
+        (project / "params.yaml").write_text(json.dumps(edit(tiny_params(epochs=2))))
+    if compute_loss:
+        monkeypatch.setattr(Policy, "compute_loss", compute_loss)
+    check_refused(train_main, TRAIN, project, "dense-state/reach-v3/seed0: " + message)
+    # The scratch directory holds what was saved before the bad epoch, for inspection, and nothing after it.
+    scratch = project / SCRATCH
+    assert sorted(path.name for path in (scratch / "checkpoints").iterdir()) == [
+        f"epoch_{epoch:05d}.safetensors" for epoch in range(1, saved_epoch + 1)
+    ]
+    assert (scratch / "state.pt").exists() == bool(saved_epoch)
+    if saved_epoch:
+        assert torch.load(scratch / "state.pt", weights_only=True)["epoch"] == saved_epoch
+
+
+# --- Checkpoints of non-finite weights or statistics: refused before any environment exists.
+
+
+def spoil_checkpoint(root: Path, epoch: int, pick) -> tuple[Path, str]:
+    """Checkpoint `epoch` of the project's run with the first value of tensor pick(names) made NaN."""
+    path = Path("runs/quick/dense-state/reach-v3/seed0/checkpoints") / f"epoch_{epoch:05d}.safetensors"
+    with safe_open(root / path, framework="pt") as file:
+        metadata = file.metadata()
+    tensors = load_file(root / path)
+    name = pick(sorted(tensors))
+    tensors[name].view(-1)[0] = np.inf if name.startswith("normalizer.") else np.nan
+    save_file(tensors, root / path, metadata=metadata)
+    return path, name
+
+
+def first_weight(names):
+    return next(name for name in names if not name.startswith("normalizer."))
+
+
+RETRAIN = r"; retrain the run \(`dvc repro train@quick-dense-state-reach-v3-0`\)"
+EVALUATE_RUN = ["--variant", "dense-state", "--task", TASK, "--seed", "0"]
+CHECKPOINT_CASES = {
+    "a NaN weight in the last checkpoint": (2, first_weight, lambda path: EVALUATE_RUN, "the weight {name} holds a non-finite value" + RETRAIN),
+    "an infinite normalizer statistic in the first": (1, lambda names: "normalizer.action_scale", lambda path: EVALUATE_RUN, "the normalizer statistic {name} holds a non-finite value" + RETRAIN),
+    "a NaN weight in a checkpoint evaluated alone": (2, first_weight, lambda path: ["--checkpoint", str(path), "--task", TASK], "the weight {name} holds a non-finite value"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", CHECKPOINT_CASES)
+def test_a_checkpoint_of_non_finite_values_stops_evaluation_before_any_environment(project, monkeypatch, case):
+    epoch, pick, args, message = CHECKPOINT_CASES[case]
+    path, name = spoil_checkpoint(project, epoch, pick)
+    monkeypatch.setattr(evaluate, "make_env", lambda *a, **k: pytest.fail("an environment was built"))
+    check_refused(evaluate_main, args(path), project, re.escape(f"{path}: ") + message.format(name=re.escape(name)))

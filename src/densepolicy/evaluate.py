@@ -34,7 +34,7 @@ from .encoders import policy_layout
 from .envs import make_env
 from .lock import exclusive, run_lock
 from .metrics import top_k_mean
-from .policy import Policy, load_policy, saved_config
+from .policy import Policy, load_policy, saved_config, saved_tensors
 from .runs import Run, check_run, run_of
 from .settings import Settings, load_settings
 
@@ -170,10 +170,12 @@ def evaluate_run(run: Run, settings: Settings, progress: bool = True) -> dict:
         raise FileNotFoundError(
             f"{run.checkpoint_dir}: no checkpoints; train the run first (`dvc repro {run.train_stage}`)"
         )
-    # Every checkpoint's header, before any environment exists: readable, the variant's, the task's.
+    # Every checkpoint, before any environment exists: readable, its weights and normalizer statistics
+    # finite (read again when it is evaluated), the variant's, the task's.
     for path in checkpoints:
         try:
             config = saved_config(path)
+            saved_tensors(path)
         except ValueError as error:
             raise ValueError(f"{error}; retrain the run (`dvc repro {run.train_stage}`)") from None
         check_is_variant(config, run, settings, str(path))

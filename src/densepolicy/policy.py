@@ -122,12 +122,22 @@ def saved_config(path: str | os.PathLike) -> PolicyConfig:
     return PolicyConfig.from_dict(json.loads(config) if isinstance(config, str) else config)
 
 
-def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu") -> Policy:
-    """Rebuild any saved policy from its file, in eval mode."""
-    policy = Policy(saved_config(path))
+def saved_tensors(path: str | os.PathLike) -> dict[str, torch.Tensor]:
+    """A saved policy's weights and normalizer statistics, read whole and each checked finite: a
+    training that diverged would otherwise be evaluated, to actions of NaN."""
     try:
         tensors = load_file(str(path))
     except Exception as error:  # a truncated file fails here, with safetensors' own error type
         raise ValueError(f"{path}: not a readable safetensors file ({type(error).__name__}: {error})") from None
-    policy.load_state_dict(tensors)
+    for name, tensor in tensors.items():
+        if tensor.is_floating_point() and not torch.isfinite(tensor).all():
+            kind = "normalizer statistic" if name.startswith("normalizer.") else "weight"
+            raise ValueError(f"{path}: the {kind} {name} holds a non-finite value")
+    return tensors
+
+
+def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu") -> Policy:
+    """Rebuild any saved policy from its file, in eval mode."""
+    policy = Policy(saved_config(path))
+    policy.load_state_dict(saved_tensors(path))
     return policy.to(device).eval()

@@ -8,6 +8,10 @@ weights saved and evaluated. After every epoch the full training state (weights,
 schedule, EMA, RNG, log) is written to the run's scratch directory, so a killed run resumes where
 it stopped and ends with the same weights as an uninterrupted one. The run's outputs are replaced
 only when it finishes.
+
+A non-finite loss or gradient stops the run in one line naming the epoch and the step
+(`_first_non_finite`), before anything of that epoch is saved: the published outputs stay as they
+were and the scratch directory keeps the last state saved before it, for inspection.
 """
 
 from __future__ import annotations
@@ -119,8 +123,10 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
     fingerprint = _fingerprint(config.to_dict(), schedule, budget, optim, run.demo_store)
     trainable = {"policy": policy, "optimizer": optimizer, "schedule": lr_schedule, "ema": ema}
     start_epoch, log, timings = _resume(run, state_path, fingerprint, trainable, device)
+    saved_epoch = start_epoch
     if start_epoch < budget.epochs:
         (scratch / "checkpoints").mkdir(parents=True, exist_ok=True)
+    parameters = [parameter for parameter in policy.parameters() if parameter.requires_grad]
 
     test_points = set(budget.test_points)
     last_save = time.monotonic()
@@ -133,13 +139,18 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
     )
     for epoch in bar:
         policy.train()
-        started, sums = time.perf_counter(), {}
+        started, sums, losses, grad_norms = time.perf_counter(), {}, [], []
         order = torch.tensor(epoch_order(len(dataset), run.seed, epoch), device=device)
         for i in range(0, len(order), batch_size):
             with torch.autocast(**autocast):
                 loss, logs = policy.compute_loss(dataset.batch(order[i : i + batch_size]))
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
+            # Kept on the device and checked at the epoch's end (`_first_non_finite`), like the sums below.
+            # The L2 norm is one read of the gradients: 0.8 ms of a 670 ms step for DP3-small's 5.4M
+            # parameters on one CPU thread (the max norm took 30 ms there).
+            losses.append(loss.detach())
+            grad_norms.append(torch.nn.utils.get_total_norm([p.grad for p in parameters if p.grad is not None]))
             optimizer.step()
             lr_schedule.step()
             if ema is not None:
@@ -148,6 +159,14 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
             # host), read once an epoch: no host sync per step.
             for key, value in {"loss": loss.detach(), **logs}.items():
                 sums[key] = sums.get(key, 0.0) + value.detach().double()
+        bad = _first_non_finite(losses, grad_norms)
+        if bad is not None:
+            what, step = bad
+            kept = f"{state_path} holds epoch {saved_epoch}" if saved_epoch else "no state was saved before it"
+            raise ValueError(
+                f"{run.name}: non-finite {what} at epoch {epoch + 1}, step {epoch * batches_per_epoch + step + 1} "
+                f"(the epoch's step {step + 1} of {batches_per_epoch}); nothing is published, and {kept}"
+            )
         means = {key: float(total) / batches_per_epoch for key, total in sums.items()}
         record = {
             "epoch": epoch + 1,
@@ -164,7 +183,7 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
         # every save_every_min minutes; a kill loses at most that much training, never its reproducibility.
         if epoch + 1 in test_points or time.monotonic() - last_save >= 60 * schedule.save_every_min:
             _save_state(state_path, fingerprint, epoch + 1, log, timings, trainable, device)
-            last_save = time.monotonic()
+            last_save, saved_epoch = time.monotonic(), epoch + 1
         if stop_after_epoch is not None and epoch + 1 >= stop_after_epoch:
             return None
     return _publish(run, scratch, log, timings)
@@ -201,6 +220,21 @@ def _resume(
         torch.cuda.set_rng_state_all(state["cuda_rng"])
     print(f"{run.name}: resuming after epoch {state['epoch']}")
     return state["epoch"], state["log"], state["timings"]
+
+
+def _first_non_finite(losses: list[torch.Tensor], grad_norms: list[torch.Tensor]) -> tuple[str, int] | None:
+    """("loss" or "gradient", the epoch's step) where the first non-finite value came, or None.
+
+    One host sync an epoch, where the losses are read anyway; a check per step would sync every step.
+    So the steps after a bad one still run, on the non-finite weights it left (AdamW turns a NaN or
+    infinite gradient into NaN weights), and are discarded: the run stops before that epoch's log,
+    checkpoint or state is written. A gradient counts as non-finite when its L2 norm is: a finite one
+    gets there only at norms of about 1e19 and more, where float32's squares overflow."""
+    finite = torch.stack([torch.isfinite(torch.stack(losses)), torch.isfinite(torch.stack(grad_norms))])
+    if bool(finite.all()):
+        return None
+    step = int(torch.argmin(finite.all(0).int()))
+    return ("loss" if not finite[0, step] else "gradient"), step
 
 
 def _save_policy(policy: Policy, ema: EMAModel | None, path: Path) -> None:
