@@ -14,7 +14,7 @@ from densepolicy import Policy, aggregate
 from densepolicy.envs import SUITES, make_env
 from densepolicy.envs.adroit import AdroitEnv
 from densepolicy.envs.metaworld import MetaWorldEnv
-from densepolicy.evaluate import evaluate_policy, evaluate_run, load_policy, run_episode
+from densepolicy.evaluate import batches, evaluate_policy, evaluate_run, load_policy, run_episodes
 from densepolicy.metrics import top_k_mean
 from densepolicy.runs import Layout, Run, grid, run_of
 from densepolicy.settings import parse_settings
@@ -58,7 +58,7 @@ def test_a_run_is_evaluated_at_every_test_point_with_a_video(trained):
     # The first observation and one frame per step of the final test point's first episode, replayed here.
     policy = load_policy(sorted(run.checkpoint_dir.glob("*.safetensors"))[-1]).eval()
     with make_env(TASK, obs_keys=policy.obs_keys, **params.env_settings(TASK)) as env:
-        success, _, steps = run_episode(policy, env, 0)
+        success, _, steps = run_episodes(policy, [env], [0])[0]
     assert success == saved["video_success"] and frames.shape[0] == 1 + steps
     assert frames.shape[-1] == 3 and frames.std() > 0
 
@@ -210,8 +210,8 @@ def test_a_sampling_policy_evaluates_the_same_on_every_rerun():
     )
     predicted, sample = [], policy.predict_action
 
-    def recording(obs):
-        out = sample(obs)
+    def recording(obs, generators=None):
+        out = sample(obs, generators)
         predicted.append(out["action"])
         return out
 
@@ -220,7 +220,7 @@ def test_a_sampling_policy_evaluates_the_same_on_every_rerun():
     def actions_of_episode(k):
         predicted.clear()
         with MetaWorldEnv(TASK, obs_keys=("state", "agent_pos"), episode_length=8) as env:
-            run_episode(policy, env, k)
+            run_episodes(policy, [env], [k])[0]
         return torch.cat(predicted)
 
     first = actions_of_episode(0)
@@ -229,20 +229,45 @@ def test_a_sampling_policy_evaluates_the_same_on_every_rerun():
     assert not torch.equal(first, actions_of_episode(1))
 
 
-def test_episodes_in_worker_processes_give_the_serial_successes(trained):
+@pytest.mark.parametrize("batch", [1, 2])
+def test_episodes_in_worker_processes_give_the_serial_successes(trained, batch):
     import dataclasses
 
     run, params = trained
-    serial = evaluate_run(
-        run, dataclasses.replace(params, evaluate=dataclasses.replace(params.evaluate, episodes=3)), progress=False
-    )
+
+    def evaluated(**changes):
+        evaluate = dataclasses.replace(params.evaluate, episodes=3, batch_episodes=batch, **changes)
+        return evaluate_run(run, dataclasses.replace(params, evaluate=evaluate), progress=False)
+
+    serial = evaluated()
     video = run.video.read_bytes()
-    parallel_settings = dataclasses.replace(
-        params, evaluate=dataclasses.replace(params.evaluate, episodes=3, workers=2)
-    )
-    parallel = evaluate_run(run, parallel_settings, progress=False)
+    parallel = evaluated(workers=2)
     assert [p["successes"] for p in parallel["test_points"]] == [p["successes"] for p in serial["test_points"]]
+    assert [p["env_steps"] for p in parallel["test_points"]] == [p["env_steps"] for p in serial["test_points"]]
     assert run.video.read_bytes() == video, "the same episode is recorded"
+
+
+def test_episodes_run_in_lockstep_batches_fixed_by_their_indices():
+    assert batches(5, 2) == [[0, 1], [2, 3], [4]]
+    assert batches(3, 20) == [[0, 1, 2]] and batches(2, 1) == [[0], [1]]
+
+
+def test_each_row_of_a_batch_draws_its_noise_from_its_own_episodes_generator():
+    """Episode k's sampling noise is the same alone and beside others: the batch changes only the last
+    bits of the arithmetic, never which noise an episode gets (one shared generator would)."""
+    policy = Policy(tiny_config("diffusion", encoder={"state_dim": 39}, action_dim=4, proprio_dim=4)).eval()
+    cond = torch.randn(3, policy.config.n_cond_tokens, policy.config.d_model)
+
+    def sampled(rows, ks):
+        return policy.head.sample(cond[rows], [torch.Generator().manual_seed(k) for k in ks])
+
+    together = sampled([0, 1, 2], [5, 6, 7])
+    for row, k in enumerate([5, 6, 7]):
+        assert torch.allclose(together[row], sampled([row], [k])[0], atol=1e-5)
+    assert not torch.allclose(together[0], sampled([0], [6])[0], atol=1e-3)
+    # One generator per row is torch's own stream seeded so: the serial evaluation's noise, bit for bit.
+    torch.manual_seed(5)
+    assert torch.equal(policy.head.sample(cond[:1]), sampled([0], [5]))
 
 
 def test_the_evaluation_cost_is_seconds_per_env_step_scaled_to_the_paper_protocol(workdir):
@@ -314,7 +339,7 @@ def test_an_adroit_episode_runs_all_200_steps_and_is_scored_at_the_last(monkeypa
     with AdroitEnv("adroit-door", obs_keys=("state", "agent_pos")) as env:
         # The success test scripted by step; the episode's stepping, truncation and scoring are the real ones.
         monkeypatch.setattr(env, "success", lambda: (env.steps in successes, False))
-        success, _, steps = run_episode(adroit_policy("adroit-door"), env, 0)
+        success, _, steps = run_episodes(adroit_policy("adroit-door"), [env], [0])[0]
     assert (success, steps) == (expected, 200)
 
 
@@ -327,5 +352,5 @@ def test_a_dropped_pen_ends_the_episode_early_as_a_failure(monkeypatch):
             return AdroitEnv.success(env)  # the real test, on the scripted height
 
         monkeypatch.setattr(env, "success", pen_at_next_height)
-        success, _, steps = run_episode(adroit_policy("adroit-pen"), env, 0)
+        success, _, steps = run_episodes(adroit_policy("adroit-pen"), [env], [0])[0]
     assert (success, steps) == (False, 30)

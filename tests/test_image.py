@@ -27,7 +27,7 @@ def test_policy_input_is_the_last_to_frames_oldest_first_and_channels_first():
         for _ in range(3)
     ]
     history = deque(steps, maxlen=2)  # the oldest of the three has left the history
-    obs = policy_input(history, policy)
+    obs = policy_input([history], policy)
     assert obs["image"].shape == (1, 2, 3, IMAGE_SIZE, IMAGE_SIZE) and obs["image"].dtype == torch.uint8
     assert obs["image"].is_contiguous()
     for t, step in enumerate(steps[1:]):

@@ -163,15 +163,18 @@ def bench_train(settings, variant: str, task: str, steps: int, root: Path) -> di
     return medians
 
 
-def bench_evaluate(settings, variant: str, task: str, episodes: int, workers: int, root: Path) -> dict[str, float]:
+def bench_evaluate(settings, variant: str, task: str, episodes: int, workers: int, root: Path,
+                   checkpoint: Path | None = None) -> dict[str, float]:  # fmt: skip
     """Seconds per evaluation episode, serial and on `workers` processes (their start-up included, as
-    the stage pays it once per run), and the outcomes of both."""
+    the stage pays it once per run), and the outcomes of both; with `evaluate.batch_episodes` > 1 also
+    the episodes in lockstep batches, and how many outcomes the batch changed. The policy is untrained
+    unless a `checkpoint` is given (a trained one succeeds, so its outcomes can change)."""
     from .evaluate import evaluate_in_parallel, evaluate_policy
     from .policy import load_policy
 
-    policy, _ = untrained_policy(settings, variant, task, root)
-    path = root / "policy.safetensors"
-    policy.save(path)
+    path = checkpoint or root / "policy.safetensors"
+    if checkpoint is None:
+        untrained_policy(settings, variant, task, root)[0].save(path)
     env_settings = settings.env_settings(task)
     start = time.perf_counter()
     serial = evaluate_policy(load_policy(path), task, episodes, env_settings, progress=False)
@@ -181,12 +184,20 @@ def bench_evaluate(settings, variant: str, task: str, episodes: int, workers: in
     parallel_seconds = time.perf_counter() - start
     if (serial["successes"], serial["env_steps"]) != (parallel["successes"], parallel["env_steps"]):
         raise RuntimeError(f"{workers} workers gave other outcomes than a serial evaluation: {parallel} != {serial}")
-    return {
+    result = {
         "serial s/episode": serial_seconds / episodes,
         f"{workers} workers s/episode": parallel_seconds / episodes,
         "env steps/episode": serial["env_steps"] / episodes,
         "successes": sum(serial["successes"]),
     }
+    batch = settings.evaluate.batch_episodes
+    if batch > 1:
+        start = time.perf_counter()
+        batched = evaluate_policy(load_policy(path), task, episodes, env_settings, batch, progress=False)
+        result[f"batch {batch} s/episode"] = (time.perf_counter() - start) / episodes
+        result["batched successes"] = sum(batched["successes"])
+        result["outcomes the batch changed"] = sum(a != b for a, b in zip(serial["successes"], batched["successes"]))
+    return result
 
 
 def main(argv=None) -> None:
@@ -198,6 +209,7 @@ def main(argv=None) -> None:
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
     parser.add_argument("--episodes", type=int, default=6, help="evaluate: episodes per timing")
     parser.add_argument("--workers", type=int, default=2, help="evaluate: worker processes beside the serial run")
+    parser.add_argument("--checkpoint", type=Path, help="evaluate: a saved policy of the variant (default: untrained)")
     args = parser.parse_args(argv)
     for flag in ("steps", "episodes", "workers"):
         if getattr(args, flag) < 1:
@@ -220,11 +232,14 @@ def run_bench(args: argparse.Namespace) -> None:
               f"data {medians['per-sample data'] / medians['batched data']:.1f}x")  # fmt: skip
         return
     if args.what == "evaluate":
-        runtime.setup(gl=True, threads=1)  # batch-1 inference on one thread, as the evaluate stage runs it
+        runtime.setup(gl=True, threads=1)  # inference on one thread, as the evaluate stage runs it
         settings = load_settings(args.params)
         with tempfile.TemporaryDirectory() as root:
-            result = bench_evaluate(settings, args.variant, args.task, args.episodes, args.workers, Path(root))
-        print(f"{args.variant} on {args.task} ({args.params}): {args.episodes} episodes of an untrained policy")
+            result = bench_evaluate(
+                settings, args.variant, args.task, args.episodes, args.workers, Path(root), args.checkpoint
+            )
+        policy = f"of {args.checkpoint}" if args.checkpoint else "of an untrained policy"
+        print(f"{args.variant} on {args.task} ({args.params}): {args.episodes} episodes {policy}")
         for name, value in result.items():
             print(f"  {name:<22} {value:8.2f}")
         serial, parallel = result["serial s/episode"], result[f"{args.workers} workers s/episode"]
@@ -232,6 +247,9 @@ def run_bench(args: argparse.Namespace) -> None:
         points = len(budget.test_points)
         hours = points * budget.episodes / 3600
         print(f"  serial / {args.workers} workers: {serial / parallel:.2f}x")
+        batch = settings.evaluate.batch_episodes
+        if batch > 1:
+            print(f"  serial / batch {batch}: {serial / result[f'batch {batch} s/episode']:.2f}x")
         print(f"  a run's evaluation ({points} test points of {budget.episodes} episodes): "
               f"{hours * serial:.2f} h serial, {hours * parallel:.2f} h on {args.workers} workers")  # fmt: skip
         return

@@ -5,7 +5,8 @@
 
 Evaluation episodes come from the `eval` split of the task's starts, disjoint from the demos by
 construction. The policy sees the latest To observations (the first one repeated at the start)
-and executes Ta actions per inference; torch's generator is seeded with the episode index, so
+and executes Ta actions per inference; `evaluate.batch_episodes` episodes run in lockstep with one
+batched policy call, and each draws its sampling noise from a generator seeded with its index, so
 sampling policies draw the same noise on every rerun. An episode's outcome is the environment's
 success test at its last step: MetaWorld episodes stop at the first success, Adroit episodes run
 their 200 steps (DP3's protocol; a dropped pen stops early, as a failure). The paper's metric is
@@ -15,6 +16,7 @@ the mean of the top-5 test-point success rates.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import multiprocessing
 import time
@@ -39,72 +41,128 @@ from .runs import Run, check_run, run_of
 from .settings import Settings, load_settings
 
 
-def policy_input(history, policy: Policy) -> dict[str, torch.Tensor]:
-    """The last To env observations -> the policy's obs dict (1, To, ...), in the policy's layout."""
+def policy_input(histories, policy: Policy) -> dict[str, torch.Tensor]:
+    """Each episode's last To env observations -> the policy's obs dict (B, To, ...), in the policy's layout."""
     spec = policy.config.obs_spec()
-    return policy_layout(spec, {obs.key: np.stack([step[obs.key] for step in history])[None] for obs in spec})
+    arrays = {obs.key: np.stack([[step[obs.key] for step in history] for history in histories]) for obs in spec}
+    return policy_layout(spec, arrays)
 
 
-def run_episode(policy: Policy, env, k: int, frames: list | None = None) -> tuple[bool, list[float], int]:
-    """Episode k of the eval split: (success, milliseconds per inference, env steps). Appends RGB frames if given."""
+Outcome = tuple[bool, list[float], int]  # (success, milliseconds per inference, env steps)
+
+
+def run_episodes(policy: Policy, envs: list, ks: list[int], frames: list | None = None) -> list[Outcome]:
+    """Episodes `ks` of the eval split in lockstep, episode ks[j] on envs[j]: one batched policy call
+    for the episodes still running (Diffusion Policy's runners step a vector of environments so). With
+    `frames`, the first episode's RGB frames are appended to it.
+
+    Episode k draws its sampling noise (diffusion) from a generator of its own seeded with k, the
+    same noise at every test point and in every process; with one episode this is the serial
+    evaluation, bit for bit. In a batch, an episode's outcome depends on which episodes share it only
+    through the last bits of the batched arithmetic, so `evaluate.batch_episodes` is a tracked setting."""
     cfg = policy.config
-    # A sampling policy (diffusion noise) draws the same noise in episode k at every test point and in
-    # every process, so an evaluation is as reproducible as the training it follows.
-    torch.manual_seed(k)
-    obs, _ = env.reset(k, split="eval")
-    if frames is not None:
-        frames.append(obs["image"])
-    history = deque([obs] * cfg.n_obs_steps, maxlen=cfg.n_obs_steps)
-    timings, steps = [], 0
-    while True:
+    generators = [torch.Generator().manual_seed(k) for k in ks]
+    histories, outcomes = [], [None] * len(ks)
+    timings, steps = [[] for _ in ks], [0] * len(ks)
+    for j, (env, k) in enumerate(zip(envs, ks)):
+        obs, _ = env.reset(k, split="eval")
+        if frames is not None and j == 0:
+            frames.append(obs["image"])
+        histories.append(deque([obs] * cfg.n_obs_steps, maxlen=cfg.n_obs_steps))
+    running = list(range(len(ks)))
+    while running:
         started = time.perf_counter()
-        actions = policy.predict_action(policy_input(history, policy))["action"][0].cpu().numpy()
-        timings.append(1e3 * (time.perf_counter() - started))
-        for i, action in enumerate(actions):
-            # Only the observations the next inference will read are rendered.
-            observe = frames is not None or i >= len(actions) - cfg.n_obs_steps
-            obs, _, terminated, truncated, info = env.step(action, observe=observe)
-            steps += 1
-            if observe:
-                history.append(obs)
-                if frames is not None:
-                    frames.append(obs["image"])
-            if terminated or truncated:
-                return bool(info["success"]), timings, steps
+        inputs = policy_input([histories[j] for j in running], policy)
+        actions = policy.predict_action(inputs, [generators[j] for j in running])["action"].cpu().numpy()
+        ms = 1e3 * (time.perf_counter() - started)
+        for row, j in enumerate(running):
+            timings[j].append(ms)
+            record = frames if frames is not None and j == 0 else None
+            taken, success = _execute(envs[j], actions[row], histories[j], cfg.n_obs_steps, record)
+            steps[j] += taken
+            if success is not None:
+                outcomes[j] = (success, timings[j], steps[j])
+        running = [j for j in running if outcomes[j] is None]
+    return outcomes
 
 
-def evaluate_policy(
-    policy: Policy, task: str, episodes: int, env_settings: dict, frames: list | None = None, progress: bool = True
-) -> dict:
-    """Success over `episodes` evaluation episodes; with `frames`, episode 0's RGB frames are appended to it."""
+def _execute(
+    env, actions: np.ndarray, history: deque, n_obs_steps: int, frames: list | None
+) -> tuple[int, bool | None]:
+    """An episode's Ta actions: (env steps taken, its success if it ended, else None)."""
+    for i, action in enumerate(actions):
+        # Only the observations the next inference will read are rendered.
+        observe = frames is not None or i >= len(actions) - n_obs_steps
+        obs, _, terminated, truncated, info = env.step(action, observe=observe)
+        if observe:
+            history.append(obs)
+            if frames is not None:
+                frames.append(obs["image"])
+        if terminated or truncated:
+            return i + 1, bool(info["success"])
+    return len(actions), None
+
+
+def batches(episodes: int, batch: int) -> list[list[int]]:
+    """The episodes of a test point in lockstep groups, fixed by their indices: [0..B-1], [B..2B-1], ..."""
+    return [list(range(first, min(first + batch, episodes))) for first in range(0, episodes, batch)]
+
+
+@contextlib.contextmanager
+def environments(task: str, keys: tuple[str, ...], env_settings: dict, n: int, record: bool = False):
+    """`n` environments of the task, built once and reset per episode; the first also renders RGB when
+    `record` (the video's episode, episode 0, runs on it)."""
+    with contextlib.ExitStack() as stack:
+        with_image = tuple(dict.fromkeys((*keys, "image")))
+        yield [
+            stack.enter_context(make_env(task, obs_keys=with_image if record and i == 0 else keys, **env_settings))
+            for i in range(n)
+        ]
+
+
+def evaluate_on(policy: Policy, envs: list, episodes: int, batch: int, frames: list | None = None,
+                progress: bool = True) -> dict:  # fmt: skip
+    """Success over `episodes` evaluation episodes on `envs`, `batch` at a time in lockstep; with
+    `frames`, episode 0's RGB frames are appended to it."""
     policy.eval()
-    keys = tuple(dict.fromkeys((*policy.obs_keys, *(("image",) if frames is not None else ()))))
-    with make_env(task, obs_keys=keys, **env_settings) as env:
-        episodes_ = tqdm(range(episodes), desc=f"{task} eval", leave=False, disable=not progress)
-        return _test_point([run_episode(policy, env, k, frames if k == 0 else None) for k in episodes_])
+    outcomes = []
+    for group in tqdm(batches(episodes, batch), desc="eval", leave=False, disable=not progress):
+        outcomes += run_episodes(policy, envs[: len(group)], group, frames if group[0] == 0 else None)
+    return _test_point(outcomes)
 
 
-# A worker process's simulator and the policy it last loaded (evaluate.workers > 1).
+def evaluate_policy(policy: Policy, task: str, episodes: int, env_settings: dict, batch: int = 1,
+                    frames: list | None = None, progress: bool = True) -> dict:  # fmt: skip
+    """`evaluate_on` a policy, on environments of its own."""
+    n = len(batches(episodes, batch)[0])
+    with environments(task, policy.obs_keys, env_settings, n, record=frames is not None) as envs:
+        return evaluate_on(policy, envs, episodes, batch, frames, progress)
+
+
+# A worker process's simulators and the policy it last loaded (evaluate.workers > 1).
 _WORKER: dict = {}
 
 
 def _start_worker(task: str, env_settings: dict) -> None:
     runtime.setup(gl=True, threads=1)
-    _WORKER.update(task=task, env_settings=env_settings)
+    _WORKER.update(task=task, env_settings=env_settings, envs=[])
 
 
-def _episode_in_worker(path: str, k: int) -> tuple[bool, list[float], int]:
+def _batch_in_worker(path: str, ks: list[int]) -> list[Outcome]:
     if _WORKER.get("path") != path:
         policy = load_policy(path)
         if _WORKER.get("keys") != policy.obs_keys:
-            if "env" in _WORKER:
-                _WORKER["env"].close()
-            _WORKER["env"] = make_env(_WORKER["task"], obs_keys=policy.obs_keys, **_WORKER["env_settings"])
+            for env in _WORKER["envs"]:
+                env.close()
+            _WORKER["envs"] = []
         _WORKER.update(path=path, policy=policy, keys=policy.obs_keys)
-    return run_episode(_WORKER["policy"], _WORKER["env"], k)
+    envs = _WORKER["envs"]
+    while len(envs) < len(ks):
+        envs.append(make_env(_WORKER["task"], obs_keys=_WORKER["keys"], **_WORKER["env_settings"]))
+    return run_episodes(_WORKER["policy"], envs[: len(ks)], ks)
 
 
-def _test_point(outcomes: list[tuple[bool, list[float], int]]) -> dict:
+def _test_point(outcomes: list[Outcome]) -> dict:
     successes = [success for success, _, _ in outcomes]
     timings = [ms for _, times, _ in outcomes for ms in times]
     return {
@@ -116,26 +174,26 @@ def _test_point(outcomes: list[tuple[bool, list[float], int]]) -> dict:
 
 
 def evaluate_in_parallel(checkpoints: list[Path], task: str, episodes: int, env_settings: dict, workers: int,
-                         frames: list, progress: bool = True) -> list[dict]:  # fmt: skip
-    """Every (checkpoint, episode) on `workers` spawned processes; the video episode (the last
-    checkpoint's episode 0) here meanwhile. Each episode seeds its own sampling noise, so the
-    outcomes are those of a serial evaluation."""
+                         frames: list, batch: int = 1, progress: bool = True) -> list[dict]:  # fmt: skip
+    """Every (checkpoint, batch of episodes) on `workers` spawned processes; the video's batch (the last
+    checkpoint's first, with episode 0) here meanwhile. The batches are fixed by the episode indices and
+    each episode seeds its own sampling noise, so the outcomes are those of a serial evaluation."""
     context = multiprocessing.get_context("spawn")  # each worker opens its own GL context
-    jobs = [(path, k) for path in checkpoints for k in range(episodes)]
+    groups = batches(episodes, batch)
+    jobs = [(path, i) for path in checkpoints for i in range(len(groups))]
     recorded = (checkpoints[-1], 0)
     with ProcessPoolExecutor(
         workers, mp_context=context, initializer=_start_worker, initargs=(task, env_settings)
     ) as pool:
         futures = {
-            pool.submit(_episode_in_worker, str(path), k): (path, k) for path, k in jobs if (path, k) != recorded
+            pool.submit(_batch_in_worker, str(path), groups[i]): (path, i) for path, i in jobs if (path, i) != recorded
         }
         policy = load_policy(recorded[0])
-        keys = tuple(dict.fromkeys((*policy.obs_keys, "image")))
-        with make_env(task, obs_keys=keys, **env_settings) as env:
-            outcomes = {recorded: run_episode(policy, env, 0, frames)}
+        with environments(task, policy.obs_keys, env_settings, len(groups[0]), record=True) as envs:
+            outcomes = {recorded: run_episodes(policy, envs, groups[0], frames)}
         for future in tqdm(as_completed(futures), total=len(futures), desc=f"{task} eval", disable=not progress):
             outcomes[futures[future]] = future.result()
-    return [_test_point([outcomes[path, k] for k in range(episodes)]) for path in checkpoints]
+    return [_test_point([o for i in range(len(groups)) for o in outcomes[path, i]]) for path in checkpoints]
 
 
 def write_video(frames: list, path: Path, fps: int = 20) -> None:
@@ -181,15 +239,20 @@ def evaluate_run(run: Run, settings: Settings, progress: bool = True) -> dict:
         check_is_variant(config, run, settings, str(path))
         check_fits_task(config, run.task, settings, str(path))
     env_settings, frames, workers = settings.env_settings(run.task), [], settings.evaluate.workers
+    batch = settings.evaluate.batch_episodes
     started = time.perf_counter()
     if workers > 1:
-        results = evaluate_in_parallel(checkpoints, run.task, episodes, env_settings, workers, frames, progress)
+        results = evaluate_in_parallel(
+            checkpoints, run.task, episodes, env_settings, workers, frames, batch, progress=progress
+        )
     else:
-        # The video is the final test point's first episode, recorded while it is evaluated.
-        results = []
-        for path in tqdm(checkpoints, desc=run.name, disable=not progress):
-            record = frames if path == checkpoints[-1] else None
-            results.append(evaluate_policy(load_policy(path), run.task, episodes, env_settings, record, progress))
+        # The video is the final test point's first episode, recorded while it is evaluated. The
+        # environments serve every test point: building one costs seconds (3 s for Hammer, measured here).
+        results, keys = [], load_policy(checkpoints[0]).obs_keys
+        with environments(run.task, keys, env_settings, len(batches(episodes, batch)[0]), record=True) as envs:
+            for path in tqdm(checkpoints, desc=run.name, disable=not progress):
+                record = frames if path == checkpoints[-1] else None
+                results.append(evaluate_on(load_policy(path), envs, episodes, batch, record, progress))
     points = [{"epoch": int(path.stem.split("_")[1]), **result} for path, result in zip(checkpoints, results)]
     write_video(frames, run.video)
     rates = [point["success_rate"] for point in points]
@@ -204,7 +267,8 @@ def evaluate_run(run: Run, settings: Settings, progress: bool = True) -> dict:
         "test_points": points,
     }  # fmt: skip
     write_text(run.evaluation, json.dumps(metrics, indent=1))
-    timing = {"run": run.name, "seconds": round(seconds, 1), "workers": workers, "test_points": timings}
+    timing = {"run": run.name, "seconds": round(seconds, 1), "workers": workers, "batch_episodes": batch}
+    timing["test_points"] = timings
     write_text(run.eval_timing, json.dumps(timing, indent=1))
     return metrics
 
@@ -220,7 +284,7 @@ def main(argv=None) -> None:
     )
     parser.add_argument("--params", default="params.yaml")
     args = parser.parse_args(argv)
-    # Batch-1 inference gains nothing from a second thread, and on a busy machine OpenMP's hand-off
+    # Inference at these batch sizes gains nothing from a second thread, and on a busy machine OpenMP's hand-off
     # between two threads was measured here to cost 40x (23 ms -> 1 s per call).
     runtime.setup(gl=True, threads=1)
     try:
@@ -230,9 +294,8 @@ def main(argv=None) -> None:
                 raise ValueError(f"--episodes: expected an integer >= 1, got {args.episodes}")
             episodes = args.episodes or settings.evaluate.episodes
             check_fits_task(saved_config(args.checkpoint), args.task, settings, str(args.checkpoint))
-            result = evaluate_policy(
-                load_policy(args.checkpoint), args.task, episodes, settings.env_settings(args.task)
-            )
+            policy, env_settings = load_policy(args.checkpoint), settings.env_settings(args.task)
+            result = evaluate_policy(policy, args.task, episodes, env_settings, settings.evaluate.batch_episodes)
             print(
                 json.dumps(
                     {"checkpoint": str(args.checkpoint), "task": args.task, "episodes": episodes, **result}, indent=1

@@ -76,6 +76,19 @@ def _comparison(params: str) -> Callable[[], str]:
     return block
 
 
+def _budget(*params: str) -> Callable[[], str]:
+    """A block of what profiles' grids will cost, from the cpu profile's committed timings."""
+
+    def block() -> str:
+        from .budget import markdown
+        from .settings import load_settings
+
+        measured = load_settings("params-cpu.yaml")
+        return "\n\n".join(markdown(load_settings(path), measured) for path in params)
+
+    return block
+
+
 def _recipes() -> str:
     """Which training recipe each trained variant of each profile gets: optimizer, warm-up, EMA, proprio mask."""
     from .config import PolicyConfig
@@ -126,6 +139,9 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "profile-quick": _profile_markdown("results/quick/profile/amd-epyc.json"),
     "comparison-cpu": _comparison("params-cpu.yaml"),
     "comparison-cpu-plateau": _comparison("params-cpu-plateau.yaml"),
+    "comparison-evidence": _comparison("params-evidence.yaml"),
+    "budget-evidence": _budget("params-evidence.yaml"),
+    "budget-evidence-ablations": _budget("params-evidence-recipe.yaml", "params-evidence-ourobs.yaml"),
     "recipes": _recipes,
     "authors": _authors,
     "paramcount": _paramcount,
