@@ -1,12 +1,17 @@
 """Bad input that a hash cannot see, by class (issue 31): a store that breaks its invariants, a
-training that goes non-finite, a checkpoint of non-finite weights. Each case stops its entry point
-with one line naming the invariant, a non-zero exit, and every output's md5 unchanged."""
+training that goes non-finite, a checkpoint of non-finite weights, a write that the system refuses.
+Each case stops its entry point with one line naming the invariant or the file, a non-zero exit,
+and every output's md5 unchanged."""
 
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
+import subprocess
+import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -264,3 +269,106 @@ def test_a_checkpoint_of_non_finite_values_stops_evaluation_before_any_environme
     path, name = spoil_checkpoint(project, epoch, pick)
     monkeypatch.setattr(evaluate, "make_env", lambda *a, **k: pytest.fail("an environment was built"))
     check_refused(evaluate_main, args(path), project, re.escape(f"{path}: ") + message.format(name=re.escape(name)))
+
+
+# --- Writes the system refuses, for real: a small tmpfs (a full disk; read-only), a folder without write
+# permission. Each entry point runs in its own process, whose whole stderr is the one line.
+
+
+@contextmanager
+def tmpfs(path: Path, read_only: bool = False):
+    path.mkdir(parents=True, exist_ok=True)
+    options = "size=1m,ro" if read_only else "size=1m"
+    mounted = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(path)], capture_output=True, text=True
+    )
+    if mounted.returncode:
+        pytest.skip(
+            f"a full or read-only disk is a small tmpfs here, and mounting one failed: {mounted.stderr.strip()}"
+        )
+    try:
+        yield
+    finally:
+        subprocess.run(["umount", "--lazy", str(path)], check=True)
+
+
+def fill(folder: Path, room: int) -> None:
+    """Leave `room` bytes free on folder's file system."""
+    stats = os.statvfs(folder)
+    with open(folder / ".filler", "wb") as filler:
+        os.posix_fallocate(filler.fileno(), 0, stats.f_bavail * stats.f_frsize - room)
+
+
+def checkpoint_bytes(root: Path) -> int:
+    return (root / "runs/quick/dense-state/reach-v3/seed0/checkpoints/epoch_00001.safetensors").stat().st_size
+
+
+@contextmanager
+def full_scratch(root: Path, room):
+    with tmpfs(root / ".scratch/quick"):
+        fill(root / ".scratch/quick", room(root))
+        yield []
+
+
+@contextmanager
+def full_demos(root: Path):
+    demos = root / "data/quick/demos"
+    shutil.move(demos, root / "demos")
+    with tmpfs(demos):
+        shutil.copytree(root / "demos", demos, dirs_exist_ok=True)
+        fill(demos, 32 << 10)  # the new store takes 160 kB
+        yield []
+
+
+@contextmanager
+def read_only_scratch(root: Path):
+    with tmpfs(root / ".scratch/quick", read_only=True):
+        yield []
+
+
+@contextmanager
+def unwritable_run_folder(root: Path):
+    """The run's folder of published outputs without write permission, which root has only without
+    CAP_DAC_OVERRIDE (setpriv drops it)."""
+    if os.geteuid() == 0 and not shutil.which("setpriv"):
+        pytest.skip(
+            "root writes whatever the permissions say; dropping its CAP_DAC_OVERRIDE needs setpriv (util-linux)"
+        )
+    folder = root / "runs/quick/dense-state/reach-v3/seed0"
+    folder.chmod(0o555)
+    try:
+        yield ["setpriv", "--bounding-set=-dac_override,-dac_read_search"] if os.geteuid() == 0 else []
+    finally:
+        folder.chmod(0o755)
+
+
+PROGRESS = re.compile(rf"({TASK}|dense-state/{TASK}/seed0): +\d+%\|")
+DEMOS = ["-m", "densepolicy.demos", "--task", TASK, "--params", "params-demos.yaml"]
+RESOURCE_CASES = {
+    "a full disk at the training state": (lambda root: full_scratch(root, lambda root: checkpoint_bytes(root) + (64 << 10)), ["-m", "densepolicy.train", *TRAIN], rf"{SCRATCH}/state\.pt: no space left on device while writing the training state"),
+    "a full disk at a checkpoint": (lambda root: full_scratch(root, lambda root: 4 << 10), ["-m", "densepolicy.train", *TRAIN], rf"{SCRATCH}/checkpoints/epoch_00001\.safetensors: no space left on device while writing the policy"),
+    "a full disk at the demo store": (full_demos, DEMOS, r"data/quick/demos/reach-v3\.zarr: no space left on device while writing the demo store"),
+    "a read-only scratch directory": (read_only_scratch, ["-m", "densepolicy.train", *TRAIN], rf"{SCRATCH}: read-only file system while writing the run's scratch directory"),
+    "no permission in the run's folder": (unwritable_run_folder, ["-m", "densepolicy.train", *TRAIN], r"runs/quick/dense-state/reach-v3/seed0/checkpoints: permission denied while writing the checkpoints"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", RESOURCE_CASES)
+def test_a_refused_write_stops_in_one_line_naming_the_file_and_leaves_no_temporary(project, case):
+    condition, args, message = RESOURCE_CASES[case]
+    # One demo of reach-v3 with small frames and clouds, as tests/test_demos.py makes them.
+    demos = {"n_demos": 1, "max_attempts": 2, "episode_length": 200, "image_size": 16, "depth_size": 32, "n_points": 64}
+    params = tiny_params(epochs=2)
+    (project / "params-demos.yaml").write_text(json.dumps(params | {"demos": params["demos"] | demos}))
+    environment = {**os.environ, "OMP_NUM_THREADS": "1", "TQDM_DISABLE": "1"}
+    with condition(project) as prefix:
+        before = outputs(project)
+        done = subprocess.run(
+            [*prefix, sys.executable, *args], cwd=project, env=environment, capture_output=True, text=True, timeout=300
+        )
+        # Progress bars, then the line: no traceback, and none of the lines zarr's pending writes printed at exit.
+        *progress, last = [line for line in done.stderr.splitlines() if line]
+        assert done.returncode != 0
+        assert re.fullmatch(f"error: {message}", last) and all(PROGRESS.match(line) for line in progress), done.stderr
+        assert outputs(project) == before
+        assert not [path for path in project.rglob("*.tmp*")]

@@ -5,15 +5,38 @@ A file is replaced in one rename. A directory cannot be renamed over a non-empty
 takes three steps: the old one is renamed aside, the new one renamed in, the old one deleted. A
 kill between the steps leaves the aside copy, which the next write of the same path resolves
 first (`recover`): with the new one in place it is deleted, else it is renamed back.
+
+A write the system refuses (a full disk or quota, no permission, a read-only file system) stops in
+one line naming the output and the reason (`WriteRefused`), with the temporary removed and the old
+output in place:
+
+    runs/quick/dense-state/hammer-v3/seed0/checkpoints: no space left on device while writing the checkpoints
 """
 
 from __future__ import annotations
 
+import errno
 import os
 import shutil
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+
+# The errors of a write that the system refuses for want of a resource, in words.
+_REFUSALS = {
+    errno.ENOSPC: "no space left on device",
+    errno.EDQUOT: "disk quota exceeded",
+    errno.EACCES: "permission denied",
+    errno.EROFS: "read-only file system",
+}
+# What a failed writer's folder is asked to take, to learn the system's reason (`_refusal`): more than a
+# page or block, the most a full disk can have left after a writer filled it.
+_PROBE_BYTES = 1 << 16
+
+
+class WriteRefused(ValueError):
+    """The system refused a write; one line naming the output and why. A ValueError, so that every
+    entry point prints it as its one line of error."""
 
 
 def _remove(path: Path) -> None:
@@ -41,28 +64,65 @@ def recover(path: str | Path) -> None:
 
 
 @contextmanager
-def replacing(path: str | Path) -> Iterator[Path]:
+def refused_writes(path: str | Path, what: str = "it") -> Iterator[None]:
+    """Within the block, an OSError of a refused write (`_REFUSALS`) becomes one `WriteRefused` line
+    naming `path` and `what` was being written; other errors pass unchanged."""
+    try:
+        yield
+    except OSError as error:
+        if error.errno not in _REFUSALS:
+            raise
+        raise WriteRefused(f"{path}: {_REFUSALS[error.errno]} while writing {what}") from None
+
+
+def _refusal(tmp: Path) -> OSError | None:
+    """Why the system refuses writes where `tmp` is, if it does: asked by writing there. torch.save
+    reports a full disk as `unexpected pos 790144 vs 790032` and safetensors in an error type of its
+    own; a write of our own gets the system's errno."""
+    probe = tmp / ".probe" if tmp.is_dir() else tmp
+    try:
+        with open(probe, "ab") as file:
+            file.write(bytes(_PROBE_BYTES))
+    except OSError as error:
+        return error
+    return None
+
+
+@contextmanager
+def replacing(path: str | Path, what: str = "it") -> Iterator[Path]:
     """Yields a temporary path to write `path`'s new content to (a file or a directory, its suffix
     kept for writers that pick a format from it); it replaces `path` when the block succeeds and is
-    removed when the block fails."""
+    removed when the block fails. A refused write (`refused_writes`) names `what` is written."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    recover(path)
     tmp, old = _siblings(path)
-    try:
-        yield tmp
-    except BaseException:
-        _remove(tmp)
-        raise
-    if tmp.is_dir() and path.exists():
-        os.replace(path, old)
-        os.replace(tmp, path)
-        _remove(old)
-    else:
-        os.replace(tmp, path)
+    with refused_writes(path, what):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        recover(path)
+        try:
+            yield tmp
+            if tmp.is_dir() and path.exists():
+                os.replace(path, old)
+                try:
+                    os.replace(tmp, path)
+                except OSError:
+                    os.replace(old, path)
+                    raise
+                _remove(old)
+            else:
+                os.replace(tmp, path)
+        except Exception as error:
+            # A writer that hides the system's error: ask the system, before the temporary frees its space.
+            refusal = None if isinstance(error, OSError) else _refusal(tmp)
+            _remove(tmp)
+            if refusal is not None and refusal.errno in _REFUSALS:
+                raise refusal from None
+            raise
+        except BaseException:
+            _remove(tmp)
+            raise
 
 
-def write_text(path: str | Path, text: str) -> Path:
-    with replacing(path) as tmp:
+def write_text(path: str | Path, text: str, what: str = "it") -> Path:
+    with replacing(path, what) as tmp:
         tmp.write_text(text)
     return Path(path)

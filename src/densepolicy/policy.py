@@ -62,10 +62,9 @@ class Policy(nn.Module):
         return self.head.compute_loss(cond, self.normalizer.normalize("action", action.float()))
 
     @torch.no_grad()
-    def predict_action(self, obs: dict, generators: list[torch.Generator] | None = None) -> dict[str, torch.Tensor]:
-        """`generators`: one per row, from which a sampling head draws that row's noise (None: torch's own)."""
+    def predict_action(self, obs: dict) -> dict[str, torch.Tensor]:
         cond = self.encoder(self._normalize_obs(obs))
-        action_pred = self.normalizer.unnormalize("action", self.head.sample(cond, generators))
+        action_pred = self.normalizer.unnormalize("action", self.head.sample(cond))
         start = self.config.n_obs_steps - 1
         return {"action": action_pred[:, start : start + self.config.n_action_steps], "action_pred": action_pred}
 
@@ -99,7 +98,7 @@ class Policy(nn.Module):
         """Write weights, normalizer and config to one safetensors file, atomically."""
         tensors = {name: t.detach().cpu().contiguous() for name, t in self.state_dict().items()}
         metadata = {_METADATA_KEY: json.dumps({"format": _FORMAT, "config": self.config.to_dict()})}
-        with replacing(path) as tmp:
+        with replacing(path, "the policy") as tmp:
             save_file(tensors, tmp, metadata=metadata)
         return Path(path)
 

@@ -33,7 +33,7 @@ import torch
 from tqdm import tqdm
 
 from . import runtime
-from .atomic import replacing, write_text
+from .atomic import refused_writes, replacing, write_text
 from .data import SequenceDataset
 from .lock import exclusive, run_lock
 from .policy import Policy
@@ -84,8 +84,8 @@ def epoch_order(n: int, seed: int, epoch: int) -> list[int]:
     return torch.randperm(n, generator=torch.Generator().manual_seed(seed * 1_000_003 + epoch)).tolist()
 
 
-def _atomic_torch_save(obj, path: Path) -> None:
-    with replacing(path) as tmp:
+def _atomic_torch_save(obj, path: Path, what: str) -> None:
+    with replacing(path, what) as tmp:
         torch.save(obj, tmp)
 
 
@@ -125,7 +125,8 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
     start_epoch, log, timings = _resume(run, state_path, fingerprint, trainable, device)
     saved_epoch = start_epoch
     if start_epoch < budget.epochs:
-        (scratch / "checkpoints").mkdir(parents=True, exist_ok=True)
+        with refused_writes(scratch, "the run's scratch directory"):
+            (scratch / "checkpoints").mkdir(parents=True, exist_ok=True)
     parameters = [parameter for parameter in policy.parameters() if parameter.requires_grad]
 
     test_points = set(budget.test_points)
@@ -198,7 +199,7 @@ def _save_state(
         "cuda_rng": torch.cuda.get_rng_state_all() if device.type == "cuda" else [],
     }
     saved = {"fingerprint": fingerprint, "epoch": epoch, "log": log, "timings": timings, **states, **rng}
-    _atomic_torch_save(saved, path)
+    _atomic_torch_save(saved, path, "the training state")
 
 
 def _resume(
@@ -255,10 +256,10 @@ def _publish(run: Run, scratch: Path, log: list[dict], timings: list[dict]) -> P
     the log and clears the scratch directory."""
     finished = scratch / "checkpoints"
     if finished.exists():
-        with replacing(run.checkpoint_dir) as staged:
+        with replacing(run.checkpoint_dir, "the checkpoints") as staged:
             os.replace(finished, staged)
-    write_text(run.train_log, "".join(json.dumps(record) + "\n" for record in log))
-    write_text(run.train_timing, "".join(json.dumps(record) + "\n" for record in timings))
+    write_text(run.train_log, "".join(json.dumps(record) + "\n" for record in log), "the train log")
+    write_text(run.train_timing, "".join(json.dumps(record) + "\n" for record in timings), "the training timings")
     shutil.rmtree(scratch)
     return run.checkpoint_dir
 
