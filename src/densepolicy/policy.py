@@ -62,9 +62,10 @@ class Policy(nn.Module):
         return self.head.compute_loss(cond, self.normalizer.normalize("action", action.float()))
 
     @torch.no_grad()
-    def predict_action(self, obs: dict) -> dict[str, torch.Tensor]:
+    def predict_action(self, obs: dict, generators: list[torch.Generator] | None = None) -> dict[str, torch.Tensor]:
+        """`generators`: one per row, from which a sampling head draws that row's noise (None: torch's own)."""
         cond = self.encoder(self._normalize_obs(obs))
-        action_pred = self.normalizer.unnormalize("action", self.head.sample(cond))
+        action_pred = self.normalizer.unnormalize("action", self.head.sample(cond, generators))
         start = self.config.n_obs_steps - 1
         return {"action": action_pred[:, start : start + self.config.n_action_steps], "action_pred": action_pred}
 
