@@ -23,10 +23,10 @@ from .settings import Settings, load_settings
 REFERENCE = "dense-pointcloud"  # the variant whose task-to-task ratio scales a missing cell
 
 
-def _measured(settings: Settings) -> dict[tuple[str, str], dict[str, float]]:
+def _measured(settings: Settings, layout: Layout) -> dict[tuple[str, str], dict[str, float]]:
     """(variant, task) -> seconds per epoch, env steps per episode, CPU seconds per env step."""
     cells: dict[tuple[str, str], list[tuple[float, float, float]]] = {}
-    for run in grid(settings, Layout.of(settings)):
+    for run in grid(settings, layout):
         if not (run.train_timing.is_file() and run.eval_timing.is_file() and run.evaluation.is_file()):
             continue
         epochs = [json.loads(line)["seconds"] for line in run.train_timing.read_text().splitlines()]
@@ -67,8 +67,9 @@ def _cost_of(run: Run, settings: Settings, measured: dict, measured_variants: di
     return train, steps * cell["cpu_s_per_step"] / 3600, source
 
 
-def markdown(settings: Settings, measured_settings: Settings) -> str:
-    measured = _measured(measured_settings)
+def markdown(settings: Settings, measured_settings: Settings, measured_layout: Layout | None = None) -> str:
+    """Per planned cell: CPU-hours per run and where the figures come from; then the grid's total."""
+    measured = _measured(measured_settings, measured_layout or Layout.of(measured_settings))
     totals: dict[str, list[float]] = {}
     lines = [
         "| variant | task | runs | training CPU-h per run | evaluation CPU-h per run | from |",

@@ -1,0 +1,83 @@
+"""Dense against its baseline: the difference of top-5 success with a bootstrap interval, and a reading
+only where the interval excludes 0; and the CPU-hour estimate of a grid from measured timings."""
+
+import json
+
+import pytest
+
+from densepolicy import budget, comparison
+from densepolicy.runs import grid
+
+from conftest import tiny_settings
+
+
+def run_of(rates: list[float], episodes: int = 20) -> list[list[bool]]:
+    """A run's test points, each with round(rate x episodes) successes."""
+    return [[i < round(rate * episodes) for i in range(episodes)] for rate in rates]
+
+
+def test_a_clear_gap_excludes_zero_and_equal_heads_are_within_the_spread():
+    strong = [run_of([0.9, 0.8, 0.9, 0.85, 0.9, 0.8]) for _ in range(3)]
+    weak = [run_of([0.1, 0.2, 0.1, 0.15, 0.1, 0.2]) for _ in range(3)]
+    difference, low, high = comparison.bootstrap_difference(strong, weak)
+    assert difference == pytest.approx(0.87 - 0.15) and 0 < low < difference < high
+    assert comparison.verdict(low, high, "Dense", "baseline") == "Dense ahead"
+    assert comparison.verdict(-high, -low, "Dense", "baseline") == "baseline ahead"
+    _, low, high = comparison.bootstrap_difference(strong, strong)
+    assert low < 0 < high and comparison.verdict(low, high, "Dense", "baseline") == "within the spread"
+
+
+def test_the_top5_is_dp3s_the_best_five_test_points_and_seeds_widen_the_interval():
+    late = run_of([0, 0, 0, 0, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5])  # learns late: top-5 0.5, plain mean 0.3
+    assert comparison._top5_mean([late]) == pytest.approx(0.5)
+    spread_seeds = [run_of([0.8] * 6), run_of([0.2] * 6), run_of([0.5] * 6)]
+    same_seeds = [run_of([0.5] * 6)] * 3
+    _, low_spread, high_spread = comparison.bootstrap_difference(spread_seeds, same_seeds)
+    _, low_same, high_same = comparison.bootstrap_difference(same_seeds, same_seeds)
+    assert high_spread - low_spread > 2 * (high_same - low_same)
+
+
+def test_the_interval_is_seeded_the_same_runs_give_the_same_interval():
+    a, b = [run_of([0.6, 0.5, 0.7])], [run_of([0.4, 0.5, 0.3])]
+    assert comparison.bootstrap_difference(a, b) == comparison.bootstrap_difference(a, b)
+
+
+def write_run(run, rates, epoch_seconds=2.0, eval_seconds=40.0, workers=1):
+    points = [
+        {"epoch": 1 + i, "success_rate": r, "successes": run_of([r], 4)[0], "env_steps": 40}
+        for i, r in enumerate(rates)
+    ]
+    run.evaluation.parent.mkdir(parents=True, exist_ok=True)
+    run.evaluation.write_text(json.dumps({"test_points": points}))
+    run.train_timing.parent.mkdir(parents=True, exist_ok=True)
+    run.train_timing.write_text("".join(json.dumps({"epoch": e, "seconds": epoch_seconds}) + "\n" for e in (1, 2)))
+    run.eval_timing.write_text(json.dumps({"seconds": eval_seconds, "workers": workers, "test_points": []}))
+
+
+def test_the_comparison_table_reads_not_yet_until_both_heads_have_runs(workdir):
+    settings = tiny_settings(variants=["dense-state", "diffusion-state"], seeds=[0])
+    runs = grid(settings, workdir)
+    assert "not yet" in comparison.markdown(settings, workdir)
+    for run in runs:
+        write_run(run, [1.0, 1.0] if run.variant == "dense-state" else [0.0, 0.0])
+    table = comparison.markdown(settings, workdir)
+    assert "| 1 / 1 | 100 | 0 | +100 [+100, +100] | Dense ahead (one seed each: episodes only) |" in table
+
+
+def test_the_estimate_scales_measured_epoch_and_env_step_costs_to_the_planned_grid(workdir):
+    measured = tiny_settings(variants=["dense-state", "diffusion-state"], seeds=[0])
+    for run in grid(measured, workdir):
+        write_run(run, [0.5, 0.5], epoch_seconds=3.6, eval_seconds=80.0, workers=2)
+    planned = tiny_settings(variants=["dense-state", "diffusion-state"], seeds=[0, 1], epochs=1000)
+    text = budget.markdown(planned, measured, workdir)
+    # 1000 epochs x 3.6 s = 1 h; test points x 20 episodes x 10 steps x (80 s x 2 workers / 80 steps) / 3600.
+    points = len(planned.budget(extra=False).test_points)
+    evaluation = points * planned.evaluate.episodes * 10 * 2.0 / 3600
+    assert f"| `dense-state` | {grid(planned, workdir)[0].task} | 2 | 1.00 | {evaluation:.2f} | measured |" in text
+    assert "4 runs" in text
+
+
+def test_a_variant_never_measured_is_named(workdir):
+    planned = tiny_settings(variants=["dense-state"], seeds=[0])
+    with pytest.raises(ValueError, match=r"no measured run of dense-state to estimate it from"):
+        budget.markdown(planned, planned, workdir)
