@@ -17,6 +17,7 @@ stages:
       - src/densepolicy/runtime.py
       - src/densepolicy/schema.py
       - src/densepolicy/settings.py
+      - src/densepolicy/paramsfile.py
       - src/densepolicy/envs/__init__.py
       - src/densepolicy/envs/base.py
       - src/densepolicy/envs/metaworld.py
@@ -56,6 +57,7 @@ stages:
       - src/densepolicy/runtime.py
       - src/densepolicy/schema.py
       - src/densepolicy/settings.py
+      - src/densepolicy/paramsfile.py
       - src/densepolicy/envs/__init__.py
       - src/densepolicy/envs/base.py
       - src/densepolicy/envs/adroit.py
@@ -88,6 +90,7 @@ stages:
       - src/densepolicy/runtime.py
       - src/densepolicy/schema.py
       - src/densepolicy/settings.py
+      - src/densepolicy/paramsfile.py
       - src/densepolicy/paramcount.py
       - src/densepolicy/config.py
       - src/densepolicy/policy.py
@@ -116,6 +119,7 @@ stages:
       - src/densepolicy/runtime.py
       - src/densepolicy/schema.py
       - src/densepolicy/settings.py
+      - src/densepolicy/paramsfile.py
       - src/densepolicy/data.py
       - src/densepolicy/store.py
       - src/densepolicy/policy.py
@@ -155,6 +159,7 @@ stages:
       - src/densepolicy/runtime.py
       - src/densepolicy/schema.py
       - src/densepolicy/settings.py
+      - src/densepolicy/paramsfile.py
       - src/densepolicy/policy.py
       - src/densepolicy/config.py
       - src/densepolicy/normalizer.py
@@ -241,6 +246,7 @@ stages:
       - src/densepolicy/runs.py
       - src/densepolicy/schema.py
       - src/densepolicy/settings.py
+      - src/densepolicy/paramsfile.py
     params:
       - train.variants
       - train.tasks

@@ -187,7 +187,7 @@ def fresh_clone(tmp_path_factory) -> Path:
 
 @pytest.mark.filterwarnings("ignore::DeprecationWarning")  # DVC's own, hundreds per stage graph
 @pytest.mark.parametrize("name", PROFILES)
-def test_no_committed_stage_of_a_profile_is_pending_in_a_fresh_clone(fresh_clone, name):
+def test_no_committed_stage_of_a_profile_is_pending_in_a_fresh_clone(fresh_clone, name, monkeypatch):
     """`sweep --allow-missing --dry-run` with the profile's params: a stage the lock records for it must
     not be pending (its committed result would be recomputed). Stages the lock does not hold yet (a
     grid still running) are pending by design; the README says what each profile still lacks."""
@@ -197,7 +197,12 @@ def test_no_committed_stage_of_a_profile_is_pending_in_a_fresh_clone(fresh_clone
 
     text, _ = materialise(REPO / name)
     (fresh_clone / "params.yaml").write_text(text)
+    monkeypatch.chdir(fresh_clone)  # DVC resolves a stage's paths from the working directory
     with Repo(str(fresh_clone)) as repo:
         plan = find_pending(repo, allow_missing=True)
+        stages = {stage.addressing for stage in repo.index.stages}
     pending = {*plan.upstream, *(stage.name for wave in plan.waves for stage in wave), *plan.after}
     assert not sorted(pending & set(LOCK)), f"{name}: committed stages pending"
+    scales = [read_params(REPO / profile)[0]["scale"] for profile in PROFILES]
+    committed = {stage for stage in LOCK if scale_of(stage, scales) == read_params(REPO / name)[0]["scale"]}
+    assert committed <= stages, f"{name}: lock entries of stages the profile no longer has"
