@@ -625,7 +625,11 @@ def main(argv=None) -> int:
         raise SystemExit(f"error: {error}") from None
     with held:
         with Repo(root) as repo:
-            if problem := missing_params(repo):
+            try:
+                problem = missing_params(repo)
+            except DvcException as error:  # dvc.yaml's stages read a key params.yaml lacks (a matrix's list)
+                raise SystemExit(f"error: {error}") from None
+            if problem:
                 raise SystemExit(f"error: {problem}")
             plan = find_pending(repo, args.allow_missing, args.force)
             local = args.backend == "local"
