@@ -7,7 +7,7 @@ A run is finished when its eval.json exists (evaluation writes it last). The fin
 checkpoints are on this machine, and whose log and eval.json the lock does not yet hold, have their
 demos, train and evaluate stages committed: a run committed on another machine has none here and keeps
 its lock entry, and a finished run that is neither here nor in the lock is named, to be rerun (its
-checkpoints' hash cannot be recorded without them). They are committed with the profile's file in
+checkpoints' hash cannot be recorded without them). They are committed with the profile, materialised, in
 place of params.yaml (restored afterwards, whatever happens), so the lock records the values the runs
 used. Then the README's blocks are regenerated, and the
 profile's table, curves and the notebooks that read only them are rendered from the finished runs
@@ -30,6 +30,7 @@ from dvc.repo import Repo
 
 from densepolicy.aggregate import finished
 from densepolicy.envs import suite_of
+from densepolicy.paramsfile import materialise
 from densepolicy.runs import Layout, Run, grid
 from densepolicy.settings import Settings, load_settings
 
@@ -83,7 +84,7 @@ def main() -> None:
         saved = Path(keep) / "params.yaml"
         shutil.copy("params.yaml", saved)
         try:
-            shutil.copy(args.params, "params.yaml")
+            Path("params.yaml").write_text(materialise(args.params)[0])  # what `make repro PROFILE=...` writes
             with Repo() as repo:
                 for stage in stages_of(settings, runs):
                     repo.commit(stage, force=True)
