@@ -14,7 +14,7 @@ PROFILE  ?=
 # Prefer the venv's pinned uv so the lock does not depend on what is on PATH.
 UV       ?= $(firstword $(wildcard $(VENV)/bin/uv) $(shell command -v uv 2>/dev/null) uv)
 
-.PHONY: venv repro repro-serial check-reproduced profile-params machine test lint format lock clean-venv gpu-check
+.PHONY: venv repro repro-serial check-reproduced profile-params machine test test-deps lint format lock clean-venv gpu-check
 
 venv: $(STAMP)
 
@@ -70,8 +70,18 @@ ifneq ($(PROFILE),)
 	mv params.yaml.new params.yaml
 endif
 
-test: venv
-	MUJOCO_GL=$(MUJOCO_GL) $(VENV)/bin/python -m pytest -q
+# The Debian packages the tests need (GL for MuJoCo, Chromium and its driver), installed with apt-get where
+# missing when run as root; otherwise named with the command that installs them (scripts/test-deps.sh). The
+# Slurm tests install and start their own one-node cluster (scripts/slurm-local.sh).
+test-deps:
+	@scripts/test-deps.sh
+
+# TEST_JOBS pytest-xdist workers (default: one per core; 0: no workers, one process). --dist loadgroup keeps
+# each xdist_group on one worker: the local Slurm's tests, and those sharing a module-scoped fixture (see
+# tests/conftest.py, which also starts the longest tests first: hence --no-loadscope-reorder).
+TEST_JOBS ?= $(shell nproc)
+test: venv test-deps
+	MUJOCO_GL=$(MUJOCO_GL) $(VENV)/bin/python -m pytest -q -n $(TEST_JOBS) --dist loadgroup --no-loadscope-reorder
 
 # The device check (densepolicy/gpucheck.py): the profile stage on CUDA, training and evaluation speed of
 # every Table 1 variant at the paper settings, and the GPU-hours they imply; 8 minutes at most on one H100.

@@ -1,6 +1,9 @@
-"""Tiny, fast policy configurations and synthetic batches shared by the model tests."""
+"""Tiny, fast policy configurations and synthetic batches shared by the model tests; and the suite's own
+plumbing: skips that name a missing system package, pytest-xdist's grouping and order, a seeded start."""
 
+import os
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 import pytest
@@ -59,6 +62,47 @@ def fitted_policy(config: PolicyConfig, batch: dict) -> Policy:
     return policy
 
 
+def missing_system(what: str, install: str) -> NoReturn:
+    """A test this machine lacks a system package for: skipped, naming what is missing and the command that
+    installs it (pytest's -ra summary lists the reason, the closing line counts the skip). Under CI, whose
+    .ci/run installs everything first, it fails instead."""
+    reason = f"{what}; install it with `{'' if os.geteuid() == 0 else 'sudo '}{install}`"
+    if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+        pytest.fail(f"{reason} (CI installs every test dependency, so nothing may be skipped for one)")
+    pytest.skip(reason)
+
+
+# Under pytest-xdist (`make test`), the tests that take longest start first, so that none starts last and
+# leaves the other workers idle (from `--durations`; a test not named here keeps its place).
+FIRST = (
+    "tests/test_slurm.py",  # minutes, mostly waiting on the local Slurm (and, on a fresh machine, its install)
+    "tests/test_pipeline.py",
+    "tests/test_overfit.py::test_training_loss_falls_100x_on_a_tiny_dataset[dense-image]",
+    "tests/test_notebooks.py",
+    "tests/test_policy.py::test_the_same_policy_saved_by_separate_processes_is_byte_identical",
+    "tests/test_profile.py::test_the_device_check_runs_in_smoke_mode_and_writes_its_budget",
+    "tests/test_train.py::test_runs_in_separate_processes_under_different_thread_environments_are_byte_identical",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    """For pytest-xdist's --dist loadgroup: every test that uses a module-scoped fixture joins its module's
+    xdist_group, so that one worker builds the fixture once (a test with an xdist_group of its own keeps it);
+    under xdist, the tests of FIRST come first."""
+    for item in items:
+        fixtures = getattr(item, "_fixtureinfo", None)
+        if fixtures is None or item.get_closest_marker("xdist_group"):
+            continue
+        if any(defs[-1].scope in ("module", "package") for defs in fixtures.name2fixturedefs.values()):
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        items.sort(key=first_rank)
+
+
+def first_rank(item) -> int:
+    return next((rank for rank, name in enumerate(FIRST) if item.nodeid.startswith(name)), len(FIRST))
+
+
 @pytest.fixture(autouse=True)
 def _single_thread():
     # Two cores are shared with the test runner; one intra-op thread keeps timings stable.
@@ -66,6 +110,14 @@ def _single_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
+
+
+@pytest.fixture(autouse=True)
+def _seeded():
+    # Every test starts from the same state of torch's global generator, whatever ran before it in this
+    # process: under pytest-xdist that depends on how the tests were shared out (a test initialising a
+    # policy unseeded passed in the serial order and failed in another).
+    torch.manual_seed(0)
 
 
 def synthetic_episode(rng, length):

@@ -3,7 +3,8 @@ Chromium (Debian's chromium and chromium-driver, driven by Selenium), every cell
 kernel from JupyterLab's Run menu, and the rendered table read back and photographed.
 
 It runs on a copy of the committed notebooks and of the quick profile's results, so nothing in the
-repository is written. A machine without the browser fails this test with the reason; it is not skipped.
+repository is written. `make test` installs the browser (`make test-deps`, as root); on a machine without
+it this test is skipped, naming what is missing and that command (under CI it fails).
 """
 
 import os
@@ -17,6 +18,8 @@ import urllib.request
 from pathlib import Path
 
 import pytest
+
+from conftest import missing_system
 
 REPO = Path(__file__).resolve().parents[1]
 CHROMIUM, CHROMEDRIVER = Path("/usr/bin/chromium"), Path("/usr/bin/chromedriver")
@@ -66,8 +69,9 @@ def lab(tmp_path):
 def browser():
     missing = [str(path) for path in (CHROMIUM, CHROMEDRIVER) if not path.is_file()]
     if missing:
-        pytest.fail(
-            f"no browser for this test: {', '.join(missing)} missing (Debian: apt-get install chromium chromium-driver)"
+        missing_system(
+            f"no browser for this test: {', '.join(missing)} missing (Debian's chromium, chromium-driver)",
+            "make test-deps",
         )
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service

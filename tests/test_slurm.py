@@ -2,7 +2,9 @@
 finished stage committed, a failure reported with its log and reason while the other runs finish.
 
 The cluster is started here if it is not up (CI starts it in .ci/run); a cluster that cannot start
-fails these tests with the script's reason, it does not skip them.
+fails these tests with the script's reason, it does not skip them. Only a user other than root, who can
+neither install nor start it, finds them skipped with the command that does (unless the cluster is up).
+Under pytest-xdist they share one worker (their xdist_group), and so one cluster fixture.
 """
 
 import json
@@ -24,18 +26,32 @@ from densepolicy.settings import parse_settings
 from densepolicy.store import write_store
 from densepolicy.train import train
 
-from conftest import TASK, synthetic_episode, tiny_params
+from conftest import TASK, missing_system, synthetic_episode, tiny_params
 from test_sweep import ALL_RUNS, calls, pending_status, pipeline  # noqa: F401 (the fixture)
 
-pytestmark = pytest.mark.slurm
+pytestmark = [pytest.mark.slurm, pytest.mark.xdist_group("slurm")]
 
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "slurm-local.sh"
 SLURM_CONF = Path(os.environ.get("SLURM_LOCAL_DIR", "/tmp/densepolicy-slurm")) / "slurm.conf"
 ARGS = ["--backend", "slurm", "--partition", "debug", "--cpus-per-task", "1", "--timeout-min", "5"]
 
 
+def node_idle() -> bool:
+    env = {**os.environ, "SLURM_CONF": str(SLURM_CONF)}
+    try:
+        state = subprocess.run(["sinfo", "-h", "-o", "%T"], env=env, capture_output=True, text=True).stdout
+    except FileNotFoundError:  # no Slurm installed
+        return False
+    return state.split()[:1] == ["idle"]
+
+
 @pytest.fixture(scope="module")
 def cluster():
+    if os.geteuid() != 0:
+        # Only root installs and starts it (its daemons and jobs run as root); another user can use one that is up.
+        if not node_idle():
+            missing_system("no local Slurm up, and only root can install and start one", f"{SCRIPT} up")
+        return {"SLURM_CONF": str(SLURM_CONF)}
     up = subprocess.run(["bash", str(SCRIPT), "up"], capture_output=True, text=True, timeout=600)
     if up.returncode:
         pytest.fail(f"the local Slurm did not start ({SCRIPT} up):\n{up.stderr[-3000:]}")

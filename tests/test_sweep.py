@@ -4,6 +4,7 @@ import contextlib
 import json
 import os
 import pickle
+import shutil
 import signal
 import subprocess
 import sys
@@ -84,14 +85,33 @@ def write_pipeline(root: Path) -> None:
         (root / "inputs" / f"{run}.txt").write_text(f"input {run}\n")
 
 
+_TEMPLATE: list[Path] = []
+
+
+def pipeline_template(tmp_path_factory) -> Path:
+    """write_pipeline's repository, made once per test process: `git init` and `dvc init` (a second
+    of starting DVC) each test took, where copying the result takes milliseconds."""
+    if not _TEMPLATE:
+        root = tmp_path_factory.mktemp("pipeline-template")
+        write_pipeline(root)
+        _TEMPLATE.append(root)
+    return _TEMPLATE[0]
+
+
+def not_dvc_tmp(folder: str, names: list[str]) -> list[str]:
+    """Copied without .dvc/tmp: its btime (the repository's birth, a key of DVC's site cache) is made anew by
+    the first DVC command in the copy, as in a repository just made."""
+    return ["tmp"] if Path(folder).name == ".dvc" else []
+
+
 @pytest.fixture
-def pipeline(tmp_path, monkeypatch):
+def pipeline(tmp_path, tmp_path_factory, monkeypatch):
     # Nothing from the user running the tests: their home, git configuration, DVC analytics.
     monkeypatch.setenv("HOME", str(tmp_path))
     monkeypatch.setenv("GIT_CONFIG_NOSYSTEM", "1")
     monkeypatch.setenv("DVC_NO_ANALYTICS", "1")
     monkeypatch.setattr(sweep.os, "sched_getaffinity", lambda pid: set(range(CORES)))
-    write_pipeline(tmp_path)
+    shutil.copytree(pipeline_template(tmp_path_factory), tmp_path, ignore=not_dvc_tmp, dirs_exist_ok=True)
     monkeypatch.chdir(tmp_path)
     # The children's `python` must be this interpreter, whatever PATH the tests run with: here, one without
     # this interpreter's folder (git and the rest stay where the user has them).
