@@ -166,7 +166,7 @@ def tiny_params(**train) -> dict:
         }
         | train
     )
-    params["evaluate"] = {"episodes": 1, "episode_length": 12}
+    params["evaluate"] = {"episodes": 1, "episode_length": 12, "batch_episodes": 1}
     params["demos"] |= {"tasks": [TASK], "episode_length": 12}
     return params
 

@@ -60,7 +60,7 @@ class MLPHead(nn.Module):
         loss = nn.functional.mse_loss(self(cond), action)
         return loss, {"mse": loss.detach()}
 
-    def sample(self, cond):
+    def sample(self, cond, generators=None):  # deterministic: no noise to draw
         return self(cond)
 
 
