@@ -139,6 +139,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "profile-quick": _profile_markdown("results/quick/profile/amd-epyc.json"),
     "comparison-cpu": _comparison("params-cpu.yaml"),
     "comparison-cpu-plateau": _comparison("params-cpu-plateau.yaml"),
+    "curve-cpu-pilot": _of_profile("curve_markdown", "params-cpu-pilot.yaml"),
     "comparison-evidence": _comparison("params-evidence.yaml"),
     "budget-evidence": _budget("params-evidence.yaml"),
     "budget-evidence-ablations": _budget("params-evidence-recipe.yaml", "params-evidence-ourobs.yaml"),
