@@ -24,7 +24,8 @@ train:
   # 3D Dense against DP3-small on the four MetaWorld tasks, 3 seeds, both in DP3's workspace.
   variants: [dense-pointcloud, diffusion-pointcloud]
   tasks: [hammer-v3, shelf-place-v3, box-close-v3, disassemble-v3]
-  # CPU budget: chosen from the budget pilot (results/cpu-pilot): both heads' success had stopped rising.
+  # CPU budget: 400 of 3000 epochs (13%; on Hammer 4400 optimizer steps, about 10% of DP3's 45000), from the budget
+  # pilot (results/cpu-pilot, 600 epochs): 3D Dense's success stopped rising by epoch 225, DP3-small's by 325.
   epochs: 400
   # 10 test points, the top-5 mean over them (DP3: 15 points, every 200 of 3000 epochs).
   eval_every: 40
