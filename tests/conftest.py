@@ -73,30 +73,30 @@ def missing_system(what: str, install: str) -> NoReturn:
 
 
 # Under pytest-xdist (`make test`), the tests that take longest start first, so that none starts last and
-# leaves the other workers idle (from `--durations`; a test not named here keeps its place).
+# leaves the other workers idle (from `--durations`; a test not named here keeps its place). A module's group
+# (below) runs where its first test is placed.
 FIRST = (
     "tests/test_slurm.py",  # minutes, mostly waiting on the local Slurm (and, on a fresh machine, its install)
+    "tests/test_profiles.py::test_no_committed_stage_of_a_profile_is_pending_in_a_fresh_clone",  # minutes
+    "tests/test_bad_input_trial.py",
     "tests/test_pipeline.py",
     "tests/test_overfit.py::test_training_loss_falls_100x_on_a_tiny_dataset[dense-image]",
     "tests/test_notebooks.py",
     "tests/test_policy.py::test_the_same_policy_saved_by_separate_processes_is_byte_identical",
     "tests/test_profile.py::test_the_device_check_runs_in_smoke_mode_and_writes_its_budget",
     "tests/test_train.py::test_runs_in_separate_processes_under_different_thread_environments_are_byte_identical",
-    "tests/test_profiles.py::test_no_committed_stage_of_a_profile_is_pending_in_a_fresh_clone",
 )
-# Modules whose module-scoped fixture is cheap beside their tests, which stay independent of each other
-# (each restores what it changes): their tests are shared out like any other, each worker building the
-# fixture once, rather than run one after another on one worker (minutes each module).
-SHARED_OUT = ("tests/test_profiles.py", "tests/test_bad_input_trial.py")
 
 
 def pytest_collection_modifyitems(config, items):
     """For pytest-xdist's --dist loadgroup: every test that uses a module-scoped fixture joins its module's
     xdist_group, so that one worker builds the fixture once and runs them in the serial order (a test with
-    an xdist_group of its own keeps it; SHARED_OUT's are not grouped); under xdist, FIRST comes first."""
+    an xdist_group of its own keeps it). Shared out among workers, such tests also rebuild the fixture each
+    time a worker comes back to the module from another one (measured: test_profiles' and
+    test_bad_input_trial's, 2 minutes more CPU). Under xdist, FIRST comes first."""
     for item in items:
         fixtures = getattr(item, "_fixtureinfo", None)
-        if fixtures is None or item.get_closest_marker("xdist_group") or item.nodeid.startswith(SHARED_OUT):
+        if fixtures is None or item.get_closest_marker("xdist_group"):
             continue
         if any(defs[-1].scope in ("module", "package") for defs in fixtures.name2fixturedefs.values()):
             item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
