@@ -241,6 +241,7 @@ stages:
     deps:
       - results/${item.scale}/runs
       - src/densepolicy/aggregate.py
+      - src/densepolicy/comparison.py
       - src/densepolicy/metrics.py
       - src/densepolicy/atomic.py
       - src/densepolicy/runs.py
@@ -257,6 +258,8 @@ stages:
       - results/${item.scale}/table_sim.csv:
           cache: false
       - results/${item.scale}/curves.csv:
+          cache: false
+      - results/${item.scale}/comparison.csv:
           cache: false
 
   notebooks:
@@ -275,6 +278,7 @@ stages:
       - src/densepolicy/paper.py
       - results/${item.scale}/table_sim.csv
       - results/${item.scale}/curves.csv
+      - results/${item.scale}/comparison.csv
       - results/${item.scale}/profile
       - results/${item.scale}/demos
       # The demos notebook's rollout outcome (eval.json); the page leaves out the DVC-cached videos.

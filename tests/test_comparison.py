@@ -6,9 +6,10 @@ import json
 import pytest
 
 from densepolicy import budget, comparison
-from densepolicy.runs import grid
+from densepolicy.runs import Layout, grid
+from densepolicy.settings import parse_settings
 
-from conftest import tiny_settings
+from conftest import TINY_HEADS, tiny_params, tiny_settings
 
 
 def run_of(rates: list[float], episodes: int = 20) -> list[list[bool]]:
@@ -57,11 +58,52 @@ def write_run(run, rates, epoch_seconds=2.0, eval_seconds=40.0, workers=1):
 def test_the_comparison_table_reads_not_yet_until_both_heads_have_runs(workdir):
     settings = tiny_settings(variants=["dense-state", "diffusion-state"], seeds=[0])
     runs = grid(settings, workdir)
-    assert "not yet" in comparison.markdown(settings, workdir)
+    assert "not yet" in comparison.markdown(comparison.table(settings, workdir))
     for run in runs:
         write_run(run, [1.0, 1.0] if run.variant == "dense-state" else [0.0, 0.0])
-    table = comparison.markdown(settings, workdir)
-    assert "| 1 / 1 | 100 | 0 | +100 [+100, +100] | Dense ahead (one seed each: episodes only) |" in table
+    table = comparison.markdown(comparison.table(settings, workdir))
+    assert "| 1 / 1 | 100 | 0 | +100 [+100, +100] | dense-state ahead (one seed each: episodes only) |" in table
+
+
+def test_dense_is_the_first_side_against_a_baseline_and_the_second_against_an_ablation(workdir):
+    params = tiny_params(variants=["dense-state", "diffusion-state", "next_token-state"], seeds=[0])
+    params["variants"]["next_token-state"] = params["variants"]["dense-state"] | {
+        "method": "next_token",
+        "head": TINY_HEADS["next_token"],
+    }
+    settings = parse_settings(params)
+    assert comparison.contrasts(settings) == [
+        ("dense-state", "diffusion-state"),
+        ("next_token-state", "dense-state"),
+    ]
+    for run in grid(settings, workdir):
+        write_run(run, {"dense-state": [0.5, 0.75], "diffusion-state": [0.25, 0.25]}.get(run.variant, [0.0, 0.0]))
+    frame = comparison.table(settings, workdir).set_index("variant")
+    assert frame.loc["dense-state", "kind"] == "baseline" and frame.loc["next_token-state", "kind"] == "ablation"
+    # Unrounded, so that a table rounds once: top-5 of (0.5, 0.75) is their mean.
+    assert frame.loc["dense-state", "top5"] == pytest.approx(62.5) and frame.loc["dense-state", "difference"] == 37.5
+    assert frame.loc["next_token-state", "difference"] == pytest.approx(-62.5)
+
+
+def test_a_variant_without_dense_of_its_modality_has_nothing_to_be_compared_with(workdir):
+    settings = tiny_settings(variants=["diffusion-state"], seeds=[0])
+    assert comparison.contrasts(settings) == [] and comparison.table(settings, workdir).empty
+
+
+def test_across_profiles_each_side_reads_its_own_profiles_runs(tmp_path):
+    ours = tiny_settings(variants=["dense-state"], seeds=[0, 1])
+    theirs = tiny_settings(variants=["dense-state"], seeds=[0])
+    ours_layout, theirs_layout = Layout(tmp_path / "a"), Layout(tmp_path / "b")
+    for run in grid(ours, ours_layout):
+        write_run(run, [1.0, 1.0])
+    for run in grid(theirs, theirs_layout):
+        write_run(run, [0.0, 0.0])
+    task = grid(ours, ours_layout)[0].task
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(comparison.Layout, "of", lambda s: ours_layout if s is ours else theirs_layout)
+        row = comparison.across(task, (ours, "dense-state"), (theirs, "dense-state"))
+    assert row["kind"] == "across profiles" and (row["seeds"], row["reference_seeds"]) == (2, 1)
+    assert row["difference"] == 100 and row["reading"].endswith("dense-state ahead")
 
 
 def test_the_estimate_scales_measured_epoch_and_env_step_costs_to_the_planned_grid(workdir):

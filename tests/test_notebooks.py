@@ -12,7 +12,7 @@ import papermill
 import pytest
 import torch
 
-from densepolicy import paper, plots, render
+from densepolicy import comparison, paper, plots, render
 from densepolicy.aggregate import curves, table, wallclock_curves, write_csv
 from densepolicy.evaluate import write_video
 from densepolicy.profile import profile, write_json
@@ -75,6 +75,13 @@ def fixture_results(tmp_path_factory) -> Path:
         run.train_timing.parent.mkdir(parents=True)
         run.train_timing.write_text("".join(f'{{"epoch": {e}, "seconds": 60}}\n' for e in range(1, 4)))
     write_csv(wallclock_curves(runs, curve), results / "timings" / "curves.csv")
+    strong, weak = [[[True, True]] * 3] * 2, [[[False, False]] * 3] * 2  # 2 seeds, 3 test points, 2 episodes
+    rows = [
+        comparison.row("baseline", "hammer-v3", "dense-pointcloud", "diffusion-pointcloud", strong, weak),
+        comparison.row("ablation", "hammer-v3", "next_token-pointcloud", "dense-pointcloud", weak, strong),
+        comparison.row("ablation", "reach-v3", "next_chunk-pointcloud", "dense-pointcloud", [], strong),
+    ]
+    write_csv(pd.DataFrame(rows, columns=comparison.COLUMNS), results / "comparison.csv")
     torch.manual_seed(0)
     write_json(
         results / "profile" / "fixture-smoke.json",
@@ -167,6 +174,16 @@ def test_table_sim_shows_ours_beside_the_paper_and_not_run(executed):
     assert "paper: 47 ± 10" in text  # 3D Dense, Bin Picking: not run by the fixture
     assert "ours: not run" in text and "(2/11 tasks)" in text
     assert "Scale `quick`: 3 of the paper's 3000 epochs (0.1%), 2 evaluation episodes" in text and "smoke scale" in text
+
+
+def test_the_comparisons_stand_beside_table_1_and_the_ablation_figure(executed):
+    table_sim = text_of(executed["table_sim", "fixture"][1])
+    assert "Hammer: dense-pointcloud against diffusion-pointcloud" in table_sim
+    assert "+100 [+100, +100]" in table_sim and "dense-pointcloud ahead" in table_sim
+    assert "next_token-pointcloud against" not in table_sim, "Table 1 shows Dense against the baselines only"
+    ablation = text_of(executed["fig_ablation", "fixture"][1])
+    assert "Hammer: next_token-pointcloud against dense-pointcloud" in ablation and "-100 [-100, -100]" in ablation
+    assert "Reach: next_chunk-pointcloud against dense-pointcloud" in ablation and "not yet" in ablation
 
 
 def test_demos_embeds_the_video_and_says_how_to_make_the_rest(executed):

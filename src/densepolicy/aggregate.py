@@ -4,6 +4,9 @@
                             paper's Table 1 metric) and of the final success, in percent
     results/<scale>/curves.csv      per run and test point: success and the running top-5 mean so far
                             (the paper's ablation figure)
+    results/<scale>/comparison.csv  per task, Dense against each baseline and each ablation variant against
+                            Dense: the difference of top-5 success with its 95% bootstrap interval
+                            (densepolicy/comparison.py)
     results/<scale>/timings/curves.csv   the same test points against the training hours spent to reach
                             them (from the runs' timings; a timing file, not a DVC output)
 
@@ -16,7 +19,7 @@ seeds) beside the paper's Table 1, without writing anything.
 
     python -m densepolicy.aggregate --params params-cpu.yaml --finished
 
-writes the three files from the finished runs only, for a grid that grows across sessions: the
+writes the four files from the finished runs only, for a grid that grows across sessions: the
 notebooks then render what is in (`python -m densepolicy.render <notebook> --params ...`), cells with
 fewer seeds than the rest say so, and the stage, run by DVC once the grid is complete, takes every run.
 """
@@ -30,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import runtime
+from . import comparison, runtime
 from .atomic import replacing
 from .metrics import top_k_mean
 from .runs import Layout, Run, grid
@@ -244,6 +247,7 @@ def main(argv=None) -> None:
     curve = curves(evaluations, settings)
     write_csv(curve, layout.curves)
     write_csv(wallclock_curves(runs, curve), layout.timings / "curves.csv")
+    write_csv(comparison.table(settings, layout), layout.results / "comparison.csv")
     print(pd.read_csv(layout.table_sim).to_string(index=False))
 
 

@@ -1,12 +1,16 @@
-"""Dense against its baseline, cell by cell: the difference of top-5 success with a 95% bootstrap interval.
+"""Two variants, task by task: the difference of their top-5 success with a 95% bootstrap interval.
 
     python -m densepolicy.comparison --params params-cpu.yaml
 
-The interval resamples the seeds of each head, and within each run the episodes of every test point,
+Within a profile (`table`, which the aggregate stage writes as results/<scale>/comparison.csv), Dense
+against each baseline and each ablation variant against Dense; across two profiles (`across`), one
+variant's runs against another's, such as one recipe or one observation pipeline against another.
+
+The interval resamples the seeds of each side, and within each run the episodes of every test point,
 both with replacement, and recomputes each run's top-5 mean (DP3's metric) from the resampled test
-points; it is the 2.5 and 97.5 percentiles of the difference of the two heads' seed means. A cell
-says that one head is ahead only where the interval excludes 0, and "within the spread" otherwise.
-With one seed per head the interval holds the episodes' spread only, and the table says so.
+points; it is the 2.5 and 97.5 percentiles of the difference of the two sides' seed means. A row
+says that one side is ahead only where the interval excludes 0, and "within the spread" otherwise.
+With one seed per side the interval holds the episodes' spread only, and the row says so.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import argparse
 import json
 
 import numpy as np
+import pandas as pd
 
 from .metrics import TOP_K
 from .runs import Layout, Run, grid
@@ -61,50 +66,101 @@ def verdict(low: float, high: float, ours: str, theirs: str) -> str:
     return "within the spread"
 
 
-def pairs(settings: Settings) -> list[tuple[str, str]]:
-    """(Dense variant, its diffusion baseline) of one modality, where the profile trains both."""
-    trained = (*settings.train.variants, *settings.train.extra_variants)
-    return [
-        (name, baseline)
-        for name in trained
-        if settings.variant(name).method == "dense"
-        for baseline in trained
-        if settings.variant(baseline).method == "diffusion"
-        and settings.variant(baseline).modality == settings.variant(name).modality
-        and name == f"dense-{settings.variant(name).modality}"
-    ]
+BASELINE_METHODS = ("diffusion", "act")  # the paper's baselines (Table 1); every other method is the Dense family
 
 
-def _successes(run: Run) -> list[list[bool]] | None:
+def contrasts(settings: Settings) -> list[tuple[str, str]]:
+    """(variant, reference) pairs of one modality that the profile trains, the difference read as variant
+    minus reference: `dense-<modality>` against each baseline (DP3, Diffusion Policy, ACT), and each other
+    variant of the Dense family (the paper's ablation: next-token, next-chunk; ours: expansion, condition,
+    recipe) against `dense-<modality>`."""
+    trained = list(dict.fromkeys((*settings.train.variants, *settings.train.extra_variants)))
+    out = []
+    for name in trained:
+        dense = f"dense-{settings.variant(name).modality}"
+        if name == dense or dense not in trained:
+            continue
+        out.append((dense, name) if settings.variant(name).method in BASELINE_METHODS else (name, dense))
+    return out
+
+
+def kind(settings: Settings, variant: str) -> str:
+    """What a contrast of `variant` (its first side) asks: Dense against a baseline, or an ablation."""
+    return "ablation" if variant != f"dense-{settings.variant(variant).modality}" else "baseline"
+
+
+def successes(run: Run) -> list[list[bool]] | None:
+    """Each test point's per-episode successes of a finished run; None before its eval.json exists."""
     if not run.evaluation.is_file():
         return None
     return [point["successes"] for point in json.loads(run.evaluation.read_text())["test_points"]]
 
 
-def markdown(settings: Settings, layout: Layout) -> str:
-    """Per pair and task: each head's top-5 (mean over its finished seeds), the difference with its 95%
-    interval, and what the interval allows one to say."""
+COLUMNS = ["kind", "task", "variant", "reference", "seeds", "reference_seeds", "top5", "reference_top5", "difference",
+           "low", "high", "reading"]  # fmt: skip
+
+
+def row(kind: str, task: str, variant: str, reference: str, ours: list, theirs: list) -> dict:
+    """One comparison (`kind`: baseline, ablation, across profiles): each side's top-5 mean over its
+    finished runs (percent, unrounded: a table rounds once), the difference with its 95% interval, and the
+    reading; the numbers are NaN, and the reading "not yet", until both sides have a run."""
+    out = dict(kind=kind, task=task, variant=variant, reference=reference, seeds=len(ours), reference_seeds=len(theirs))
+    if not ours or not theirs:
+        return {**out, **dict.fromkeys(COLUMNS[6:-1], float("nan")), "reading": "not yet"}
+    difference, low, high = bootstrap_difference(ours, theirs)
+    reading = verdict(low, high, variant, reference)
+    if len(ours) == len(theirs) == 1:
+        reading += " (one seed each: episodes only)"
+    return {
+        **out,
+        "top5": 100 * _top5_mean(ours),
+        "reference_top5": 100 * _top5_mean(theirs),
+        "difference": 100 * difference,
+        "low": 100 * low,
+        "high": 100 * high,
+        "reading": reading,
+    }
+
+
+def table(settings: Settings, layout: Layout) -> pd.DataFrame:
+    """Every contrast of the profile on every task where both sides are planned, from the finished runs."""
     runs = grid(settings, layout)
+    done = {run: s for run in runs if (s := successes(run)) is not None}
+    planned = {(run.variant, run.task) for run in runs}
+    rows = []
+    for variant, reference in contrasts(settings):
+        for task in [t for t in dict.fromkeys(r.task for r in runs) if {(variant, t), (reference, t)} <= planned]:
+            ours = [s for run, s in done.items() if (run.variant, run.task) == (variant, task)]
+            theirs = [s for run, s in done.items() if (run.variant, run.task) == (reference, task)]
+            rows.append(row(kind(settings, variant), task, variant, reference, ours, theirs))
+    return pd.DataFrame(rows, columns=COLUMNS)
+
+
+def across(task: str, ours: tuple[Settings, str], theirs: tuple[Settings, str]) -> dict:
+    """`row` of variant `ours[1]` in profile `ours[0]` against `theirs[1]` in `theirs[0]` on `task`, each
+    named `<scale>/<variant>`."""
+
+    def side(settings: Settings, variant: str) -> list:
+        runs = grid(settings, Layout.of(settings))
+        return [s for run in runs if (run.variant, run.task) == (variant, task) if (s := successes(run))]
+
+    names = f"{ours[0].scale}/{ours[1]}", f"{theirs[0].scale}/{theirs[1]}"
+    return row("across profiles", task, *names, side(*ours), side(*theirs))
+
+
+def markdown(frame: pd.DataFrame) -> str:
+    """The comparisons as a markdown table: "not yet" where a side has no finished run."""
     lines = [
-        "| task | Dense variant | baseline | seeds | Dense top-5 | baseline top-5 | difference [95% interval] "
-        "| reading |",
+        "| task | variant | against | seeds | top-5 | its top-5 | difference [95% interval] | reading |",
         "|---|---|---|---|---:|---:|---|---|",
     ]
-    for ours, theirs in pairs(settings):
-        tasks = dict.fromkeys(run.task for run in runs if run.variant in (ours, theirs))
-        for task in tasks:
-            a = [s for run in runs if (run.variant, run.task) == (ours, task) if (s := _successes(run))]
-            b = [s for run in runs if (run.variant, run.task) == (theirs, task) if (s := _successes(run))]
-            if not a or not b:
-                lines.append(f"| {task} | `{ours}` | `{theirs}` | {len(a)} / {len(b)} | not yet | not yet | | |")
-                continue
-            difference, low, high = bootstrap_difference(a, b)
-            spread = " (one seed each: episodes only)" if len(a) == len(b) == 1 else ""
-            lines.append(
-                f"| {task} | `{ours}` | `{theirs}` | {len(a)} / {len(b)} | {100 * _top5_mean(a):.0f} | "
-                f"{100 * _top5_mean(b):.0f} | {100 * difference:+.0f} [{100 * low:+.0f}, {100 * high:+.0f}] | "
-                f"{verdict(low, high, 'Dense', 'baseline')}{spread} |"
-            )
+    for r in frame.itertuples():
+        if r.reading == "not yet":
+            numbers = "not yet | not yet | "
+        else:
+            numbers = f"{r.top5:.0f} | {r.reference_top5:.0f} | {r.difference:+.0f} [{r.low:+.0f}, {r.high:+.0f}]"
+        sides = f"`{r.variant}` | `{r.reference}` | {r.seeds} / {r.reference_seeds}"
+        lines.append(f"| {r.task} | {sides} | {numbers} | {r.reading} |")
     return "\n".join(lines)
 
 
@@ -116,7 +172,7 @@ def main(argv=None) -> None:
         settings = load_settings(args.params)
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None
-    print(markdown(settings, Layout.of(settings)))
+    print(markdown(table(settings, Layout.of(settings))))
 
 
 if __name__ == "__main__":

@@ -269,6 +269,26 @@ def dense_ablation_table(table: pd.DataFrame | None) -> pd.DataFrame:
     return pd.DataFrame.from_dict(rows, orient="index")
 
 
+def comparison_table(comparisons: pd.DataFrame | None, kind: str) -> pd.DataFrame:
+    """The comparisons of one kind (`baseline`: Dense against each baseline; `ablation`: each variant against
+    Dense), one row per task and pair, from aggregate's comparison.csv: each side's top-5 success (%) over its
+    seeds so far, the difference with its 95% bootstrap interval, and what the interval allows one to say."""
+    columns = ["seeds", "top-5", "against: top-5", "difference [95% interval]", "reading"]
+    if comparisons is None:
+        return pd.DataFrame(columns=columns)
+    rows = {}
+    for r in comparisons[comparisons["kind"] == kind].itertuples():
+        done = r.reading != "not yet"
+        rows[f"{paper.TASK_COLUMNS.get(r.task, r.task)}: {r.variant} against {r.reference}"] = {
+            "seeds": f"{r.seeds} / {r.reference_seeds}",
+            "top-5": f"{r.top5:.0f}" if done else "not yet",
+            "against: top-5": f"{r.reference_top5:.0f}" if done else "not yet",
+            "difference [95% interval]": f"{r.difference:+.0f} [{r.low:+.0f}, {r.high:+.0f}]" if done else "",
+            "reading": r.reading,
+        }
+    return pd.DataFrame.from_dict(rows, orient="index", columns=columns)
+
+
 def load_profile(profile_dir: str | Path) -> dict | None:
     """The newest full profile in `profile_dir` (a smoke one only if there is nothing else), or None after saying how
     to make one."""

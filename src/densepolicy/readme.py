@@ -62,18 +62,42 @@ def _profile_markdown(path: str) -> Callable[[], str]:
     return block
 
 
-def _comparison(params: str) -> Callable[[], str]:
-    """A block of one profile's Dense-against-baseline differences with their 95% intervals."""
+def _comparison(params: str, kind: str) -> Callable[[], str]:
+    """A block of one profile's comparisons of one kind (`baseline`: Dense against each baseline; `ablation`:
+    each ablation variant against Dense) with their 95% intervals."""
 
     def block() -> str:
-        from .comparison import markdown
+        from .comparison import markdown, table
         from .runs import Layout
         from .settings import load_settings
 
         settings = load_settings(params)
-        return markdown(settings, Layout.of(settings))
+        frame = table(settings, Layout.of(settings))
+        return markdown(frame[frame["kind"] == kind])
 
     return block
+
+
+# The evidence's side profiles against it: (profile, variant) against (profile, variant), on the first's tasks.
+ACROSS = (
+    (("params-evidence-recipe.yaml", "dense_real_robot-pointcloud"), ("params-evidence.yaml", "dense-pointcloud")),
+    (("params-evidence-ourobs.yaml", "dense-pointcloud"), ("params-evidence.yaml", "dense-pointcloud")),
+    (("params-evidence-ourobs.yaml", "diffusion-pointcloud"), ("params-evidence.yaml", "diffusion-pointcloud")),
+)
+
+
+def _across() -> str:
+    """A block of one variant in one profile against another's, each pair of `ACROSS` on the first's tasks."""
+    import pandas as pd
+
+    from .comparison import COLUMNS, across, markdown
+    from .settings import load_settings
+
+    rows = []
+    for (params, variant), (other_params, other) in ACROSS:
+        ours, theirs = load_settings(params), load_settings(other_params)
+        rows += [across(task, (ours, variant), (theirs, other)) for task in ours.train.tasks]
+    return markdown(pd.DataFrame(rows, columns=COLUMNS))
 
 
 def _budget(*params: str) -> Callable[[], str]:
@@ -137,10 +161,13 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "results-cpu-ourobs": _of_profile("markdown", "params-cpu-ourobs.yaml"),
     "curve-cpu-ourobs": _of_profile("curve_markdown", "params-cpu-ourobs.yaml"),
     "profile-quick": _profile_markdown("results/quick/profile/amd-epyc.json"),
-    "comparison-cpu": _comparison("params-cpu.yaml"),
-    "comparison-cpu-plateau": _comparison("params-cpu-plateau.yaml"),
+    "comparison-cpu": _comparison("params-cpu.yaml", "baseline"),
+    "comparison-cpu-ablation": _comparison("params-cpu.yaml", "ablation"),
+    "comparison-cpu-plateau": _comparison("params-cpu-plateau.yaml", "baseline"),
     "curve-cpu-pilot": _of_profile("curve_markdown", "params-cpu-pilot.yaml"),
-    "comparison-evidence": _comparison("params-evidence.yaml"),
+    "comparison-evidence": _comparison("params-evidence.yaml", "baseline"),
+    "comparison-evidence-ablation": _comparison("params-evidence.yaml", "ablation"),
+    "comparison-evidence-across": _across,
     "budget-evidence": _budget("params-evidence.yaml"),
     "budget-evidence-ablations": _budget("params-evidence-recipe.yaml", "params-evidence-ourobs.yaml"),
     "recipes": _recipes,
