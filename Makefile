@@ -14,7 +14,7 @@ PROFILE  ?=
 # Prefer the venv's pinned uv so the lock does not depend on what is on PATH.
 UV       ?= $(firstword $(wildcard $(VENV)/bin/uv) $(shell command -v uv 2>/dev/null) uv)
 
-.PHONY: venv repro repro-serial check-reproduced profile-params machine test test-deps lint format lock clean-venv gpu-check
+.PHONY: venv repro repro-serial check-reproduced profile-check profile-params machine test test-deps lint format lock clean-venv gpu-check
 
 venv: $(STAMP)
 
@@ -41,8 +41,8 @@ SWEEP    ?= --backend local -j $(JOBS)
 
 # --allow-missing: runs committed on another machine (metrics in git, stage in dvc.lock, checkpoints
 # absent) are not recomputed; demos are remade only where a pending run needs them.
-repro: venv profile-params machine
-	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/python -m densepolicy.sweep --allow-missing $(SWEEP)
+repro: venv profile-check machine
+	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/python -m densepolicy.sweep --allow-missing $(PROFILE_FLAG) $(SWEEP)
 
 repro-serial: venv profile-params machine
 	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/dvc repro
@@ -50,8 +50,8 @@ repro-serial: venv profile-params machine
 # Did you reproduce us? Reruns every stage of the profile from scratch through the sweep (its runs
 # JOBS at a time, or SWEEP's backend), then lists what differs from the commit: timings only means
 # every result was reproduced bit for bit.
-check-reproduced: venv profile-params machine
-	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/python -m densepolicy.sweep --force $(SWEEP)
+check-reproduced: venv profile-check machine
+	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/python -m densepolicy.sweep --force $(PROFILE_FLAG) $(SWEEP)
 	$(VENV)/bin/python -m densepolicy.reproduced
 
 # The profile stage depends on the name of the device it would time, so its timings are redone on
@@ -63,9 +63,17 @@ machine: venv
 # `PROFILE=cpu` first writes params-cpu.yaml over params.yaml, materialised: a profile holds only what it
 # changes over the profile it `extends` (densepolicy/paramsfile.py), and DVC tracks the one params.yaml. Every
 # stage records the `scale` key, so results say which profile made them (`git checkout params.yaml` switches back).
-profile-params: $(if $(PROFILE),venv)
+# The sweep writes it under the checkout's lock (`--profile`), so a second `make repro` stops before it rewrites
+# the params.yaml that the first one's stages read; `repro-serial` writes it here, before `dvc repro` starts.
+PROFILE_FLAG = $(if $(PROFILE),--profile params-$(PROFILE).yaml)
+
+profile-check:
 ifneq ($(PROFILE),)
 	@test -f params-$(PROFILE).yaml || { echo "error: PROFILE=$(PROFILE): no params-$(PROFILE).yaml; expected one of: $(patsubst params-%.yaml,%,$(wildcard params-*.yaml))" >&2; exit 2; }
+endif
+
+profile-params: profile-check $(if $(PROFILE),venv)
+ifneq ($(PROFILE),)
 	$(VENV)/bin/python -m densepolicy.paramsfile params-$(PROFILE).yaml > params.yaml.new
 	mv params.yaml.new params.yaml
 endif

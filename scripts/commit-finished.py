@@ -9,10 +9,10 @@ demos, train and evaluate stages committed: a run committed on another machine h
 its lock entry, and a finished run that is neither here nor in the lock is named, to be rerun (its
 checkpoints' hash cannot be recorded without them). They are committed with the profile, materialised, in
 place of params.yaml (restored afterwards, whatever happens), so the lock records the values the runs
-used. Then the README's blocks are regenerated, and the
-profile's table, curves and the notebooks that read only them are rendered from the finished runs
-(`aggregate --finished`): `git add dvc.lock README.md results/<scale>/` with the finished runs' folders,
-and commit.
+used; meanwhile it holds the checkout's sweep lock, so it stops while a `make repro` runs, and a `make
+repro` stops while it runs. Then the README's blocks are regenerated, and the profile's table, curves
+and the notebooks that read only them are rendered from the finished runs (`aggregate --finished`):
+`git add dvc.lock README.md results/<scale>/` with the finished runs' folders, and commit.
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from dvc.repo import Repo
 
 from densepolicy.aggregate import finished
 from densepolicy.envs import suite_of
+from densepolicy.lock import Held, exclusive, sweep_lock
 from densepolicy.paramsfile import materialise
 from densepolicy.runs import Layout, Run, grid
 from densepolicy.settings import Settings, load_settings
@@ -70,6 +71,21 @@ def stages_of(settings: Settings, runs: list[Run]) -> list[str]:
     return demos + [stage for run in runs for stage in (run.train_stage, run.evaluate_stage)]
 
 
+def commit(stages: list[str], params: Path) -> None:
+    """`dvc commit` each of `stages` with `params` materialised in place of params.yaml, restored afterwards."""
+    with tempfile.TemporaryDirectory() as keep:
+        saved = Path(keep) / "params.yaml"
+        shutil.copy("params.yaml", saved)
+        try:
+            Path("params.yaml").write_text(materialise(params)[0])  # what `make repro PROFILE=...` writes
+            with Repo() as repo:
+                for stage in stages:
+                    repo.commit(stage, force=True)
+                    print(f"committed {stage}", flush=True)
+        finally:
+            shutil.copy(saved, "params.yaml")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("params", type=Path)
@@ -80,17 +96,12 @@ def main() -> None:
         print(f"{run.name}: eval.json but no checkpoints here and no lock entry: rerun it", file=sys.stderr)
     if not runs:
         sys.exit(f"{args.params}: no finished run with its checkpoints here that the lock does not record")
-    with tempfile.TemporaryDirectory() as keep:
-        saved = Path(keep) / "params.yaml"
-        shutil.copy("params.yaml", saved)
-        try:
-            Path("params.yaml").write_text(materialise(args.params)[0])  # what `make repro PROFILE=...` writes
-            with Repo() as repo:
-                for stage in stages_of(settings, runs):
-                    repo.commit(stage, force=True)
-                    print(f"committed {stage}", flush=True)
-        finally:
-            shutil.copy(saved, "params.yaml")
+    # The checkout's lock while params.yaml holds the profile: a sweep running now reads params.yaml too.
+    try:
+        with exclusive(sweep_lock(Path(".")), "scripts/commit-finished.py"):
+            commit(stages_of(settings, runs), args.params)
+    except Held as error:
+        sys.exit(f"error: {error}")
     if late := {run.name for run in finished_here(settings)[0]}:
         # A run that finished while the others were committed: the README would show it, the lock not.
         sys.exit(f"finished while committing: {' '.join(sorted(late))}; run this again")

@@ -133,6 +133,13 @@ def synthetic_episode(rng, length):
     }
 
 
+def changed_params(change) -> dict:
+    """params.yaml as committed, read afresh, with `change(params)` applied."""
+    params = yaml.safe_load((REPO / "params.yaml").read_text())
+    change(params)
+    return params
+
+
 def tiny_params(**train) -> dict:
     params = yaml.safe_load((REPO / "params.yaml").read_text())
     optim = {"lr": 1e-3, "betas": [0.95, 0.999], "weight_decay": 1e-6, "warmup_steps": 2, "ema": False}

@@ -1,6 +1,5 @@
 """params.yaml parsed once into typed settings: every kind of bad input is one line naming the key path."""
 
-import copy
 from pathlib import Path
 
 import pytest
@@ -9,14 +8,14 @@ import yaml
 from densepolicy.schema import SettingsError
 from densepolicy.settings import DemoSettings, load_settings, parse_settings
 
+from conftest import changed_params
+
 REPO = Path(__file__).resolve().parents[1]
 PARAMS = yaml.safe_load((REPO / "params.yaml").read_text())
 
 
-def changed(change) -> dict:
-    params = copy.deepcopy(PARAMS)
-    change(params)
-    return params
+def dense_image_encoder(**encoder):
+    return lambda p: p["variants"]["dense-image"].update(encoder={**p["variants"]["dense-image"]["encoder"], **encoder})
 
 
 CASES = {
@@ -65,6 +64,33 @@ CASES = {
     "profile head": (lambda p: p["profile"].update(heads=["dense", "dp4"]), r"^profile\.heads: unknown head 'dp4'"),
     "sweep memory": (lambda p: p["sweep"].update(mem_gb=0), r"^sweep\.mem_gb: expected a number > 0 or null, got 0$"),
     "not a mapping": (lambda p: p.update(train=[1, 2]), r"^train: expected a mapping of variants, tasks, seeds, epochs, eval_every, batch_size, precision, save_every_min, threads, extra_variants, extra_tasks, extra_epochs, extra_eval_every, got \[1, 2\]$"),
+    # Rules across sections.
+    "unknown camera": (lambda p: p["demos"].update(camera="nowhere"),
+                       r"^demos\.camera: unknown camera 'nowhere' for hammer-v3; expected one of topview, corner, corner2, corner3, corner4, behindGripper, gripperPOV$"),
+    "another suite's camera": (lambda p: p["adroit"]["adroit-door"].update(camera="corner2"),
+                               r"^adroit\.adroit-door\.camera: unknown camera 'corner2' for adroit-door; expected one of fixed, vil_camera, top$"),
+    "crop larger than the frames": (dense_image_encoder(crop_size=200),
+                                    r"^variants\.dense-image\.encoder\.crop_size: 200 is larger than demos\.image_size 48$"),
+    "frames smaller than the crop": (lambda p: p["demos"].update(image_size=32),
+                                     r"^variants\.dense-image\.encoder\.crop_size: 44 is larger than demos\.image_size 32$"),
+    "a suite's frames": (lambda p: p["adroit"].update(tasks=["adroit-door"], image_size=32),
+                         r"^variants\.dense-image\.encoder\.crop_size: 44 is larger than adroit\.image_size 32$"),
+    "a variant outside the grid": (lambda p: p["train"].update(extra_variants=[], extra_tasks=[]) or p["demos"].update(image_size=40),
+                                   r"^variants\.dense-image\.encoder\.crop_size: 44 is larger than demos\.image_size 40$"),
+    "an image the environments do not make": (dense_image_encoder(cameras=["front"]),
+                                              r"^variants\.dense-image\.encoder\.cameras: 'front' is not an image of the hammer-v3 demos; expected some of image$"),
+    "more points than pixels": (lambda p: p["demos"].update(depth_size=16),
+                                r"^demos\.n_points: 512 is more than the 256 pixels of the depth frames \(demos\.depth_size 16\); every point cloud would repeat points$"),
+    "a suite's depth frames": (lambda p: p["adroit"]["adroit-pen"].update(depth_size=8),
+                               r"^demos\.n_points: 512 is more than the 64 pixels of the depth frames \(adroit\.adroit-pen\.depth_size 8\)"),
+    "fewer attempts than demos": (lambda p: p["demos"].update(max_attempts=5),
+                                  r"^demos\.max_attempts: 5 expert episodes cannot give demos\.n_demos 10 successful ones$"),
+    "a suite's attempts": (lambda p: p["adroit"]["adroit-pen"].update(max_attempts=3),
+                           r"^adroit\.adroit-pen\.max_attempts: 3 expert episodes cannot give demos\.n_demos 10 successful ones$"),
+    "episodes shorter than a window": (lambda p: p["demos"].update(episode_length=5),
+                                       r"^demos\.episode_length: 5 steps are fewer than the 8 of dense-pointcloud's shortest training window \(horizon 16 - n_obs_steps 2 - n_action_steps 8 \+ 2\); no hammer-v3 demo could train it$"),
+    "a variant's own horizon": (lambda p: p["demos"].update(episode_length=10) or p["variants"]["dense-state"].update(policy={"horizon": 32}),
+                                r"^demos\.episode_length: 10 steps are fewer than the 24 of dense-state's shortest training window \(horizon 32 - "),
 }  # fmt: skip
 
 
@@ -72,14 +98,20 @@ CASES = {
 def test_bad_settings_are_one_line_naming_the_key(case):
     change, message = CASES[case]
     with pytest.raises(SettingsError, match=message) as error:
-        parse_settings(changed(change))
+        parse_settings(changed_params(change))
     assert "\n" not in str(error.value)
+
+
+def test_the_limits_themselves_are_accepted():
+    crop = PARAMS["variants"]["dense-image"]["encoder"]["crop_size"]
+    parse_settings(changed_params(lambda p: p["demos"].update(image_size=crop, depth_size=23, n_points=23 * 23)))
+    parse_settings(changed_params(lambda p: p["demos"].update(max_attempts=10, episode_length=8)))
 
 
 def test_the_committed_profiles_parse_and_1e_minus_4_is_a_number():
     for name in ("params.yaml", "params-paper.yaml"):
         load_settings(REPO / name)
-    settings = parse_settings(changed(lambda p: p["variants"]["act-image"].update(optim={**p["variants"]["act-image"]["optim"], "lr": "1e-4"})))  # fmt: skip
+    settings = parse_settings(changed_params(lambda p: p["variants"]["act-image"].update(optim={**p["variants"]["act-image"]["optim"], "lr": "1e-4"})))  # fmt: skip
     assert settings.variant("act-image").optim.lr == 1e-4
 
 

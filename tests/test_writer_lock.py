@@ -153,6 +153,28 @@ def test_a_second_sweep_of_a_checkout_stops_and_a_dry_run_does_not(pipeline, cap
         kill_9(first)
 
 
+def test_a_sweep_writes_its_profile_over_params_yaml_only_under_the_checkouts_lock(pipeline, capsys):  # noqa: F811
+    """`make repro PROFILE=...` wrote params.yaml before the sweep took its lock, so a second one rewrote
+    the params.yaml that the first one's stages were reading; now the sweep writes it, holding the lock."""
+    committed = (pipeline / "params.yaml").read_text()
+    (pipeline / "params-longer.yaml").write_text("extends: params.yaml\ntrain: {epochs: 7}\n")
+    first = holder(sweep_lock(pipeline), pipeline)
+    try:
+        for flags in ([], ["--dry-run"]):
+            with pytest.raises(SystemExit, match=rf"^error: this checkout's sweep: pid {first.pid} \("):
+                sweep.main(["--profile", "params-longer.yaml", *flags])
+            assert (pipeline / "params.yaml").read_text() == committed
+    finally:
+        kill_9(first)
+    assert sweep.main(["--profile", "params-longer.yaml", "--dry-run"]) == 0
+    assert yaml.safe_load((pipeline / "params.yaml").read_text())["train"]["epochs"] == 7
+    assert "pending stages" in capsys.readouterr().out
+    with pytest.raises(
+        SystemExit, match=r"^error: --profile .*params-nope\.yaml: no such file; expected one of params-longer\.yaml$"
+    ):
+        sweep.main(["--profile", "params-nope.yaml", "--dry-run"])
+
+
 # A stage that checks the lock interplay: the sweep holds the checkout's lock while its stages run, and a
 # stage takes its own run's lock beside it.
 LOCKING_STEP = textwrap.dedent("""\

@@ -16,6 +16,7 @@ at a time, so DVC's lock is never contended.
     python -m densepolicy.sweep --backend slurm --partition gpu --timeout-min 720
     python -m densepolicy.sweep --allow-missing --dry-run   # what a fresh clone would run (make repro's way)
     python -m densepolicy.sweep --force                     # every stage again (make check-reproduced)
+    python -m densepolicy.sweep --profile params-cpu.yaml   # it over params.yaml first (make repro PROFILE=cpu)
 """
 
 from __future__ import annotations
@@ -44,7 +45,9 @@ from dvc.parsing import JOIN
 from dvc.repo import Repo
 
 from . import runtime
+from .atomic import replacing
 from .lock import exclusive, sweep_lock
+from .paramsfile import materialise
 from .progress import Status, estimates
 from .runs import Layout
 from .schema import build
@@ -555,6 +558,16 @@ def _flag(key: str) -> str:
     return f"--{key.replace('_', '-')}"
 
 
+def write_profile(profile: Path) -> None:
+    """`profile` materialised (the files it extends laid under it) over params.yaml, whole or not at all."""
+    if not profile.is_file():
+        names = ", ".join(path.name for path in sorted(Path().glob("params-*.yaml")))
+        raise FileNotFoundError(f"--profile {profile}: no such file; expected one of {names}")
+    text, _ = materialise(profile)
+    with replacing(Path("params.yaml"), "params.yaml") as tmp:
+        tmp.write_text(text)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--backend", choices=["local", "slurm"], default="local")
@@ -578,6 +591,11 @@ def main(argv=None) -> int:
             type=kind,
             help=f"slurm: default params.yaml sweep.{setting.name}",
         )
+    parser.add_argument(
+        "--profile",
+        type=Path,
+        help="first write this profile, materialised, over params.yaml, under the checkout's lock",
+    )
     parser.add_argument("--dry-run", action="store_true", help="list the pending stages and stop")
     parser.add_argument("--force", action="store_true", help="rerun every stage, changed or not, as dvc repro's flag")
     parser.add_argument(
@@ -588,13 +606,19 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     runtime.setup()
     # The checkout's lock, from the settings' check to the end: one sweep of dvc.yaml's outputs at a time.
-    # Its stages take their own runs' locks (other files); a dry run writes nothing and takes none.
+    # Its stages take their own runs' locks (other files); a dry run takes none unless it writes params.yaml.
     held = contextlib.ExitStack()
     try:
+        profile = args.profile.resolve() if args.profile else None
         # DVC names stages relative to the working directory (`../dvc.yaml:train@a` from a subfolder),
         # and `dvc repro` reproduces the dvc.yaml it finds there: the sweep works from the root.
         root = Path(Repo.find_root())
         os.chdir(root)
+        if not args.dry_run or profile:
+            held.enter_context(exclusive(sweep_lock(root), "this checkout's sweep"))
+        if profile:
+            # Under the lock: a second sweep stops before it rewrites the params.yaml this one's stages read.
+            write_profile(profile)
         # Bad settings stop the sweep here, in one line, before any stage starts. DVC's stages read
         # params.yaml and no other file, so neither does the sweep (`make repro PROFILE=<profile>` copies
         # params-<profile>.yaml over it).
@@ -619,9 +643,8 @@ def main(argv=None) -> int:
             )
         if args.backend == "slurm" and args.cluster == "slurm":
             _check_request(swept, {key: _flag(key) for key in flags})
-        if not args.dry_run:
-            held.enter_context(exclusive(sweep_lock(root), "this checkout's sweep"))
     except (ValueError, FileNotFoundError, DvcException) as error:
+        held.close()
         raise SystemExit(f"error: {error}") from None
     with held:
         with Repo(root) as repo:
