@@ -58,9 +58,11 @@ def write_run(run, rates, epoch_seconds=2.0, eval_seconds=40.0, workers=1):
 def test_the_comparison_table_reads_not_yet_until_both_heads_have_runs(workdir):
     settings = tiny_settings(variants=["dense-state", "diffusion-state"], seeds=[0])
     runs = grid(settings, workdir)
-    assert "not yet" in comparison.markdown(comparison.table(settings, workdir))
-    for run in runs:
-        write_run(run, [1.0, 1.0] if run.variant == "dense-state" else [0.0, 0.0])
+    assert "| 0 / 0 | not yet | not yet |  | not yet |" in comparison.markdown(comparison.table(settings, workdir))
+    dense, diffusion = runs
+    write_run(dense, [1.0, 1.0])  # one side in: its top-5 shows, the difference waits for the other
+    assert "| 1 / 0 | 100 | not yet |  | not yet |" in comparison.markdown(comparison.table(settings, workdir))
+    write_run(diffusion, [0.0, 0.0])
     table = comparison.markdown(comparison.table(settings, workdir))
     assert "| 1 / 1 | 100 | 0 | +100 [+100, +100] | dense-state ahead (one seed each: episodes only) |" in table
 

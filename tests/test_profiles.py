@@ -188,19 +188,8 @@ def fresh_clone(tmp_path_factory) -> Path:
 
 
 # Committed stages known to be stale, each with why: the test fails if one more is, or one of these is not.
-STALE = {
-    # Its demo store's and its 3D Dense run's entries predate later code and params changes (stale at
-    # bf12a31 already), and DP3-small's run reads that store. `make repro PROFILE=cpu-plateau` reruns all
-    # four: about 1.5 hours of one core.
-    "params-cpu-plateau.yaml": {
-        "demos@cpu-plateau-hammer-v3",
-        *(
-            f"{stage}@cpu-plateau-{variant}-hammer-v3-0"
-            for stage in ("train", "evaluate")
-            for variant in ("dense-pointcloud", "diffusion-pointcloud")
-        ),
-    },  # fmt: skip
-}
+# None today: every committed profile's lock entries are current (cpu-plateau's were rerun on 2026-12-20).
+STALE: dict[str, set[str]] = {}
 
 
 @pytest.mark.filterwarnings("ignore::DeprecationWarning")  # DVC's own, hundreds per stage graph

@@ -26,6 +26,7 @@ from .runs import Layout, Run, grid
 from .settings import Settings, load_settings
 
 DRAWS = 10_000
+NAN = float("nan")
 
 
 def _run_draws(test_points: list[list[bool]], draws: int, rng: np.random.Generator) -> np.ndarray:
@@ -102,24 +103,20 @@ COLUMNS = ["kind", "task", "variant", "reference", "seeds", "reference_seeds", "
 
 def row(kind: str, task: str, variant: str, reference: str, ours: list, theirs: list) -> dict:
     """One comparison (`kind`: baseline, ablation, across profiles): each side's top-5 mean over its
-    finished runs (percent, unrounded: a table rounds once), the difference with its 95% interval, and the
-    reading; the numbers are NaN, and the reading "not yet", until both sides have a run."""
+    finished runs (percent, unrounded: a table rounds once; NaN while a side has none), the difference with
+    its 95% interval and the reading once both sides have a run ("not yet" before)."""
     out = dict(kind=kind, task=task, variant=variant, reference=reference, seeds=len(ours), reference_seeds=len(theirs))
+    out |= {
+        "top5": 100 * _top5_mean(ours) if ours else NAN,
+        "reference_top5": 100 * _top5_mean(theirs) if theirs else NAN,
+    }
     if not ours or not theirs:
-        return {**out, **dict.fromkeys(COLUMNS[6:-1], float("nan")), "reading": "not yet"}
+        return {**out, "difference": NAN, "low": NAN, "high": NAN, "reading": "not yet"}
     difference, low, high = bootstrap_difference(ours, theirs)
     reading = verdict(low, high, variant, reference)
     if len(ours) == len(theirs) == 1:
         reading += " (one seed each: episodes only)"
-    return {
-        **out,
-        "top5": 100 * _top5_mean(ours),
-        "reference_top5": 100 * _top5_mean(theirs),
-        "difference": 100 * difference,
-        "low": 100 * low,
-        "high": 100 * high,
-        "reading": reading,
-    }
+    return {**out, "difference": 100 * difference, "low": 100 * low, "high": 100 * high, "reading": reading}
 
 
 def table(settings: Settings, layout: Layout) -> pd.DataFrame:
@@ -149,16 +146,16 @@ def across(task: str, ours: tuple[Settings, str], theirs: tuple[Settings, str]) 
 
 
 def markdown(frame: pd.DataFrame) -> str:
-    """The comparisons as a markdown table: "not yet" where a side has no finished run."""
+    """The comparisons as a markdown table: "not yet" for a side without a finished run, and no difference."""
     lines = [
         "| task | variant | against | seeds | top-5 | its top-5 | difference [95% interval] | reading |",
         "|---|---|---|---|---:|---:|---|---|",
     ]
     for r in frame.itertuples():
-        if r.reading == "not yet":
-            numbers = "not yet | not yet | "
-        else:
-            numbers = f"{r.top5:.0f} | {r.reference_top5:.0f} | {r.difference:+.0f} [{r.low:+.0f}, {r.high:+.0f}]"
+        tops = " | ".join("not yet" if np.isnan(top) else f"{top:.0f}" for top in (r.top5, r.reference_top5))
+        numbers = f"{tops} | " + (
+            "" if np.isnan(r.difference) else f"{r.difference:+.0f} [{r.low:+.0f}, {r.high:+.0f}]"
+        )
         sides = f"`{r.variant}` | `{r.reference}` | {r.seeds} / {r.reference_seeds}"
         lines.append(f"| {r.task} | {sides} | {numbers} | {r.reading} |")
     return "\n".join(lines)

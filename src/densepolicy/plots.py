@@ -278,12 +278,13 @@ def comparison_table(comparisons: pd.DataFrame | None, kind: str) -> pd.DataFram
         return pd.DataFrame(columns=columns)
     rows = {}
     for r in comparisons[comparisons["kind"] == kind].itertuples():
-        done = r.reading != "not yet"
         rows[f"{paper.TASK_COLUMNS.get(r.task, r.task)}: {r.variant} against {r.reference}"] = {
             "seeds": f"{r.seeds} / {r.reference_seeds}",
-            "top-5": f"{r.top5:.0f}" if done else "not yet",
-            "against: top-5": f"{r.reference_top5:.0f}" if done else "not yet",
-            "difference [95% interval]": f"{r.difference:+.0f} [{r.low:+.0f}, {r.high:+.0f}]" if done else "",
+            "top-5": "not yet" if np.isnan(r.top5) else f"{r.top5:.0f}",
+            "against: top-5": "not yet" if np.isnan(r.reference_top5) else f"{r.reference_top5:.0f}",
+            "difference [95% interval]": ""
+            if np.isnan(r.difference)
+            else f"{r.difference:+.0f} [{r.low:+.0f}, {r.high:+.0f}]",
             "reading": r.reading,
         }
     return pd.DataFrame.from_dict(rows, orient="index", columns=columns)

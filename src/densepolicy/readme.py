@@ -165,6 +165,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "comparison-cpu-ablation": _comparison("params-cpu.yaml", "ablation"),
     "comparison-cpu-plateau": _comparison("params-cpu-plateau.yaml", "baseline"),
     "curve-cpu-pilot": _of_profile("curve_markdown", "params-cpu-pilot.yaml"),
+    "comparison-cpu-pilot": _comparison("params-cpu-pilot.yaml", "baseline"),
     "comparison-evidence": _comparison("params-evidence.yaml", "baseline"),
     "comparison-evidence-ablation": _comparison("params-evidence.yaml", "ablation"),
     "comparison-evidence-across": _across,
