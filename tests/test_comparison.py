@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from densepolicy import budget, comparison
+from densepolicy import budget, comparison, plots
 from densepolicy.runs import Layout, grid
 from densepolicy.settings import parse_settings
 
@@ -58,13 +58,16 @@ def write_run(run, rates, epoch_seconds=2.0, eval_seconds=40.0, workers=1):
 def test_the_comparison_table_reads_not_yet_until_both_heads_have_runs(workdir):
     settings = tiny_settings(variants=["dense-state", "diffusion-state"], seeds=[0])
     runs = grid(settings, workdir)
-    assert "| 0 / 0 | not yet | not yet |  | not yet |" in comparison.markdown(comparison.table(settings, workdir))
+
+    def cells():  # the one row, as the notebooks and the README show it
+        return list(plots.comparison_table(comparison.table(settings, workdir), "baseline").iloc[0])
+
+    assert cells() == ["0 / 0", "not yet", "not yet", "", "not yet"]
     dense, diffusion = runs
     write_run(dense, [1.0, 1.0])  # one side in: its top-5 shows, the difference waits for the other
-    assert "| 1 / 0 | 100 | not yet |  | not yet |" in comparison.markdown(comparison.table(settings, workdir))
+    assert cells() == ["1 / 0", "100", "not yet", "", "not yet"]
     write_run(diffusion, [0.0, 0.0])
-    table = comparison.markdown(comparison.table(settings, workdir))
-    assert "| 1 / 1 | 100 | 0 | +100 [+100, +100] | dense-state ahead (one seed each: episodes only) |" in table
+    assert cells() == ["1 / 1", "100", "0", "+100 [+100, +100]", "dense-state ahead (one seed each: episodes only)"]
 
 
 def test_dense_is_the_first_side_against_a_baseline_and_the_second_against_an_ablation(workdir):
@@ -75,8 +78,8 @@ def test_dense_is_the_first_side_against_a_baseline_and_the_second_against_an_ab
     }
     settings = parse_settings(params)
     assert comparison.contrasts(settings) == [
-        ("dense-state", "diffusion-state"),
-        ("next_token-state", "dense-state"),
+        ("baseline", "dense-state", "diffusion-state"),
+        ("ablation", "next_token-state", "dense-state"),
     ]
     for run in grid(settings, workdir):
         write_run(run, {"dense-state": [0.5, 0.75], "diffusion-state": [0.25, 0.25]}.get(run.variant, [0.0, 0.0]))

@@ -70,31 +70,34 @@ def verdict(low: float, high: float, ours: str, theirs: str) -> str:
 BASELINE_METHODS = ("diffusion", "act")  # the paper's baselines (Table 1); every other method is the Dense family
 
 
-def contrasts(settings: Settings) -> list[tuple[str, str]]:
-    """(variant, reference) pairs of one modality that the profile trains, the difference read as variant
-    minus reference: `dense-<modality>` against each baseline (DP3, Diffusion Policy, ACT), and each other
-    variant of the Dense family (the paper's ablation: next-token, next-chunk; ours: expansion, condition,
-    recipe) against `dense-<modality>`."""
+def contrasts(settings: Settings) -> list[tuple[str, str, str]]:
+    """(kind, variant, reference) of each pair of one modality that the profile trains, the difference read
+    as variant minus reference: `baseline`, `dense-<modality>` against each baseline (DP3, Diffusion Policy,
+    ACT), and `ablation`, each other variant of the Dense family (the paper's ablation: next-token,
+    next-chunk; ours: expansion, condition, recipe) against `dense-<modality>`."""
     trained = list(dict.fromkeys((*settings.train.variants, *settings.train.extra_variants)))
     out = []
     for name in trained:
         dense = f"dense-{settings.variant(name).modality}"
         if name == dense or dense not in trained:
             continue
-        out.append((dense, name) if settings.variant(name).method in BASELINE_METHODS else (name, dense))
+        baseline = settings.variant(name).method in BASELINE_METHODS
+        out.append(("baseline", dense, name) if baseline else ("ablation", name, dense))
     return out
 
 
-def kind(settings: Settings, variant: str) -> str:
-    """What a contrast of `variant` (its first side) asks: Dense against a baseline, or an ablation."""
-    return "ablation" if variant != f"dense-{settings.variant(variant).modality}" else "baseline"
-
-
-def successes(run: Run) -> list[list[bool]] | None:
-    """Each test point's per-episode successes of a finished run; None before its eval.json exists."""
-    if not run.evaluation.is_file():
-        return None
+def successes(run: Run) -> list[list[bool]]:
+    """Each test point's per-episode successes of a finished run (its eval.json)."""
     return [point["successes"] for point in json.loads(run.evaluation.read_text())["test_points"]]
+
+
+def finished_successes(runs: list[Run]) -> dict[tuple[str, str], list]:
+    """The `successes` of the finished runs among `runs` by (variant, task), in the runs' order."""
+    out = {}
+    for run in runs:
+        if run.evaluation.is_file():
+            out.setdefault((run.variant, run.task), []).append(successes(run))
+    return out
 
 
 COLUMNS = ["kind", "task", "variant", "reference", "seeds", "reference_seeds", "top5", "reference_top5", "difference",
@@ -122,14 +125,13 @@ def row(kind: str, task: str, variant: str, reference: str, ours: list, theirs: 
 def table(settings: Settings, layout: Layout) -> pd.DataFrame:
     """Every contrast of the profile on every task where both sides are planned, from the finished runs."""
     runs = grid(settings, layout)
-    done = {run: s for run in runs if (s := successes(run)) is not None}
+    done = finished_successes(runs)
     planned = {(run.variant, run.task) for run in runs}
     rows = []
-    for variant, reference in contrasts(settings):
+    for kind, variant, reference in contrasts(settings):
         for task in [t for t in dict.fromkeys(r.task for r in runs) if {(variant, t), (reference, t)} <= planned]:
-            ours = [s for run, s in done.items() if (run.variant, run.task) == (variant, task)]
-            theirs = [s for run, s in done.items() if (run.variant, run.task) == (reference, task)]
-            rows.append(row(kind(settings, variant), task, variant, reference, ours, theirs))
+            ours, theirs = done.get((variant, task), []), done.get((reference, task), [])
+            rows.append(row(kind, task, variant, reference, ours, theirs))
     return pd.DataFrame(rows, columns=COLUMNS)
 
 
@@ -138,27 +140,10 @@ def across(task: str, ours: tuple[Settings, str], theirs: tuple[Settings, str]) 
     named `<scale>/<variant>`."""
 
     def side(settings: Settings, variant: str) -> list:
-        runs = grid(settings, Layout.of(settings))
-        return [s for run in runs if (run.variant, run.task) == (variant, task) if (s := successes(run))]
+        return finished_successes(grid(settings, Layout.of(settings))).get((variant, task), [])
 
     names = f"{ours[0].scale}/{ours[1]}", f"{theirs[0].scale}/{theirs[1]}"
     return row("across profiles", task, *names, side(*ours), side(*theirs))
-
-
-def markdown(frame: pd.DataFrame) -> str:
-    """The comparisons as a markdown table: "not yet" for a side without a finished run, and no difference."""
-    lines = [
-        "| task | variant | against | seeds | top-5 | its top-5 | difference [95% interval] | reading |",
-        "|---|---|---|---|---:|---:|---|---|",
-    ]
-    for r in frame.itertuples():
-        tops = " | ".join("not yet" if np.isnan(top) else f"{top:.0f}" for top in (r.top5, r.reference_top5))
-        numbers = f"{tops} | " + (
-            "" if np.isnan(r.difference) else f"{r.difference:+.0f} [{r.low:+.0f}, {r.high:+.0f}]"
-        )
-        sides = f"`{r.variant}` | `{r.reference}` | {r.seeds} / {r.reference_seeds}"
-        lines.append(f"| {r.task} | {sides} | {numbers} | {r.reading} |")
-    return "\n".join(lines)
 
 
 def main(argv=None) -> None:
@@ -169,7 +154,11 @@ def main(argv=None) -> None:
         settings = load_settings(args.params)
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None
-    print(markdown(table(settings, Layout.of(settings))))
+    from .plots import comparison_table  # the notebooks' table, as the README shows it
+
+    frame = table(settings, Layout.of(settings))
+    for kind in dict.fromkeys(frame["kind"]):
+        print(comparison_table(frame, kind).to_string(), end="\n\n")
 
 
 if __name__ == "__main__":

@@ -67,13 +67,12 @@ def _comparison(params: str, kind: str) -> Callable[[], str]:
     each ablation variant against Dense) with their 95% intervals."""
 
     def block() -> str:
-        from .comparison import markdown, table
+        from .comparison import table
         from .runs import Layout
         from .settings import load_settings
 
         settings = load_settings(params)
-        frame = table(settings, Layout.of(settings))
-        return markdown(frame[frame["kind"] == kind])
+        return _markdown(table(settings, Layout.of(settings)), kind)
 
     return block
 
@@ -90,14 +89,24 @@ def _across() -> str:
     """A block of one variant in one profile against another's, each pair of `ACROSS` on the first's tasks."""
     import pandas as pd
 
-    from .comparison import COLUMNS, across, markdown
+    from .comparison import COLUMNS, across
     from .settings import load_settings
 
     rows = []
     for (params, variant), (other_params, other) in ACROSS:
         ours, theirs = load_settings(params), load_settings(other_params)
         rows += [across(task, (ours, variant), (theirs, other)) for task in ours.train.tasks]
-    return markdown(pd.DataFrame(rows, columns=COLUMNS))
+    return _markdown(pd.DataFrame(rows, columns=COLUMNS), "across profiles")
+
+
+def _markdown(comparisons, kind: str) -> str:
+    """The comparisons of one kind as the notebooks show them (`plots.comparison_table`), in markdown."""
+    from .plots import comparison_table
+
+    frame = comparison_table(comparisons, kind)
+    lines = ["| | " + " | ".join(frame.columns) + " |", "|---" * (len(frame.columns) + 1) + "|"]
+    lines += [f"| {name} | " + " | ".join(cells) + " |" for name, cells in zip(frame.index, frame.values)]
+    return "\n".join(lines)
 
 
 def _budget(*params: str) -> Callable[[], str]:

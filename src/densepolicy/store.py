@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import zarr
+from zarr.storage import MemoryStore
 
 from .atomic import replacing
 from .schema import fail
@@ -45,18 +46,20 @@ def write_store(path: str | Path, episodes: list[dict], attrs: dict) -> Path:
             for name, values in arrays.items()
         },
     }
+    # zarr writes a store's files as concurrent tasks, and those go on after one of them fails: a full disk
+    # left files in the temporary store after it was deleted (one test run in three). So zarr encodes the
+    # store in memory, and its files are written here one by one: the same files, byte for byte.
+    files = {}
+    # zarr format 2 keeps the store readable by Diffusion Policy's and DP3's own (zarr 2) loaders.
+    root = zarr.open_group(MemoryStore(files), mode="w", zarr_format=2)
+    for name, values in arrays.items():
+        chunks = {"chunks": (min(len(values), 100), *values.shape[1:])} if name.startswith("data/") else {}
+        root.create_array(name, shape=values.shape, dtype=values.dtype, **chunks)[...] = values
+    root.attrs.update({**attrs, "manifest": manifest})
     with replacing(path, "the demo store") as tmp:
-        # zarr format 2 keeps the store readable by Diffusion Policy's and DP3's own (zarr 2) loaders.
-        root = zarr.open_group(tmp, mode="w", zarr_format=2)
-        for name, values in arrays.items():
-            chunks = {"chunks": (min(len(values), 100), *values.shape[1:])} if name.startswith("data/") else {}
-            array = root.create_array(name, shape=values.shape, dtype=values.dtype, **chunks)
-            # One chunk per call (the same files as the whole array at once): zarr writes an array's chunks
-            # as concurrent tasks, and after one fails (a full disk) the others went on writing into the
-            # temporary store after it was deleted, left it behind, and printed hundreds of lines at exit.
-            for start in range(0, len(values), array.chunks[0]):
-                array[start : start + array.chunks[0]] = values[start : start + array.chunks[0]]
-        root.attrs.update({**attrs, "manifest": manifest})
+        for key, content in sorted(files.items()):
+            (tmp / key).parent.mkdir(parents=True, exist_ok=True)
+            (tmp / key).write_bytes(content.to_bytes())
     return Path(path)
 
 
