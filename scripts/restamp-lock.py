@@ -63,18 +63,32 @@ print("\\n".join([*plan.upstream, *(stage.name for wave in plan.waves for stage 
 """
 
 
+MATERIALISE = """
+import sys
+from pathlib import Path
+from densepolicy.paramsfile import materialise
+Path(sys.argv[2]).write_text(materialise(sys.argv[1])[0])
+"""
+
+
 def pending_at_base(base: Path) -> set[str]:
-    """Stages pending at the base commit, profile by profile (its profiles were whole files then)."""
+    """Stages pending at the base commit, profile by profile, each profile materialised by the base's own
+    code (a profile extends another, params.yaml among them) before params.yaml is overwritten."""
     stale: set[str] = set()
-    original = (base / "params.yaml").read_text()
-    for profile in ["params.yaml", *sorted(path.name for path in base.glob("params-*.yaml"))]:
-        (base / "params.yaml").write_text((base / profile).read_text())
-        done = subprocess.run([sys.executable, "-c", PENDING], cwd=base, capture_output=True, text=True,
-                              env={**os.environ, "PYTHONPATH": str(base / "src")})  # fmt: skip
-        if done.returncode:
-            raise SystemExit(f"error: pending stages at the base with {profile}: {done.stderr.strip()[-300:]}")
-        stale |= set(filter(None, done.stdout.splitlines()))
-    (base / "params.yaml").write_text(original)
+    env = {**os.environ, "PYTHONPATH": str(base / "src")}
+    profiles = ["params.yaml", *sorted(path.name for path in base.glob("params-*.yaml"))]
+    with tempfile.TemporaryDirectory() as whole:
+        for profile in profiles:
+            subprocess.run([sys.executable, "-c", MATERIALISE, profile, f"{whole}/{profile}"], cwd=base, env=env,
+                           check=True)  # fmt: skip
+        original = (base / "params.yaml").read_text()
+        for profile in profiles:
+            (base / "params.yaml").write_text(Path(whole, profile).read_text())
+            done = subprocess.run([sys.executable, "-c", PENDING], cwd=base, capture_output=True, text=True, env=env)
+            if done.returncode:
+                raise SystemExit(f"error: pending stages at the base with {profile}: {done.stderr.strip()[-300:]}")
+            stale |= set(filter(None, done.stdout.splitlines()))
+        (base / "params.yaml").write_text(original)
     return stale
 
 
