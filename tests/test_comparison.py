@@ -124,6 +124,22 @@ def test_the_estimate_scales_measured_epoch_and_env_step_costs_to_the_planned_gr
     assert "4 runs" in text
 
 
+def test_the_runs_finished_so_far_are_set_against_their_estimate(workdir, tmp_path):
+    settings = tiny_settings(variants=["dense-state", "diffusion-state"], seeds=[0])
+    runs = grid(settings, workdir)
+    for run in runs:  # each: 2 epochs of 30 min, and 15 min of evaluation on 2 workers
+        write_run(run, [0.5, 0.5], epoch_seconds=1800.0, eval_seconds=900.0, workers=2)
+    measured = budget._measured(settings, workdir)
+    estimate = sum(sum(budget._cost_of(run, settings, measured, settings.variants)[:2]) for run in runs)
+    text = budget.markdown(settings, settings, workdir, workdir)
+    assert text.endswith(
+        f"Spent so far: 2 of 2 runs, 2.0 hours of training and 1.0 of evaluation by their own timings (wall time, "
+        f"evaluation's times its workers: a run slowed by other jobs counts its waits), against {estimate:.1f} "
+        "CPU-hours estimated for those runs."
+    )
+    assert "Spent so far" not in budget.markdown(settings, settings, workdir, Layout(tmp_path / "elsewhere"))
+
+
 def test_a_variant_never_measured_is_named(workdir):
     planned = tiny_settings(variants=["dense-state"], seeds=[0])
     with pytest.raises(ValueError, match=r"no measured run of dense-state to estimate it from"):

@@ -29,7 +29,7 @@ def _measured(settings: Settings, layout: Layout) -> dict[tuple[str, str], dict[
     for run in grid(settings, layout):
         if not (run.train_timing.is_file() and run.eval_timing.is_file() and run.evaluation.is_file()):
             continue
-        epochs = [json.loads(line)["seconds"] for line in run.train_timing.read_text().splitlines()]
+        epochs = _epoch_seconds(run)
         points = json.loads(run.evaluation.read_text())["test_points"]
         timing = json.loads(run.eval_timing.read_text())
         steps = sum(point["env_steps"] for point in points)
@@ -67,15 +67,18 @@ def _cost_of(run: Run, settings: Settings, measured: dict, measured_variants: di
     return train, steps * cell["cpu_s_per_step"] / 3600, source
 
 
-def markdown(settings: Settings, measured_settings: Settings, measured_layout: Layout | None = None) -> str:
-    """Per planned cell: CPU-hours per run and where the figures come from; then the grid's total."""
+def markdown(
+    settings: Settings, measured_settings: Settings, measured_layout: Layout | None = None, layout: Layout | None = None
+) -> str:
+    """Per planned cell: CPU-hours per run and where the figures come from; then the grid's total, and what its
+    runs finished so far (in `layout`, the profile's own by default) took against their estimate."""
     measured = _measured(measured_settings, measured_layout or Layout.of(measured_settings))
     totals: dict[str, list[float]] = {}
     lines = [
         "| variant | task | runs | training CPU-h per run | evaluation CPU-h per run | from |",
         "|---|---|---:|---:|---:|---|",
     ]
-    runs = grid(settings, Layout.of(settings))
+    runs = grid(settings, layout or Layout.of(settings))
     for variant, task in dict.fromkeys((run.variant, run.task) for run in runs):
         cell = [run for run in runs if (run.variant, run.task) == (variant, task)]
         train, evaluation, source = _cost_of(cell[0], settings, measured, measured_settings.variants)
@@ -89,7 +92,25 @@ def markdown(settings: Settings, measured_settings: Settings, measured_layout: L
         f"evaluation (one-at-a-time episodes, as measured in `{measured_settings.scale}`): {train + evaluation:.1f} "
         f"CPU-hours, {(train + evaluation) / 2:.1f} hours on 2 cores.",
     ]
+    if done := [run for run in runs if run.evaluation.is_file() and run.train_timing.is_file()]:
+        estimate = sum(sum(_cost_of(run, settings, measured, measured_settings.variants)[:2]) for run in done)
+        train, evaluation = (sum(seconds) / 3600 for seconds in zip(*map(_timed, done)))
+        lines.append(
+            f"Spent so far: {len(done)} of {len(runs)} runs, {train:.1f} hours of training and {evaluation:.1f} of "
+            f"evaluation by their own timings (wall time, evaluation's times its workers: a run slowed by other "
+            f"jobs counts its waits), against {estimate:.1f} CPU-hours estimated for those runs."
+        )
     return "\n".join(lines)
+
+
+def _epoch_seconds(run: Run) -> list[float]:
+    return [json.loads(line)["seconds"] for line in run.train_timing.read_text().splitlines()]
+
+
+def _timed(run: Run) -> tuple[float, float]:
+    """(training seconds, evaluation seconds times its workers) that a finished run's timings record."""
+    evaluation = json.loads(run.eval_timing.read_text())
+    return sum(_epoch_seconds(run)), evaluation["seconds"] * evaluation["workers"]
 
 
 def main(argv=None) -> None:

@@ -109,15 +109,19 @@ def _markdown(comparisons, kind: str) -> str:
     return "\n".join(lines)
 
 
-def _budget(*params: str) -> Callable[[], str]:
-    """A block of what profiles' grids will cost, from the cpu profile's committed timings."""
+def _budget(*params: str, totals_only: bool = False) -> Callable[[], str]:
+    """A block of what profiles' grids will cost, from the cpu profile's committed timings, and what their
+    finished runs took; `totals_only`: without the per-cell tables."""
 
     def block() -> str:
         from .budget import markdown
         from .settings import load_settings
 
         measured = load_settings("params-cpu.yaml")
-        return "\n\n".join(markdown(load_settings(path), measured) for path in params)
+        text = "\n\n".join(markdown(load_settings(path), measured) for path in params)
+        if totals_only:  # the lines under the tables
+            return "\n\n".join(line for line in text.split("\n") if line and not line.startswith("|"))
+        return text
 
     return block
 
@@ -175,10 +179,13 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "comparison-cpu-plateau": _comparison("params-cpu-plateau.yaml", "baseline"),
     "curve-cpu-pilot": _of_profile("curve_markdown", "params-cpu-pilot.yaml"),
     "comparison-cpu-pilot": _comparison("params-cpu-pilot.yaml", "baseline"),
+    "results-evidence": _of_profile("markdown", "params-evidence.yaml"),
+    "curve-evidence": _of_profile("curve_markdown", "params-evidence.yaml"),
     "comparison-evidence": _comparison("params-evidence.yaml", "baseline"),
     "comparison-evidence-ablation": _comparison("params-evidence.yaml", "ablation"),
     "comparison-evidence-across": _across,
     "budget-evidence": _budget("params-evidence.yaml"),
+    "budget-evidence-totals": _budget("params-evidence.yaml", totals_only=True),
     "budget-evidence-ablations": _budget("params-evidence-recipe.yaml", "params-evidence-ourobs.yaml"),
     "recipes": _recipes,
     "authors": _authors,
