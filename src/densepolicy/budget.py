@@ -26,9 +26,7 @@ REFERENCE = "dense-pointcloud"  # the variant whose task-to-task ratio scales a 
 def _measured(settings: Settings, layout: Layout) -> dict[tuple[str, str], dict[str, float]]:
     """(variant, task) -> seconds per epoch, env steps per episode, CPU seconds per env step."""
     cells: dict[tuple[str, str], list[tuple[float, float, float]]] = {}
-    for run in grid(settings, layout):
-        if not (run.train_timing.is_file() and run.eval_timing.is_file() and run.evaluation.is_file()):
-            continue
+    for run in _timed_runs(grid(settings, layout)):
         epochs = _epoch_seconds(run)
         points = json.loads(run.evaluation.read_text())["test_points"]
         timing = json.loads(run.eval_timing.read_text())
@@ -92,7 +90,7 @@ def markdown(
         f"evaluation (one-at-a-time episodes, as measured in `{measured_settings.scale}`): {train + evaluation:.1f} "
         f"CPU-hours, {(train + evaluation) / 2:.1f} hours on 2 cores.",
     ]
-    if done := [run for run in runs if run.evaluation.is_file() and run.train_timing.is_file()]:
+    if done := _timed_runs(runs):
         estimate = sum(sum(_cost_of(run, settings, measured, measured_settings.variants)[:2]) for run in done)
         train, evaluation = (sum(seconds) / 3600 for seconds in zip(*map(_timed, done)))
         lines.append(
@@ -101,6 +99,11 @@ def markdown(
             f"jobs counts its waits), against {estimate:.1f} CPU-hours estimated for those runs."
         )
     return "\n".join(lines)
+
+
+def _timed_runs(runs: list[Run]) -> list[Run]:
+    """The finished runs among `runs` with both their timings."""
+    return [run for run in runs if all(path.is_file() for path in (run.train_timing, run.eval_timing, run.evaluation))]
 
 
 def _epoch_seconds(run: Run) -> list[float]:
