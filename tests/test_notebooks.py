@@ -219,6 +219,25 @@ def test_every_figure_helper_explains_missing_results_instead_of_failing(tmp_pat
     assert {"Door", "Pen"} <= set(plots.dense_ablation_table(None).columns)
 
 
+def test_the_efficiency_figure_has_a_row_per_modality_the_profile_trained(tmp_path, monkeypatch):
+    """A point-cloud-only profile (evidence) gets its 3D row; a profile with none of the figure's methods is
+    told so, not that its curves file is missing."""
+    titles = []
+    monkeypatch.setattr(
+        plots, "_save", lambda fig, path: titles.append([a.get_title() for a in fig.axes if a.get_visible()])
+    )
+    epochs = [(variant, task, seed, epoch, 10.0 * seed) for variant in ("dense-pointcloud", "diffusion-pointcloud")
+              for task in ("hammer-v3", "shelf-place-v3") for seed in (0, 1) for epoch in (40, 80)]  # fmt: skip
+    curves = pd.DataFrame(epochs, columns=["variant", "task", "seed", "epoch", "success"])
+    plots.efficiency_figure(curves, tmp_path / "3d.png", "")
+    assert titles.pop() == ["ours (3D, simulation): Hammer", "ours (3D, simulation): Shelf Place",
+                            "paper (real robot): Pour Balls, 2D"]  # fmt: skip
+    plots.efficiency_figure(curves.assign(variant="next_token-pointcloud"), tmp_path / "none.png", "")
+    assert titles.pop()[-1].endswith("ours: not run (this profile trained none of ACT, DP, Dense, DP3, 3D Dense)")
+    plots.efficiency_figure(None, tmp_path / "missing.png", "")
+    assert titles.pop()[-1].endswith("(results/curves.csv missing)")
+
+
 def test_a_cell_with_fewer_seeds_than_the_rest_says_how_many(tmp_path):
     """A grid still growing (`aggregate --finished`): 3D Dense on Hammer has 2 seeds in, DP3 on it 1."""
     rows = [("dense-pointcloud", "hammer-v3", 2, 40.0, 10.0), ("diffusion-pointcloud", "hammer-v3", 1, 20.0, 0.0)]

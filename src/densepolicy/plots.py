@@ -64,7 +64,13 @@ DENSE_ABLATIONS = {
     "dense_flattened-pointcloud": "Dense: one condition token, flattened over To (the authors')",
     "dense_per_step-pointcloud": "Dense: one condition token per step and key",
 }
-EFFICIENCY_VARIANTS = {"act-image": "ACT", "diffusion-image": "DP", "dense-image": "Dense"}
+# The learning-efficiency figure's rows: the paper's figure is 2D (ACT, DP, Dense); the 3D pair is ours beside it,
+# for the profiles that train only point clouds. A method family keeps its colour across rows and the paper's panel.
+EFFICIENCY_VARIANTS = {
+    "2D": {"act-image": "ACT", "diffusion-image": "DP", "dense-image": "Dense"},
+    "3D": {"diffusion-pointcloud": "DP3", "dense-pointcloud": "3D Dense"},
+}
+EFFICIENCY_COLOURS = {"ACT": "C0", "DP": "C1", "Dense": "C2", "DP3": "C1", "3D Dense": "C2"}
 # Profile heads -> labels; dp_small is the UNet whose size matches the paper's DP count.
 PROFILE_HEADS = {
     "act": "ACT", "dense": "Dense", "dp_small_10": "DP, 10 steps", "dp_small_20": "DP, 20 steps",
@@ -391,39 +397,41 @@ def complexity_figure(profile: dict | None, path: str | Path):
 
 
 def efficiency_figure(curves: pd.DataFrame | None, path: str | Path, title: str):
-    """Success against training epoch for ACT, DP and Dense in 2D: ours per simulated task, the paper's real-robot
-    curve apart."""
+    """Success against training epoch, mean ± std over seeds, per simulated task: one row for the 2D methods
+    (ACT, DP, Dense) and one for 3D Dense and DP3, each where the profile ran them; the paper's real-robot
+    curve in its own panel."""
     import seaborn as sns
 
-    runs = pd.DataFrame() if curves is None else curves[curves["variant"].isin(EFFICIENCY_VARIANTS)]
-    tasks = sorted(runs["task"].unique()) if not runs.empty else []
-    # One colour per method in both panels, so that ours and the paper's curve of a method match.
-    palette = {method: f"C{i}" for i, method in enumerate(EFFICIENCY_VARIANTS.values())}
-    fig, axes = plt.subplots(1, len(tasks) + 1, figsize=(4.2 * (len(tasks) + 1), 3.6), squeeze=False)
-    for ax, task in zip(axes[0], tasks):
-        frame = runs[runs["task"] == task].assign(method=lambda f: f["variant"].map(EFFICIENCY_VARIANTS))
-        sns.lineplot(frame, x="epoch", y="success", hue="method", palette=palette, errorbar="sd", marker="o", ax=ax)
-        ax.set(
-            title=f"ours (simulation): {paper.TASK_COLUMNS.get(task, task)}",
-            xlabel="training epoch",
-            ylabel="success (%)",
-            ylim=(-3, 103),
-        )
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    rows = {}
+    for modality, labels in EFFICIENCY_VARIANTS.items():
+        runs = pd.DataFrame() if curves is None else curves[curves["variant"].isin(labels)]
+        if not runs.empty:
+            rows[modality] = runs.assign(method=runs["variant"].map(labels))
+    columns = max((runs["task"].nunique() for runs in rows.values()), default=0) + 1
+    fig, axes = plt.subplots(
+        max(1, len(rows)), columns, figsize=(4.2 * columns, 3.6 * max(1, len(rows))), squeeze=False
+    )
+    for ax in axes.flat:
+        ax.set_visible(False)
+    for row, (modality, runs) in zip(axes, rows.items()):
+        for ax, task in zip(row, sorted(runs["task"].unique())):
+            frame = runs[runs["task"] == task]
+            sns.lineplot(frame, x="epoch", y="success", hue="method", palette=EFFICIENCY_COLOURS, errorbar="sd",
+                         marker="o", ax=ax)  # fmt: skip
+            ax.set(title=f"ours ({modality}, simulation): {paper.TASK_COLUMNS.get(task, task)}", visible=True,
+                   xlabel="training epoch", ylabel="success (%)", ylim=(-3, 103))  # fmt: skip
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax = axes[0][-1]
     for method, values in paper.LEARNING_EFFICIENCY.items():
-        ax.plot(
-            paper.LEARNING_EFFICIENCY_EPOCHS, values, linestyle="--", marker="x", color=palette[method], label=method
-        )
-    ax.set(
-        title="paper (real robot): Pour Balls, 2D",
-        xlabel="training epoch",
-        ylabel="balls poured (% of max)",
-        ylim=(-3, 103),
-    )
+        ax.plot(paper.LEARNING_EFFICIENCY_EPOCHS, values, linestyle="--", marker="x", color=EFFICIENCY_COLOURS[method],
+                label=method)  # fmt: skip
+    ax.set(title="paper (real robot): Pour Balls, 2D", xlabel="training epoch", ylabel="balls poured (% of max)",
+           ylim=(-3, 103), visible=True)  # fmt: skip
     ax.legend()
-    if not tasks:
-        axes[0][0].set_title(axes[0][0].get_title() + f"\nours: {NOT_RUN} (results/curves.csv missing)")
+    if not rows:
+        expected = ", ".join(label for labels in EFFICIENCY_VARIANTS.values() for label in labels.values())
+        reason = "results/curves.csv missing" if curves is None else f"this profile trained none of {expected}"
+        ax.set_title(ax.get_title() + f"\nours: {NOT_RUN} ({reason})")
     fig.suptitle(title)
     fig.tight_layout()
     return _save(fig, path)
@@ -443,7 +451,8 @@ def wallclock_figure(curves: pd.DataFrame | None, path: str | Path, title: str):
     for ax, task in zip(axes[0], tasks):
         frame = runs[runs["task"] == task].assign(method=lambda f: f["variant"].map(WALLCLOCK_VARIANTS))
         # Each seed's own curve: their test points fall at different hours.
-        sns.lineplot(frame, x="train_hours", y="success", hue="method", units="seed", estimator=None, marker="o", ax=ax)
+        sns.lineplot(frame, x="train_hours", y="success", hue="method", palette=EFFICIENCY_COLOURS, units="seed",
+                     estimator=None, marker="o", ax=ax)  # fmt: skip
         ax.set(title=paper.TASK_COLUMNS.get(task, task), xlabel="training hours (this machine)", ylabel="success (%)")
         ax.set(ylim=(-3, 103))
     if not tasks:
