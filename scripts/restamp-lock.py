@@ -107,6 +107,7 @@ def restamp(copy: Path, stale: set[str], locked: set[str]) -> tuple[list[str], l
         with contextlib.chdir(copy), Repo(str(copy)) as repo:  # DVC resolves a stage's paths from the cwd
             plan = find_pending(repo, allow_missing=True)
             pending = {*plan.upstream, *(s.name for wave in plan.waves for s in wave), *plan.after} & locked
+            by_file: dict[str, list] = {}
             for stage in repo.index.stages:
                 if stage.addressing not in pending:
                     continue
@@ -116,8 +117,12 @@ def restamp(copy: Path, stale: set[str], locked: set[str]) -> tuple[list[str], l
                 for dep in stage.deps:
                     if isinstance(dep, ParamsDependency) or str(dep.def_path).startswith(CODE):
                         dep.save()
-                stage.dump(update_pipeline=False)
+                by_file.setdefault(stage.path, []).append(stage)
                 restamped.append(stage.addressing)
+            # One write of the lock per profile: `stage.dump` rewrites the whole 626 KB dvc.lock for each
+            # stage, about 5 s each beside two training runs, 70 min for the 175 stages of 5f12ad1.
+            for stages in by_file.values():
+                stages[0].dvcfile.dump_stages(stages, update_pipeline=False)
     return restamped, left
 
 
