@@ -194,6 +194,28 @@ def test_aggregate_of_the_finished_runs_writes_only_theirs_and_says_how_many(tmp
     assert pd.read_csv(layout.curves)["seed"].tolist() == [1, 1]
 
 
+def test_aggregate_of_the_finished_runs_keeps_a_row_for_each_cell_still_to_come(tmp_path, monkeypatch):
+    """The notebooks read only table_sim.csv: a cell of the grid with no finished run is there with 0 seeds at
+    its planned budget, so that their tables say "not yet"; the stage over the whole grid writes no such row."""
+    monkeypatch.chdir(tmp_path)
+    params = tiny_params(variants=["dense-state", "diffusion-state"], seeds=[0])
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    settings = parse_settings(params)
+    layout = Layout.of(settings)
+    dense, diffusion = grid(settings, layout)
+    write_eval(dense, [0.5])
+    aggregate.main(["--finished"])
+    table = pd.read_csv(layout.table_sim).set_index("variant")
+    assert table.loc["dense-state", ["seeds", "top5_mean"]].tolist() == [1, 50.0]
+    waiting = table.loc["diffusion-state"]
+    assert waiting["seeds"] == 0 and pd.isna(waiting["top5_mean"]) and waiting["task"] == TASK
+    budget = settings.budget(extra=False)
+    assert [waiting["epochs"], waiting["episodes"], waiting["scale"]] == [budget.epochs, budget.episodes, "quick"]
+    write_eval(diffusion, [0.0])
+    aggregate.main([])
+    assert pd.read_csv(layout.table_sim)["seeds"].tolist() == [1, 1]
+
+
 def test_aggregate_names_the_first_missing_evaluation(workdir):
     params = tiny_settings(variants=["dense-state"], seeds=[0, 1])
     write_eval(Run("dense-state", TASK, 0, workdir), [0.5])

@@ -232,10 +232,24 @@ def test_the_efficiency_figure_has_a_row_per_modality_the_profile_trained(tmp_pa
     plots.efficiency_figure(curves, tmp_path / "3d.png", "")
     assert titles.pop() == ["ours (3D, simulation): Hammer", "ours (3D, simulation): Shelf Place",
                             "paper (real robot): Pour Balls, 2D"]  # fmt: skip
+    two_d = curves[curves["task"] == "hammer-v3"].assign(
+        variant=lambda f: f["variant"].str.replace("pointcloud", "image")
+    )
+    plots.efficiency_figure(pd.concat([curves, two_d]), tmp_path / "both.png", "")
+    assert titles.pop() == ["ours (2D, simulation): Hammer", "paper (real robot): Pour Balls, 2D",
+                            "ours (3D, simulation): Hammer", "ours (3D, simulation): Shelf Place"]  # fmt: skip
     plots.efficiency_figure(curves.assign(variant="next_token-pointcloud"), tmp_path / "none.png", "")
     assert titles.pop()[-1].endswith("ours: not run (this profile trained none of ACT, DP, Dense, DP3, 3D Dense)")
     plots.efficiency_figure(None, tmp_path / "missing.png", "")
     assert titles.pop()[-1].endswith("(results/curves.csv missing)")
+
+
+def test_a_cell_still_to_come_reads_not_yet_and_stays_out_of_the_average():
+    rows = [("dense-pointcloud", "hammer-v3", 3, 40.0, 10.0), ("dense-pointcloud", "box-close-v3", 0, np.nan, np.nan)]
+    sim = plots.sim_table(pd.DataFrame(rows, columns=["variant", "task", "seeds", "top5_mean", "top5_std"]))
+    assert sim.loc["3D Dense", "Box Close"].startswith("ours: not yet\npaper: ")
+    assert sim.loc["3D Dense", "Peg Insert Side"].startswith("ours: not run\n")
+    assert sim.loc["3D Dense", "Avg"].startswith("ours: 40 ± 10 (1/11 tasks)\n")
 
 
 def test_a_cell_with_fewer_seeds_than_the_rest_says_how_many(tmp_path):

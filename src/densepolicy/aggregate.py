@@ -91,7 +91,10 @@ def wallclock_curves(runs: list[Run], curve: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=[*curve.columns, "train_hours"])
 
 
-def table(evaluations: list[dict], settings: Settings) -> pd.DataFrame:
+def table(evaluations: list[dict], settings: Settings, to_come: list[Run] = ()) -> pd.DataFrame:
+    """Per variant x task, over the seeds evaluated; a cell of `to_come` (the unfinished runs of a grid in
+    progress) with none evaluated yet is a row of 0 seeds, at its planned budget, so that the notebooks' tables
+    say "not yet" there rather than "not run"."""
     runs = pd.DataFrame(
         [
             {
@@ -122,6 +125,15 @@ def table(evaluations: list[dict], settings: Settings) -> pd.DataFrame:
     out.insert(1, "method", [settings.variant(v).method for v in out["variant"]])
     out.insert(2, "modality", [settings.variant(v).modality for v in out["variant"]])
     out.insert(len(out.columns) - 2, "scale", settings.scale)
+    done = set(zip(out["variant"], out["task"]))
+    cells = {(run.variant, run.task): settings.budget(run.extra) for run in to_come}
+    waiting = [
+        {"variant": variant, "method": settings.variant(variant).method, "modality": settings.variant(variant).modality,
+         "task": task, "seeds": 0, "scale": settings.scale, "episodes": budget.episodes, "epochs": budget.epochs}
+        for (variant, task), budget in cells.items() if (variant, task) not in done
+    ]  # fmt: skip
+    if waiting:
+        out = pd.concat([out, pd.DataFrame(waiting, columns=out.columns)], ignore_index=True)
     return out.round(2)
 
 
@@ -234,16 +246,17 @@ def main(argv=None) -> None:
         if args.markdown:
             print(markdown(settings, layout))
             return
-        runs = grid(settings, layout)
+        runs, to_come = grid(settings, layout), []
         if args.finished:
-            total, runs = len(runs), finished(runs)
+            planned, runs = runs, finished(runs)
             if not runs:
                 raise ValueError(f"{layout.results / 'runs'}: no run of profile `{settings.scale}` has finished yet")
-            print(f"aggregating the {len(runs)} finished runs of {total}")
+            print(f"aggregating the {len(runs)} finished runs of {len(planned)}")
+            to_come = [run for run in planned if run not in runs]
         evaluations = load_evaluations(runs)
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None
-    write_csv(table(evaluations, settings), layout.table_sim)
+    write_csv(table(evaluations, settings, to_come), layout.table_sim)
     curve = curves(evaluations, settings)
     write_csv(curve, layout.curves)
     write_csv(wallclock_curves(runs, curve), layout.timings / "curves.csv")

@@ -47,6 +47,7 @@ def rgb_and_point_cloud(image: np.ndarray, points: np.ndarray, path: str | Path,
 # returns the explanation instead, so a notebook never stops on a traceback.
 
 NOT_RUN = "not run"
+NOT_YET = "not yet"  # a cell of a grid still running: its runs are to come
 OURS, PAPER = "tab:blue", "0.35"  # ours in colour, the paper's values in grey, dashed or hatched
 PAPER_STYLE = dict(color=PAPER, linestyle="--", marker="x")
 
@@ -144,9 +145,12 @@ def _mean_std(mean: float, std: float) -> str:
 
 
 def _ours(result, seeds: int) -> str:
-    """Our top-5 cell, with its seed count where it has fewer than the table's most (a grid still growing)."""
+    """Our top-5 cell, with its seed count where it has fewer than the table's most (a grid still growing);
+    "not yet" for a cell of the grid with no run finished (aggregate --finished writes it with 0 seeds)."""
     if result is None:
         return NOT_RUN
+    if not result.seeds:
+        return NOT_YET
     fewer = f"\n({result.seeds} of {seeds} seeds)" if result.seeds < seeds else ""
     return _mean_std(result.top5_mean, result.top5_std) + fewer
 
@@ -156,7 +160,8 @@ def _most_seeds(table: pd.DataFrame | None) -> int:
 
 
 def sim_table(table: pd.DataFrame | None) -> pd.DataFrame:
-    """Table 1 as text: one cell per method x task, ours above the paper's; "not run" where we have nothing."""
+    """Table 1 as text: one cell per method x task, ours above the paper's; "not yet" where the grid's runs are
+    still to come, "not run" where it has none."""
     ours = {} if table is None else {(r.variant, r.task): r for r in table.itertuples()}
     seeds = _most_seeds(table)
     columns = {**{task: None for task in paper.SIM_TASKS}, **{name: env for env, name in paper.TASK_COLUMNS.items()}}
@@ -166,7 +171,7 @@ def sim_table(table: pd.DataFrame | None) -> pd.DataFrame:
         cells, run = {}, []
         for task, env in columns.items():
             result = ours.get((variant, env))
-            if result is not None:
+            if result is not None and result.seeds:
                 run.append((task, result))
             mine = _ours(result, seeds)
             if task in paper.SIM_BENCHMARKS[NOT_REPRODUCIBLE]:
@@ -286,8 +291,8 @@ def comparison_table(comparisons: pd.DataFrame | None, kind: str) -> pd.DataFram
     for r in comparisons[comparisons["kind"] == kind].itertuples():
         rows[f"{paper.TASK_COLUMNS.get(r.task, r.task)}: {r.variant} against {r.reference}"] = {
             "seeds": f"{r.seeds} / {r.reference_seeds}",
-            "top-5": "not yet" if np.isnan(r.top5) else f"{r.top5:.0f}",
-            "against: top-5": "not yet" if np.isnan(r.reference_top5) else f"{r.reference_top5:.0f}",
+            "top-5": NOT_YET if np.isnan(r.top5) else f"{r.top5:.0f}",
+            "against: top-5": NOT_YET if np.isnan(r.reference_top5) else f"{r.reference_top5:.0f}",
             "difference [95% interval]": ""
             if np.isnan(r.difference)
             else f"{r.difference:+.0f} [{r.low:+.0f}, {r.high:+.0f}]",
@@ -407,21 +412,24 @@ def efficiency_figure(curves: pd.DataFrame | None, path: str | Path, title: str)
         runs = pd.DataFrame() if curves is None else curves[curves["variant"].isin(labels)]
         if not runs.empty:
             rows[modality] = runs.assign(method=runs["variant"].map(labels))
-    columns = max((runs["task"].nunique() for runs in rows.values()), default=0) + 1
+    tasks = {modality: sorted(runs["task"].unique()) for modality, runs in rows.items()}
+    # The paper's panel closes the first row, beside the 2D runs it compares with where the profile has them.
+    beside = len(next(iter(tasks.values()), []))
+    columns = max([beside + 1, *map(len, tasks.values())])
     fig, axes = plt.subplots(
         max(1, len(rows)), columns, figsize=(4.2 * columns, 3.6 * max(1, len(rows))), squeeze=False
     )
     for ax in axes.flat:
         ax.set_visible(False)
     for row, (modality, runs) in zip(axes, rows.items()):
-        for ax, task in zip(row, sorted(runs["task"].unique())):
+        for ax, task in zip(row, tasks[modality]):
             frame = runs[runs["task"] == task]
             sns.lineplot(frame, x="epoch", y="success", hue="method", palette=EFFICIENCY_COLOURS, errorbar="sd",
                          marker="o", ax=ax)  # fmt: skip
             ax.set(title=f"ours ({modality}, simulation): {paper.TASK_COLUMNS.get(task, task)}", visible=True,
                    xlabel="training epoch", ylabel="success (%)", ylim=(-3, 103))  # fmt: skip
             ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    ax = axes[0][-1]
+    ax = axes[0][beside]
     for method, values in paper.LEARNING_EFFICIENCY.items():
         ax.plot(paper.LEARNING_EFFICIENCY_EPOCHS, values, linestyle="--", marker="x", color=EFFICIENCY_COLOURS[method],
                 label=method)  # fmt: skip
