@@ -65,8 +65,8 @@ DENSE_ABLATIONS = {
     "dense_flattened-pointcloud": "Dense: one condition token, flattened over To (the authors')",
     "dense_per_step-pointcloud": "Dense: one condition token per step and key",
 }
-# The learning-efficiency figure's rows: the paper's figure is 2D (ACT, DP, Dense); the 3D pair is ours beside it,
-# for the profiles that train only point clouds. A method family keeps its colour across rows and the paper's panel.
+# The learning-efficiency figure's rows: the paper's figure is 2D (ACT, DP, Dense); the 3D pair, the one the
+# evidence profile trains, is ours beside it. A method family keeps its colour across rows, panels and figures.
 EFFICIENCY_VARIANTS = {
     "2D": {"act-image": "ACT", "diffusion-image": "DP", "dense-image": "Dense"},
     "3D": {"diffusion-pointcloud": "DP3", "dense-pointcloud": "3D Dense"},
@@ -445,7 +445,7 @@ def efficiency_figure(curves: pd.DataFrame | None, path: str | Path, title: str)
     return _save(fig, path)
 
 
-WALLCLOCK_VARIANTS = {"dense-pointcloud": "3D Dense", "diffusion-pointcloud": "DP3"}
+WALLCLOCK_VARIANTS = EFFICIENCY_VARIANTS["3D"]
 
 
 def wallclock_figure(curves: pd.DataFrame | None, path: str | Path, title: str):
