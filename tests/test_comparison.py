@@ -138,6 +138,8 @@ def test_the_runs_finished_so_far_are_set_against_their_estimate(workdir, tmp_pa
         "CPU-hours estimated for those runs."
     )
     assert "Spent so far" not in budget.markdown(settings, settings, workdir, Layout(tmp_path / "elsewhere"))
+    total, spent = text.split("\n")[-2:]  # without the tables: the two lines under them, each a paragraph
+    assert budget.markdown(settings, settings, workdir, workdir, tables=False) == f"{total}\n\n{spent}"
 
 
 def test_a_variant_never_measured_is_named(workdir):

@@ -66,10 +66,15 @@ def _cost_of(run: Run, settings: Settings, measured: dict, measured_variants: di
 
 
 def markdown(
-    settings: Settings, measured_settings: Settings, measured_layout: Layout | None = None, layout: Layout | None = None
+    settings: Settings,
+    measured_settings: Settings,
+    measured_layout: Layout | None = None,
+    layout: Layout | None = None,
+    tables: bool = True,
 ) -> str:
     """Per planned cell: CPU-hours per run and where the figures come from; then the grid's total, and what its
-    runs finished so far (in `layout`, the profile's own by default) took against their estimate."""
+    runs finished so far (in `layout`, the profile's own by default) took against their estimate. Without
+    `tables`: only those last two, each its own paragraph."""
     measured = _measured(measured_settings, measured_layout or Layout.of(measured_settings))
     totals: dict[str, list[float]] = {}
     lines = [
@@ -84,8 +89,7 @@ def markdown(
         totals.setdefault("evaluation", []).append(evaluation * len(cell))
         lines.append(f"| `{variant}` | {task} | {len(cell)} | {train:.2f} | {evaluation:.2f} | {source} |")
     train, evaluation = sum(totals["training"]), sum(totals["evaluation"])
-    lines += [
-        "",
+    summary = [
         f"`{settings.scale}`: {len(runs)} runs, {train:.1f} CPU-hours of training and at most {evaluation:.1f} of "
         f"evaluation (one-at-a-time episodes, as measured in `{measured_settings.scale}`): {train + evaluation:.1f} "
         f"CPU-hours, {(train + evaluation) / 2:.1f} hours on 2 cores.",
@@ -93,12 +97,12 @@ def markdown(
     if done := _timed_runs(runs):
         estimate = sum(sum(_cost_of(run, settings, measured, measured_settings.variants)[:2]) for run in done)
         train, evaluation = (sum(seconds) / 3600 for seconds in zip(*map(_timed, done)))
-        lines.append(
+        summary.append(
             f"Spent so far: {len(done)} of {len(runs)} runs, {train:.1f} hours of training and {evaluation:.1f} of "
             f"evaluation by their own timings (wall time, evaluation's times its workers: a run slowed by other "
             f"jobs counts its waits), against {estimate:.1f} CPU-hours estimated for those runs."
         )
-    return "\n".join(lines)
+    return "\n".join([*lines, "", *summary]) if tables else "\n\n".join(summary)
 
 
 def _timed_runs(runs: list[Run]) -> list[Run]:

@@ -109,19 +109,16 @@ def _markdown(comparisons, kind: str) -> str:
     return "\n".join(lines)
 
 
-def _budget(*params: str, totals_only: bool = False) -> Callable[[], str]:
+def _budget(*params: str, tables: bool = True) -> Callable[[], str]:
     """A block of what profiles' grids will cost, from the cpu profile's committed timings, and what their
-    finished runs took; `totals_only`: without the per-cell tables."""
+    finished runs took; without `tables`, only the totals."""
 
     def block() -> str:
         from .budget import markdown
         from .settings import load_settings
 
         measured = load_settings("params-cpu.yaml")
-        text = "\n\n".join(markdown(load_settings(path), measured) for path in params)
-        if totals_only:  # the lines under the tables
-            return "\n\n".join(line for line in text.split("\n") if line and not line.startswith("|"))
-        return text
+        return "\n\n".join(markdown(load_settings(path), measured, tables=tables) for path in params)
 
     return block
 
@@ -185,7 +182,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "comparison-evidence-ablation": _comparison("params-evidence.yaml", "ablation"),
     "comparison-evidence-across": _across,
     "budget-evidence": _budget("params-evidence.yaml"),
-    "budget-evidence-totals": _budget("params-evidence.yaml", totals_only=True),
+    "budget-evidence-totals": _budget("params-evidence.yaml", tables=False),
     "budget-evidence-ablations": _budget("params-evidence-recipe.yaml", "params-evidence-ourobs.yaml"),
     "recipes": _recipes,
     "authors": _authors,
