@@ -144,11 +144,10 @@ def markdown(settings: Settings, layout: Layout) -> str:
     from . import paper
 
     runs = grid(settings, layout)
-    planned = {(run.variant, run.task) for run in runs}
     done = finished(runs)
     if not done:
         return f"No run of profile `{settings.scale}` has finished yet."
-    frame = table(load_evaluations(done), settings)
+    frame = table(load_evaluations(done), settings, [run for run in runs if run not in done])
     tasks = list(dict.fromkeys(run.task for run in runs))
     names = {variant: method for method, variant in paper.SIM_ROWS.items()}
     header = ["variant"] + [
@@ -163,8 +162,8 @@ def markdown(settings: Settings, layout: Layout) -> str:
             if seeds:
                 ours = f"{row.top5_mean.iloc[0]:.0f} ± {row.top5_std.iloc[0]:.0f} ({seeds} seed{'s' * (seeds != 1)})"
             reported = paper.TABLE_SIM.get(names.get(variant, ""), {}).get(paper.TASK_COLUMNS.get(task, ""))
-            if not seeds:
-                ours = "not yet" if (variant, task) in planned else "not in the grid"
+            if not seeds:  # a cell of the grid has a row, of 0 seeds while its runs are to come
+                ours = "not in the grid" if row.empty else "not yet"
             cells += [ours, "-" if reported is None else f"{reported[0]} ± {reported[1]}"]
         lines.append(f"| `{variant}` | " + " | ".join(cells) + " |")
     note = f"Profile `{settings.scale}`: {budget_note(settings.budget(extra=False))}"
