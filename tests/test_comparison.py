@@ -90,6 +90,31 @@ def test_dense_is_the_first_side_against_a_baseline_and_the_second_against_an_ab
     assert frame.loc["next_token-state", "difference"] == pytest.approx(-62.5)
 
 
+def test_rescoring_the_same_runs_tells_the_budget_and_the_protocol_apart(workdir):
+    settings = tiny_settings(variants=["dense-state", "diffusion-state"], seeds=[0, 1])
+    for run in grid(settings, workdir):  # test points at epochs 1, 2, 3: Dense learns late, the baseline peaks early
+        write_run(run, {"dense-state": [0.0, 0.5, 1.0], "diffusion-state": [0.75, 0.75, 0.25]}[run.variant])
+    frame = comparison.rescored(settings, workdir, budget=1).set_index("kind")
+    assert list(frame.index) == [
+        "DP3's: top-5 of every test point",
+        "the last test point",
+        "top-5 of the test points up to epoch 1",
+    ]
+    assert list(frame["difference"]) == pytest.approx([50 - 175 / 3, 75, -75])
+    assert list(frame["reading"][1:]) == ["dense-state ahead", "diffusion-state ahead"]
+    # The first scoring is the profile's own table's.
+    assert frame.iloc[0]["difference"] == comparison.table(settings, workdir).iloc[0]["difference"]
+
+
+def test_a_scoring_that_keeps_no_test_point_of_a_run_is_refused_by_name(workdir):
+    settings = tiny_settings(variants=["dense-state", "diffusion-state"], seeds=[0])
+    runs = grid(settings, workdir)
+    for run in runs:
+        write_run(run, [0.5, 0.5])  # epochs 1 and 2
+    with pytest.raises(ValueError, match=rf"{runs[0].evaluation}: none of its test points \(epochs \[1, 2\]\)"):
+        comparison.rescored(settings, workdir, budget=0)
+
+
 def test_a_variant_without_dense_of_its_modality_has_nothing_to_be_compared_with(workdir):
     settings = tiny_settings(variants=["diffusion-state"], seeds=[0])
     assert comparison.contrasts(settings) == [] and comparison.table(settings, workdir).empty

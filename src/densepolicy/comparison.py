@@ -11,12 +11,16 @@ both with replacement, and recomputes each run's top-5 mean (DP3's metric) from 
 points; it is the 2.5 and 97.5 percentiles of the difference of the two sides' seed means. A row
 says that one side is ahead only where the interval excludes 0, and "within the spread" otherwise.
 With one seed per side the interval holds the episodes' spread only, and the row says so.
+
+`rescored` scores the same runs three ways (`scorings`), so that what the protocol and the budget do to a
+difference can be read apart from what the method does.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Callable
 
 import numpy as np
 import pandas as pd
@@ -86,17 +90,28 @@ def contrasts(settings: Settings) -> list[tuple[str, str, str]]:
     return out
 
 
-def successes(run: Run) -> list[list[bool]]:
-    """Each test point's per-episode successes of a finished run (its eval.json)."""
-    return [point["successes"] for point in json.loads(run.evaluation.read_text())["test_points"]]
+Keep = Callable[[int, int], bool]  # whether a test point counts, from its epoch and the run's last test point's
 
 
-def finished_successes(runs: list[Run]) -> dict[tuple[str, str], list]:
+def every_test_point(epoch: int, last: int) -> bool:
+    return True
+
+
+def successes(run: Run, keep: Keep = every_test_point) -> list[list[bool]]:
+    """Each kept test point's per-episode successes of a finished run (its eval.json)."""
+    points = json.loads(run.evaluation.read_text())["test_points"]
+    kept = [point["successes"] for point in points if keep(point["epoch"], points[-1]["epoch"])]
+    if not kept:
+        raise ValueError(f"{run.evaluation}: none of its test points (epochs {[p['epoch'] for p in points]}) is kept")
+    return kept
+
+
+def finished_successes(runs: list[Run], keep: Keep = every_test_point) -> dict[tuple[str, str], list]:
     """The `successes` of the finished runs among `runs` by (variant, task), in the runs' order."""
     out = {}
     for run in runs:
         if run.evaluation.is_file():
-            out.setdefault((run.variant, run.task), []).append(successes(run))
+            out.setdefault((run.variant, run.task), []).append(successes(run, keep))
     return out
 
 
@@ -122,17 +137,45 @@ def row(kind: str, task: str, variant: str, reference: str, ours: list, theirs: 
     return {**out, "difference": 100 * difference, "low": 100 * low, "high": 100 * high, "reading": reading}
 
 
+def _frame(settings: Settings, runs: list[Run], keep: Keep = every_test_point, kinds=("baseline", "ablation")):
+    """A `row` of each contrast of `kinds` on every task where both sides are planned, from the finished runs
+    among `runs`, each scored over the test points it `keep`s."""
+    planned = {(run.variant, run.task) for run in runs}
+    done = finished_successes(runs, keep)
+    rows = [
+        row(kind, task, variant, reference, done.get((variant, task), []), done.get((reference, task), []))
+        for kind, variant, reference in contrasts(settings)
+        if kind in kinds
+        for task in dict.fromkeys(run.task for run in runs)
+        if {(variant, task), (reference, task)} <= planned
+    ]
+    return pd.DataFrame(rows, columns=COLUMNS)
+
+
 def table(settings: Settings, layout: Layout) -> pd.DataFrame:
     """Every contrast of the profile on every task where both sides are planned, from the finished runs."""
+    return _frame(settings, grid(settings, layout))
+
+
+def scorings(budget: int) -> dict[str, Keep]:
+    """Three ways to score a run, each the test points its top-5 is taken over: DP3's protocol; the last test
+    point alone, the final checkpoint that a protocol without test points would score (against DP3's, it
+    shows what taking the best of several checkpoints does); and the test points up to epoch `budget`, where
+    a run of `budget` epochs would have stopped (it shows what the longer budget does, though at those epochs
+    the longer run's learning rate has not yet decayed as the shorter run's would have)."""
+    return {
+        "DP3's: top-5 of every test point": every_test_point,
+        "the last test point": lambda epoch, last: epoch == last,
+        f"top-5 of the test points up to epoch {budget}": lambda epoch, last: epoch <= budget,
+    }
+
+
+def rescored(settings: Settings, layout: Layout, budget: int) -> pd.DataFrame:
+    """Dense against each baseline on every task, the same finished runs scored each way of `scorings(budget)`:
+    `row`s whose kind is the scoring's name."""
     runs = grid(settings, layout)
-    done = finished_successes(runs)
-    planned = {(run.variant, run.task) for run in runs}
-    rows = []
-    for kind, variant, reference in contrasts(settings):
-        for task in [t for t in dict.fromkeys(r.task for r in runs) if {(variant, t), (reference, t)} <= planned]:
-            ours, theirs = done.get((variant, task), []), done.get((reference, task), [])
-            rows.append(row(kind, task, variant, reference, ours, theirs))
-    return pd.DataFrame(rows, columns=COLUMNS)
+    frames = [_frame(settings, runs, keep, ["baseline"]).assign(kind=name) for name, keep in scorings(budget).items()]
+    return pd.concat(frames, ignore_index=True)
 
 
 def across(task: str, ours: tuple[Settings, str], theirs: tuple[Settings, str]) -> dict:

@@ -99,6 +99,37 @@ def _across() -> str:
     return _markdown(pd.DataFrame(rows, columns=COLUMNS), "across profiles")
 
 
+def _scorings(params: str) -> Callable[[], str]:
+    """A block of one profile's Dense-against-baseline differences, its runs scored each way of
+    `comparison.scorings` (the earlier test points up to the cpu profile's epochs): one row per task and pair,
+    each cell both sides' top-5, the difference with its 95% interval, and a reading only where it excludes 0."""
+
+    def cell(r) -> str:
+        if r.reading == "not yet":
+            return "not yet"
+        reading = "" if r.reading.startswith("within the spread") else f": {r.reading}"
+        return (
+            f"{r.top5:.0f} against {r.reference_top5:.0f}, {r.difference:+.0f} [{r.low:+.0f}, {r.high:+.0f}]{reading}"
+        )
+
+    def block() -> str:
+        from .comparison import rescored
+        from .paper import TASK_COLUMNS
+        from .runs import Layout
+        from .settings import load_settings
+
+        settings = load_settings(params)
+        frame = rescored(settings, Layout.of(settings), load_settings("params-cpu.yaml").train.epochs)
+        names = list(dict.fromkeys(frame["kind"]))
+        lines = ["| | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
+        for (task, variant, reference), pair in frame.groupby(["task", "variant", "reference"], sort=False):
+            cells = " | ".join(cell(r) for r in pair.itertuples())
+            lines.append(f"| {TASK_COLUMNS.get(task, task)}: {variant} against {reference} | {cells} |")
+        return "\n".join(lines)
+
+    return block
+
+
 def _markdown(comparisons, kind: str) -> str:
     """The comparisons of one kind as the notebooks show them (`plots.comparison_table`), in markdown."""
     from .plots import comparison_table
@@ -181,6 +212,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "comparison-evidence": _comparison("params-evidence.yaml", "baseline"),
     "comparison-evidence-ablation": _comparison("params-evidence.yaml", "ablation"),
     "comparison-evidence-across": _across,
+    "comparison-evidence-scorings": _scorings("params-evidence.yaml"),
     "budget-evidence": _budget("params-evidence.yaml"),
     "budget-evidence-totals": _budget("params-evidence.yaml", tables=False),
     "budget-evidence-ablations": _budget("params-evidence-recipe.yaml", "params-evidence-ourobs.yaml"),
