@@ -90,6 +90,13 @@ def test_dense_is_the_first_side_against_a_baseline_and_the_second_against_an_ab
     assert frame.loc["next_token-state", "difference"] == pytest.approx(-62.5)
 
 
+def test_an_interval_end_that_excludes_zero_by_a_fraction_keeps_its_sign_in_print():
+    assert plots.difference_text(16.0, 0.33, 27.3) == "+16 [+0.3, +27]"
+    assert plots.difference_text(-16.0, -27.3, -0.33) == "-16 [-27, -0.3]"
+    assert plots.difference_text(4.0, 0.0, 13.0) == "+4 [+0, +13]"  # holds 0: whole numbers
+    assert plots.difference_text(11.3, -10.0, 29.7) == "+11 [-10, +30]"
+
+
 def test_rescoring_the_same_runs_tells_the_budget_and_the_protocol_apart(workdir):
     settings = tiny_settings(variants=["dense-state", "diffusion-state"], seeds=[0, 1])
     for run in grid(settings, workdir):  # test points at epochs 1, 2, 3: Dense learns late, the baseline peaks early

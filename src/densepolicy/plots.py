@@ -280,6 +280,16 @@ def dense_ablation_table(table: pd.DataFrame | None) -> pd.DataFrame:
     return pd.DataFrame.from_dict(rows, orient="index")
 
 
+def difference_text(difference: float, low: float, high: float) -> str:
+    """A difference and its 95% interval in points, whole numbers, but an end that excludes 0 by less than
+    half a point keeps a decimal: "[+0, +27]" beside "ahead" would read as an interval that holds 0."""
+
+    def end(value: float) -> str:
+        return f"{value:+.1f}" if 0 < abs(value) < 0.5 else f"{value:+.0f}"
+
+    return f"{difference:+.0f} [{end(low)}, {end(high)}]"
+
+
 def comparison_table(comparisons: pd.DataFrame | None, kind: str) -> pd.DataFrame:
     """The comparisons of one kind (`baseline`: Dense against each baseline; `ablation`: each variant against
     Dense), one row per task and pair, from aggregate's comparison.csv: each side's top-5 success (%) over its
@@ -293,9 +303,7 @@ def comparison_table(comparisons: pd.DataFrame | None, kind: str) -> pd.DataFram
             "seeds": f"{r.seeds} / {r.reference_seeds}",
             "top-5": NOT_YET if np.isnan(r.top5) else f"{r.top5:.0f}",
             "against: top-5": NOT_YET if np.isnan(r.reference_top5) else f"{r.reference_top5:.0f}",
-            "difference [95% interval]": ""
-            if np.isnan(r.difference)
-            else f"{r.difference:+.0f} [{r.low:+.0f}, {r.high:+.0f}]",
+            "difference [95% interval]": "" if np.isnan(r.difference) else difference_text(r.difference, r.low, r.high),
             "reading": r.reading,
         }
     return pd.DataFrame.from_dict(rows, orient="index", columns=columns)
@@ -461,7 +469,11 @@ def wallclock_figure(curves: pd.DataFrame | None, path: str | Path, title: str):
         # Each seed's own curve: their test points fall at different hours.
         sns.lineplot(frame, x="train_hours", y="success", hue="method", palette=EFFICIENCY_COLOURS, units="seed",
                      estimator=None, marker="o", ax=ax)  # fmt: skip
-        ax.set(title=paper.TASK_COLUMNS.get(task, task), xlabel="training hours (this machine)", ylabel="success (%)")
+        ax.set(
+            title=paper.TASK_COLUMNS.get(task, task),
+            xlabel="training hours as each run logged them (load varied)",
+            ylabel="success (%)",
+        )
         ax.set(ylim=(-3, 103))
     if not tasks:
         axes[0][0].set_title(f"ours: {NOT_RUN} (results/<scale>/timings/curves.csv missing)")

@@ -105,12 +105,12 @@ def _scorings(params: str) -> Callable[[], str]:
     each cell both sides' top-5, the difference with its 95% interval, and a reading only where it excludes 0."""
 
     def cell(r) -> str:
+        from .plots import difference_text
+
         if r.reading == "not yet":
             return "not yet"
         reading = "" if r.reading.startswith("within the spread") else f": {r.reading}"
-        return (
-            f"{r.top5:.0f} against {r.reference_top5:.0f}, {r.difference:+.0f} [{r.low:+.0f}, {r.high:+.0f}]{reading}"
-        )
+        return f"{r.top5:.0f} against {r.reference_top5:.0f}, {difference_text(r.difference, r.low, r.high)}{reading}"
 
     def block() -> str:
         from .comparison import rescored
