@@ -101,8 +101,9 @@ def _across() -> str:
 
 def _scorings(params: str) -> Callable[[], str]:
     """A block of one profile's Dense-against-baseline differences, its runs scored each way of
-    `comparison.scorings` (the earlier test points up to the cpu profile's epochs): one row per task and pair,
-    each cell both sides' top-5, the difference with its 95% interval, and a reading only where it excludes 0."""
+    `comparison.scorings` (the earlier test points up to the cpu profile's epochs): one row per task and pair
+    with its seeds so far, each cell both sides' top-5, the difference with its 95% interval, and a reading
+    only where it excludes 0."""
 
     def cell(r) -> str:
         from .plots import difference_text
@@ -124,7 +125,8 @@ def _scorings(params: str) -> Callable[[], str]:
         lines = ["| | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
         for (task, variant, reference), pair in frame.groupby(["task", "variant", "reference"], sort=False):
             cells = " | ".join(cell(r) for r in pair.itertuples())
-            lines.append(f"| {TASK_COLUMNS.get(task, task)}: {variant} against {reference} | {cells} |")
+            seeds = f"{pair.iloc[0]['seeds']} / {pair.iloc[0]['reference_seeds']} seeds"
+            lines.append(f"| {TASK_COLUMNS.get(task, task)}: {variant} against {reference} ({seeds}) | {cells} |")
         return "\n".join(lines)
 
     return block
