@@ -114,6 +114,8 @@ def _scorings(params: str) -> Callable[[], str]:
         return f"{r.top5:.0f} against {r.reference_top5:.0f}, {difference_text(r.difference, r.low, r.high)}{reading}"
 
     def block() -> str:
+        import pandas as pd
+
         from .comparison import rescored
         from .paper import TASK_COLUMNS
         from .runs import Layout
@@ -121,13 +123,13 @@ def _scorings(params: str) -> Callable[[], str]:
 
         settings = load_settings(params)
         frame = rescored(settings, Layout.of(settings), load_settings("params-cpu.yaml").train.epochs)
-        names = list(dict.fromkeys(frame["kind"]))
-        lines = ["| | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
+        rows = {}
         for (task, variant, reference), pair in frame.groupby(["task", "variant", "reference"], sort=False):
-            cells = " | ".join(cell(r) for r in pair.itertuples())
             seeds = f"{pair.iloc[0]['seeds']} / {pair.iloc[0]['reference_seeds']} seeds"
-            lines.append(f"| {TASK_COLUMNS.get(task, task)}: {variant} against {reference} ({seeds}) | {cells} |")
-        return "\n".join(lines)
+            rows[f"{TASK_COLUMNS.get(task, task)}: {variant} against {reference} ({seeds})"] = {
+                r.kind: cell(r) for r in pair.itertuples()
+            }
+        return _table_markdown(pd.DataFrame.from_dict(rows, orient="index"))
 
     return block
 
@@ -136,7 +138,11 @@ def _markdown(comparisons, kind: str) -> str:
     """The comparisons of one kind as the notebooks show them (`plots.comparison_table`), in markdown."""
     from .plots import comparison_table
 
-    frame = comparison_table(comparisons, kind)
+    return _table_markdown(comparison_table(comparisons, kind))
+
+
+def _table_markdown(frame) -> str:
+    """A frame of text cells as a markdown table, its index the first, unnamed column."""
     lines = ["| | " + " | ".join(frame.columns) + " |", "|---" * (len(frame.columns) + 1) + "|"]
     lines += [f"| {name} | " + " | ".join(cells) + " |" for name, cells in zip(frame.index, frame.values)]
     return "\n".join(lines)
