@@ -201,7 +201,7 @@ def test_missing_results_give_a_message_not_a_traceback(name, executed):
 
 def test_every_figure_helper_explains_missing_results_instead_of_failing(tmp_path):
     for figure in (
-        plots.ablation_figure(None, tmp_path / "a.png", ""),
+        plots.ablation_figure(None, None, tmp_path / "a.png", ""),
         plots.inference_figure(None, tmp_path / "i.png"),
         plots.complexity_figure(None, tmp_path / "c.png"),
         plots.demos_figure(None, tmp_path / "d.png"),
@@ -242,6 +242,28 @@ def test_the_efficiency_figure_has_a_row_per_modality_the_profile_trained(tmp_pa
     assert titles.pop()[-1].endswith("ours: not run (this profile trained none of ACT, DP, Dense, DP3, 3D Dense)")
     plots.efficiency_figure(None, tmp_path / "missing.png", "")
     assert titles.pop()[-1].endswith("(results/curves.csv missing)")
+
+
+def test_the_ablation_figure_has_a_panel_per_ablated_task_naming_only_what_ran(tmp_path, monkeypatch):
+    """The evidence grid: Dense on Hammer and Box Close, next-token and next-chunk on Box Close only, one of
+    them finished. Hammer has no ablation, so no panel; Box Close's legend has Dense and next-token, and its
+    title says that next-chunk is still to come."""
+    panels = []
+    monkeypatch.setattr(plots, "_save", lambda fig, path: panels.append(
+        [(a.get_title(), [t.get_text() for t in a.get_legend().get_texts()] if a.get_legend() else [])
+         for a in fig.axes]))  # fmt: skip
+    cells = [("dense-pointcloud", "hammer-v3", 3), ("dense-pointcloud", "box-close-v3", 3),
+             ("next_token-pointcloud", "box-close-v3", 1), ("next_chunk-pointcloud", "box-close-v3", 0)]  # fmt: skip
+    table = pd.DataFrame(cells, columns=["variant", "task", "seeds"])
+    curves = pd.DataFrame(
+        [(variant, task, seed, point, 10.0 * point) for variant, task, seeds in cells for seed in range(seeds)
+         for point in (1, 2)], columns=["variant", "task", "seed", "test_point", "running_top5"])  # fmt: skip
+    plots.ablation_figure(curves, table, tmp_path / "a.png", "")
+    assert panels.pop() == [("Box Close\n(not yet: next-chunk)", ["next-token", "Dense", "paper: 3D Dense, Table 1"])]
+    plots.ablation_figure(curves, table.assign(task="a-new-task"), tmp_path / "a.png", "")  # not in Table 1
+    assert panels.pop() == [("a-new-task\n(not yet: next-token, next-chunk, Dense)", [])]
+    no_ablation = plots.ablation_figure(curves, table[table["variant"] == "dense-pointcloud"], tmp_path / "a.png", "")
+    assert "no next_token-pointcloud, next_chunk-pointcloud in the grid" in no_ablation.data and not panels
 
 
 def test_a_cell_still_to_come_reads_not_yet_and_stays_out_of_the_average():

@@ -55,7 +55,9 @@ SIM_ROWS = paper.SIM_ROWS
 # Table 1's benchmark that no run here can fill: its object assets and PPO experts are only
 # distributed outside the package registries (and it needs SAPIEN).
 NOT_REPRODUCIBLE = "DexArt"
-PARADIGMS = {"next_token-pointcloud": "next-token", "next_chunk-pointcloud": "next-chunk", "dense-pointcloud": "Dense"}
+DENSE = "dense-pointcloud"
+PARADIGMS = {"next_token-pointcloud": "next-token", "next_chunk-pointcloud": "next-chunk", DENSE: "Dense"}
+PARADIGM_COLOURS = {"next-token": "C0", "next-chunk": "C1", "Dense": "C2"}  # the same on every panel
 DENSE_ABLATIONS = {
     "dense-pointcloud": "Dense: the profile's default (paper's expansion, concat conditioning, its policy.condition)",
     "dense_linear-pointcloud": "Dense: linear upsampling (authors' code)",
@@ -221,30 +223,31 @@ def table_figure(cells: pd.DataFrame, path: str | Path, title: str, col_width: f
     return _save(fig, path)
 
 
-def ablation_figure(curves: pd.DataFrame | None, path: str | Path, title: str):
-    """The paper's ablation figure: running top-5 success per test point, one line per paradigm, ± std over seeds."""
-    if curves is None:
+def ablation_figure(curves: pd.DataFrame | None, table: pd.DataFrame | None, path: str | Path, title: str):
+    """The paper's ablation figure: running top-5 success per test point, one line per paradigm, ± std over seeds,
+    a panel per task where the grid (`table`, its cells to come included) has next-token or next-chunk. A
+    legend names the paradigms with runs on its task, and its title those still to come."""
+    if curves is None or table is None:
         return missing(Path("results/curves.csv"), "dvc repro aggregate")
     import seaborn as sns
 
-    runs = curves[curves["variant"].isin(PARADIGMS)].assign(paradigm=lambda f: f["variant"].map(PARADIGMS))
-    if runs.empty:
+    planned = table[table["variant"].isin(PARADIGMS)]
+    tasks = sorted(planned.loc[planned["variant"] != DENSE, "task"].unique())
+    if not tasks:
         return _markdown(
-            f"**Not run:** no {', '.join(PARADIGMS)} runs in curves.csv; add them to params.yaml `train.variants`."
+            f"**Not run:** no {', '.join(v for v in PARADIGMS if v != DENSE)} in the grid; add them to params.yaml"
+            " `train.variants` or `train.extra_variants`."
         )
-    tasks = sorted(runs["task"].unique())
+    runs = curves[curves["variant"].isin(PARADIGMS)].assign(paradigm=lambda f: f["variant"].map(PARADIGMS))
     fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.6), squeeze=False, sharey=True)
     for ax, task in zip(axes[0], tasks):
-        sns.lineplot(
-            runs[runs["task"] == task],
-            x="test_point",
-            y="running_top5",
-            hue="paradigm",
-            hue_order=list(PARADIGMS.values()),
-            errorbar="sd",
-            marker="o",
-            ax=ax,
-        )
+        here = runs[runs["task"] == task]
+        planned_here = set(planned.loc[planned["task"] == task, "variant"])
+        drawn = [label for variant, label in PARADIGMS.items() if variant in set(here["variant"])]
+        to_come = [label for variant, label in PARADIGMS.items() if variant in planned_here and label not in drawn]
+        if drawn:
+            sns.lineplot(here, x="test_point", y="running_top5", hue="paradigm", hue_order=drawn,
+                         palette=PARADIGM_COLOURS, errorbar="sd", marker="o", ax=ax)  # fmt: skip
         name = paper.TASK_COLUMNS.get(task, task)
         if name in paper.TABLE_SIM["3D Dense"]:
             ax.axhline(
@@ -252,9 +255,12 @@ def ablation_figure(curves: pd.DataFrame | None, path: str | Path, title: str):
                 label="paper: 3D Dense, Table 1",
                 **{**PAPER_STYLE, "marker": None},
             )
-        ax.set(title=name, xlabel="test point (checkpoint index)", ylabel="running top-5 success (%)", ylim=(-3, 103))
+        title_lines = [name] + ([f"({NOT_YET}: {', '.join(to_come)})"] if to_come else [])
+        ax.set(title="\n".join(title_lines), xlabel="test point (checkpoint index)",
+               ylabel="running top-5 success (%)", ylim=(-3, 103))  # fmt: skip
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.legend(fontsize=8)
+        if ax.get_legend_handles_labels()[0]:  # a task outside Table 1 with no run yet has nothing to name
+            ax.legend(fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
     return _save(fig, path)
