@@ -271,7 +271,7 @@ def test_a_cell_still_to_come_reads_not_yet_and_stays_out_of_the_average():
     sim = plots.sim_table(pd.DataFrame(rows, columns=["variant", "task", "seeds", "top5_mean", "top5_std"]))
     assert sim.loc["3D Dense", "Box Close"].startswith("ours: not yet\npaper: ")
     assert sim.loc["3D Dense", "Peg Insert Side"].startswith("ours: not run\n")
-    assert sim.loc["3D Dense", "Avg"].startswith("ours: 40 ± 10 (1/11 tasks)\n")
+    assert sim.loc["3D Dense", "Avg"].startswith("ours: 40 ± 10\n(1/11 tasks)\n")
 
 
 def test_a_cell_with_fewer_seeds_than_the_rest_says_how_many(tmp_path):

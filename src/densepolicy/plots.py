@@ -192,7 +192,7 @@ def _average(run: list, reported: dict) -> str:
     else:
         mean = np.mean([r.top5_mean for _, r in run])
         std = np.mean([r.top5_std for _, r in run])
-        mine = f"{_mean_std(mean, std)} ({len(run)}/{len(paper.SIM_TASKS)} tasks)"
+        mine = f"{_mean_std(mean, std)}\n({len(run)}/{len(paper.SIM_TASKS)} tasks)"  # one line overflows the PNG's cell
     if not reported:
         return f"ours: {mine}\npaper: not in the paper"
     same = [reported[task][0] for task, _ in run]
