@@ -2,8 +2,11 @@
 only where the interval excludes 0; and the CPU-hour estimate of a grid from measured timings."""
 
 import json
+import math
+from types import SimpleNamespace
 
 import pytest
+from scipy import stats
 
 from densepolicy import budget, comparison, plots
 from densepolicy.runs import Layout, grid
@@ -38,6 +41,36 @@ def test_the_top5_is_dp3s_the_best_five_test_points_and_seeds_widen_the_interval
     assert high_spread - low_spread > 2 * (high_same - low_same)
 
 
+def test_the_t_interval_over_seeds_is_welchs_and_wider_than_the_bootstrap_for_three_seeds():
+    """Box Close's shape in the evidence grid: seeds 71/48/64 against 41/47/47. The bootstrap's interval
+    excludes 0; Welch's t over the seeds (scipy's own test as the reference) holds it."""
+    ours = [run_of([rate] * 5) for rate in (0.71, 0.48, 0.64)]
+    theirs = [run_of([rate] * 5) for rate in (0.41, 0.47, 0.47)]
+    welch = stats.ttest_ind([0.70, 0.50, 0.65], [0.40, 0.45, 0.45], equal_var=False).confidence_interval()
+    assert comparison.seed_interval(ours, theirs) == pytest.approx((welch.low, welch.high))  # 20 episodes round
+    difference, low, high = comparison.bootstrap_difference(ours, theirs)
+    t_low, t_high = comparison.seed_interval(ours, theirs)
+    assert t_low < 0 < low and t_high - t_low > 1.5 * (high - low)
+    row = comparison.row("baseline", "box-close-v3", "Dense", "DP3", ours, theirs)
+    assert (row["reading"], row["t_reading"]) == ("Dense ahead", "within the spread")
+    # Seeds that do not spread give the difference itself; one seed on a side gives no interval.
+    assert comparison.seed_interval([run_of([0.5])] * 2, [run_of([0.25])] * 3) == (0.25, 0.25)
+    assert all(map(math.isnan, comparison.seed_interval(ours[:1], theirs)))
+
+
+def test_a_lead_is_claimed_only_where_both_intervals_find_it():
+    def said(reading, t_reading):
+        return comparison.claim(SimpleNamespace(reading=reading, t_reading=t_reading))
+
+    assert said("Dense ahead", "Dense ahead") == "Dense ahead"
+    assert said("Dense ahead", "within the spread") == "Dense ahead by the bootstrap only"
+    assert said("within the spread", "DP3 ahead") == "DP3 ahead by the t interval only"
+    assert said("within the spread", "within the spread") == "within the spread"
+    # One seed a side: the bootstrap's reading, which says that it holds the episodes' spread only.
+    one_seed = "Dense ahead (one seed each: episodes only)"
+    assert said(one_seed, "needs 2 seeds a side") == one_seed
+
+
 def test_the_interval_is_seeded_the_same_runs_give_the_same_interval():
     a, b = [run_of([0.6, 0.5, 0.7])], [run_of([0.4, 0.5, 0.3])]
     assert comparison.bootstrap_difference(a, b) == comparison.bootstrap_difference(a, b)
@@ -62,12 +95,13 @@ def test_the_comparison_table_reads_not_yet_until_both_heads_have_runs(workdir):
     def cells():  # the one row, as the notebooks and the README show it
         return list(plots.comparison_table(comparison.table(settings, workdir), "baseline").iloc[0])
 
-    assert cells() == ["0 / 0", "not yet", "not yet", "", "not yet"]
+    assert cells() == ["0 / 0", "not yet", "not yet", "", "not yet", "", "not yet"]
     dense, diffusion = runs
     write_run(dense, [1.0, 1.0])  # one side in: its top-5 shows, the difference waits for the other
-    assert cells() == ["1 / 0", "100", "not yet", "", "not yet"]
+    assert cells() == ["1 / 0", "100", "not yet", "", "not yet", "", "not yet"]
     write_run(diffusion, [0.0, 0.0])
-    assert cells() == ["1 / 1", "100", "0", "+100 [+100, +100]", "dense-state ahead (one seed each: episodes only)"]
+    assert cells() == ["1 / 1", "100", "0", "+100 [+100, +100]", "dense-state ahead (one seed each: episodes only)",
+                       "", "needs 2 seeds a side"]  # fmt: skip
 
 
 def test_dense_is_the_first_side_against_a_baseline_and_the_second_against_an_ablation(workdir):

@@ -238,8 +238,15 @@ def test_the_efficiency_figure_has_a_row_per_modality_the_profile_trained(tmp_pa
     plots.efficiency_figure(pd.concat([curves, two_d]), tmp_path / "both.png", "")
     assert titles.pop() == ["ours (2D, simulation): Hammer", "paper (real robot): Pour Balls, 2D",
                             "ours (3D, simulation): Hammer", "ours (3D, simulation): Shelf Place"]  # fmt: skip
+    # The recipe profile (evidence-recipe) trains 3D Dense alone, under the authors' real-robot recipe.
+    recipe = curves[curves["variant"] == "dense-pointcloud"].assign(variant="dense_real_robot-pointcloud")
+    plots.efficiency_figure(recipe, tmp_path / "recipe.png", "")
+    assert titles.pop() == ["ours (3D, simulation): Hammer", "ours (3D, simulation): Shelf Place",
+                            "paper (real robot): Pour Balls, 2D"]  # fmt: skip
     plots.efficiency_figure(curves.assign(variant="next_token-pointcloud"), tmp_path / "none.png", "")
-    assert titles.pop()[-1].endswith("ours: not run (this profile trained none of ACT, DP, Dense, DP3, 3D Dense)")
+    assert titles.pop()[-1].endswith(
+        "ours: not run (this profile trained none of ACT, DP, Dense, DP3, 3D Dense, 3D Dense, real-robot recipe)"
+    )
     plots.efficiency_figure(None, tmp_path / "missing.png", "")
     assert titles.pop()[-1].endswith("(results/curves.csv missing)")
 
@@ -293,6 +300,17 @@ def test_the_ablation_table_has_both_condition_forms():
     per_step, flattened = (plots.DENSE_ABLATIONS[f"dense_{form}-pointcloud"] for form in ("per_step", "flattened"))
     assert ablation.loc[per_step, "Hammer"] == "ours: 9 ± 8\npaper: not in the paper"
     assert ablation.loc[flattened, "Hammer"].startswith(f"ours: {plots.NOT_RUN}\n")
+
+
+def test_the_recipe_profile_shows_its_runs_in_the_ablation_table():
+    """evidence-recipe trains only dense_real_robot-pointcloud: its cell is in the recipe's own row, not Dense's."""
+    rows = [("dense_real_robot-pointcloud", "hammer-v3", 3, 49.3, 9.0)]
+    ablation = plots.dense_ablation_table(
+        pd.DataFrame(rows, columns=["variant", "task", "seeds", "top5_mean", "top5_std"])
+    )
+    recipe, default = plots.DENSE_ABLATIONS["dense_real_robot-pointcloud"], plots.DENSE_ABLATIONS[plots.DENSE]
+    assert ablation.loc[recipe, "Hammer"] == "ours: 49 ± 9\npaper: not in the paper"
+    assert ablation.loc[default, "Hammer"].startswith(f"ours: {plots.NOT_RUN}\npaper: 100 ± 0")
 
 
 def test_the_profile_shown_is_the_newest_full_one_and_a_smoke_one_only_when_alone(tmp_path, monkeypatch):

@@ -1,4 +1,4 @@
-"""Two variants, task by task: the difference of their top-5 success with a 95% bootstrap interval.
+"""Two variants, task by task: the difference of their top-5 success with a 95% bootstrap interval and a t interval.
 
     python -m densepolicy.comparison --params params-cpu.yaml
 
@@ -12,6 +12,14 @@ points; it is the 2.5 and 97.5 percentiles of the difference of the two sides' s
 says that one side is ahead only where the interval excludes 0, and "within the spread" otherwise.
 With one seed per side the interval holds the episodes' spread only, and the row says so.
 
+With a handful of seeds that interval is narrow: resampling 3 seeds gives their mean 2/3 of the variance
+that the seeds' spread estimates, and its percentiles sit near the normal's 2.0 standard errors, where
+Student's t with 2 to 4 degrees of freedom (3 seeds a side) has 2.8 to 4.3. So each row also has the Welch t
+interval of the same difference (`seed_interval`), each seed's top-5 one observation, with a reading of its
+own. Neither interval is always the wider: the t interval reads the episodes' noise only through the seeds'
+spread, so where 3 seeds happen to agree it is the narrower one. `claim` states a lead only where both
+intervals exclude 0.
+
 `rescored` scores the same runs three ways (`scorings`), so that what the protocol and the budget do to a
 difference can be read apart from what the method does.
 """
@@ -24,6 +32,7 @@ from collections.abc import Callable
 
 import numpy as np
 import pandas as pd
+from scipy import stats
 
 from .metrics import TOP_K
 from .runs import Layout, Run, grid
@@ -59,8 +68,29 @@ def bootstrap_difference(ours: list, theirs: list, draws: int = DRAWS, seed: int
     return float(observed), float(low), float(high)
 
 
+def _top5s(runs: list) -> np.ndarray:
+    """Each run's top-5 mean (a fraction), a run a list of test points, a test point its episodes' successes."""
+    return np.array([np.sort(np.mean(run, 1))[::-1][:TOP_K].mean() for run in runs])
+
+
 def _top5_mean(runs: list) -> float:
-    return float(np.mean([np.sort(np.mean(run, 1))[::-1][:TOP_K].mean() for run in runs]))
+    return float(_top5s(runs).mean())
+
+
+def seed_interval(ours: list, theirs: list) -> tuple[float, float]:
+    """The 95% Welch t interval of the difference of the two sides' mean top-5 over seeds, each run one
+    observation; NaN with fewer than 2 seeds on a side (no spread to estimate), and the difference itself
+    where neither side's seeds spread."""
+    a, b = _top5s(ours), _top5s(theirs)
+    if len(a) < 2 or len(b) < 2:
+        return NAN, NAN
+    difference = a.mean() - b.mean()
+    var_a, var_b = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
+    if var_a + var_b == 0:
+        return float(difference), float(difference)
+    dof = (var_a + var_b) ** 2 / (var_a**2 / (len(a) - 1) + var_b**2 / (len(b) - 1))  # Welch-Satterthwaite
+    half = stats.t.ppf(0.975, dof) * np.sqrt(var_a + var_b)
+    return float(difference - half), float(difference + half)
 
 
 def verdict(low: float, high: float, ours: str, theirs: str) -> str:
@@ -69,6 +99,16 @@ def verdict(low: float, high: float, ours: str, theirs: str) -> str:
     if high < 0:
         return f"{theirs} ahead"
     return "within the spread"
+
+
+def claim(r) -> str:
+    """What a comparison row allows one to say in words: a lead only where both of its intervals exclude 0 on
+    the same side, and a lead that one interval finds and the other does not, named with the one that finds it."""
+    if r.t_reading in (r.reading, "needs 2 seeds a side"):
+        return r.reading
+    if r.reading.startswith("within the spread"):
+        return f"{r.t_reading} by the t interval only"
+    return f"{r.reading} by the bootstrap only"
 
 
 BASELINE_METHODS = ("diffusion", "act")  # the paper's baselines (Table 1); every other method is the Dense family
@@ -116,25 +156,33 @@ def finished_successes(runs: list[Run], keep: Keep = every_test_point) -> dict[t
 
 
 COLUMNS = ["kind", "task", "variant", "reference", "seeds", "reference_seeds", "top5", "reference_top5", "difference",
-           "low", "high", "reading"]  # fmt: skip
+           "low", "high", "reading", "t_low", "t_high", "t_reading"]  # fmt: skip
 
 
 def row(kind: str, task: str, variant: str, reference: str, ours: list, theirs: list) -> dict:
     """One comparison (`kind`: baseline, ablation, across profiles): each side's top-5 mean over its
     finished runs (percent, unrounded: a table rounds once; NaN while a side has none), the difference with
-    its 95% interval and the reading once both sides have a run ("not yet" before)."""
+    its 95% bootstrap interval and Welch t interval, each with its reading, once both sides have a run ("not
+    yet" before)."""
     out = dict(kind=kind, task=task, variant=variant, reference=reference, seeds=len(ours), reference_seeds=len(theirs))
     out |= {
         "top5": 100 * _top5_mean(ours) if ours else NAN,
         "reference_top5": 100 * _top5_mean(theirs) if theirs else NAN,
     }
     if not ours or not theirs:
-        return {**out, "difference": NAN, "low": NAN, "high": NAN, "reading": "not yet"}
+        return out | dict(
+            difference=NAN, low=NAN, high=NAN, reading="not yet", t_low=NAN, t_high=NAN, t_reading="not yet"
+        )
     difference, low, high = bootstrap_difference(ours, theirs)
     reading = verdict(low, high, variant, reference)
     if len(ours) == len(theirs) == 1:
         reading += " (one seed each: episodes only)"
-    return {**out, "difference": 100 * difference, "low": 100 * low, "high": 100 * high, "reading": reading}
+    t_low, t_high = seed_interval(ours, theirs)
+    t_reading = "needs 2 seeds a side" if np.isnan(t_low) else verdict(t_low, t_high, variant, reference)
+    return out | {
+        "difference": 100 * difference, "low": 100 * low, "high": 100 * high, "reading": reading,
+        "t_low": 100 * t_low, "t_high": 100 * t_high, "t_reading": t_reading,
+    }  # fmt: skip
 
 
 def _frame(settings: Settings, runs: list[Run], keep: Keep = every_test_point, kinds=("baseline", "ablation")):

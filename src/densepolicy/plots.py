@@ -59,21 +59,28 @@ DENSE = "dense-pointcloud"
 PARADIGMS = {"next_token-pointcloud": "next-token", "next_chunk-pointcloud": "next-chunk", DENSE: "Dense"}
 PARADIGM_COLOURS = {"next-token": "C0", "next-chunk": "C1", "Dense": "C2"}  # the same on every panel
 DENSE_ABLATIONS = {
-    "dense-pointcloud": "Dense: the profile's default (paper's expansion, concat conditioning, its policy.condition)",
+    DENSE: "Dense: the profile's default (paper's expansion, concat conditioning, its policy.condition)",
     "dense_linear-pointcloud": "Dense: linear upsampling (authors' code)",
     "dense_cross-pointcloud": "Dense: true cross-attention",
     # The condition form: the cpu and paper profiles default to the authors' flattened token and ablate
     # per-step tokens; the quick profile the other way round.
     "dense_flattened-pointcloud": "Dense: one condition token, flattened over To (the authors')",
     "dense_per_step-pointcloud": "Dense: one condition token per step and key",
+    # The recipe: the authors' real-robot training in place of DP3's workspace (the evidence-recipe profile).
+    "dense_real_robot-pointcloud": "Dense: the authors' real-robot recipe (lr 3e-4, no EMA, proprio mask 0.3)",
 }
 # The learning-efficiency figure's rows: the paper's figure is 2D (ACT, DP, Dense); the 3D pair, the one the
-# evidence profile trains, is ours beside it. A method family keeps its colour across rows, panels and figures.
+# evidence profile trains, is ours beside it, with 3D Dense under the recipe that evidence-recipe trains. A method
+# family keeps its colour across rows, panels and figures.
 EFFICIENCY_VARIANTS = {
     "2D": {"act-image": "ACT", "diffusion-image": "DP", "dense-image": "Dense"},
-    "3D": {"diffusion-pointcloud": "DP3", "dense-pointcloud": "3D Dense"},
-}
-EFFICIENCY_COLOURS = {"ACT": "C0", "DP": "C1", "Dense": "C2", "DP3": "C1", "3D Dense": "C2"}
+    "3D": {
+        "diffusion-pointcloud": "DP3", DENSE: "3D Dense", "dense_real_robot-pointcloud": "3D Dense, real-robot recipe",
+    },
+}  # fmt: skip
+EFFICIENCY_COLOURS = {
+    "ACT": "C0", "DP": "C1", "Dense": "C2", "DP3": "C1", "3D Dense": "C2", "3D Dense, real-robot recipe": "C4",
+}  # fmt: skip
 # Profile heads -> labels; dp_small is the UNet whose size matches the paper's DP count.
 PROFILE_HEADS = {
     "act": "ACT", "dense": "Dense", "dp_small_10": "DP, 10 steps", "dp_small_20": "DP, 20 steps",
@@ -243,7 +250,8 @@ def ablation_figure(curves: pd.DataFrame | None, table: pd.DataFrame | None, pat
     for ax, task in zip(axes[0], tasks):
         here = runs[runs["task"] == task]
         planned_here = set(planned.loc[planned["task"] == task, "variant"])
-        drawn = [label for variant, label in PARADIGMS.items() if variant in set(here["variant"])]
+        ran = set(here["variant"])
+        drawn = [label for variant, label in PARADIGMS.items() if variant in ran]
         to_come = [label for variant, label in PARADIGMS.items() if variant in planned_here and label not in drawn]
         if drawn:
             sns.lineplot(here, x="test_point", y="running_top5", hue="paradigm", hue_order=drawn,
@@ -279,28 +287,32 @@ def dense_ablation_table(table: pd.DataFrame | None) -> pd.DataFrame:
             name = paper.TASK_COLUMNS[task]
             result = ours.get((variant, task))
             mine = _ours(result, seeds)
-            theirs = (
-                _mean_std(*paper.TABLE_SIM["3D Dense"][name]) if variant == "dense-pointcloud" else "not in the paper"
-            )
+            theirs = _mean_std(*paper.TABLE_SIM["3D Dense"][name]) if variant == DENSE else "not in the paper"
             rows[label][name] = f"ours: {mine}\npaper: {theirs}"
     return pd.DataFrame.from_dict(rows, orient="index")
 
 
-def difference_text(difference: float, low: float, high: float) -> str:
-    """A difference and its 95% interval in points, whole numbers, but an end that excludes 0 by less than
-    half a point keeps a decimal: "[+0, +27]" beside "ahead" would read as an interval that holds 0."""
+def interval_text(low: float, high: float) -> str:
+    """A 95% interval in points, whole numbers, but an end that excludes 0 by less than half a point keeps a
+    decimal: "[+0, +27]" beside "ahead" would read as an interval that holds 0."""
 
     def end(value: float) -> str:
         return f"{value:+.1f}" if 0 < abs(value) < 0.5 else f"{value:+.0f}"
 
-    return f"{difference:+.0f} [{end(low)}, {end(high)}]"
+    return f"[{end(low)}, {end(high)}]"
+
+
+def difference_text(difference: float, low: float, high: float) -> str:
+    return f"{difference:+.0f} {interval_text(low, high)}"
 
 
 def comparison_table(comparisons: pd.DataFrame | None, kind: str) -> pd.DataFrame:
     """The comparisons of one kind (`baseline`: Dense against each baseline; `ablation`: each variant against
     Dense), one row per task and pair, from aggregate's comparison.csv: each side's top-5 success (%) over its
-    seeds so far, the difference with its 95% bootstrap interval, and what the interval allows one to say."""
-    columns = ["seeds", "top-5", "against: top-5", "difference [95% interval]", "reading"]
+    seeds so far, the difference with its 95% bootstrap interval and its Welch t interval over the seeds, and what
+    each interval allows one to say."""
+    columns = ["seeds", "top-5", "against: top-5", "difference [95% interval]", "reading", "t interval over seeds",
+               "reading by t"]  # fmt: skip
     if comparisons is None:
         return pd.DataFrame(columns=columns)
     rows = {}
@@ -311,6 +323,8 @@ def comparison_table(comparisons: pd.DataFrame | None, kind: str) -> pd.DataFram
             "against: top-5": NOT_YET if np.isnan(r.reference_top5) else f"{r.reference_top5:.0f}",
             "difference [95% interval]": "" if np.isnan(r.difference) else difference_text(r.difference, r.low, r.high),
             "reading": r.reading,
+            "t interval over seeds": "" if np.isnan(r.t_low) else interval_text(r.t_low, r.t_high),
+            "reading by t": r.t_reading,
         }
     return pd.DataFrame.from_dict(rows, orient="index", columns=columns)
 

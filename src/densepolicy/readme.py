@@ -102,16 +102,21 @@ def _across() -> str:
 def _scorings(params: str) -> Callable[[], str]:
     """A block of one profile's Dense-against-baseline differences, its runs scored each way of
     `comparison.scorings` (the earlier test points up to the cpu profile's epochs): one row per task and pair
-    with its seeds so far, each cell both sides' top-5, the difference with its 95% interval, and a reading
-    only where it excludes 0."""
+    with its seeds so far, each cell both sides' top-5, the difference with its 95% bootstrap and t intervals,
+    and what `comparison.claim` allows one to say where that is not "within the spread"."""
 
     def cell(r) -> str:
-        from .plots import difference_text
+        from .comparison import claim
+        from .plots import difference_text, interval_text
 
         if r.reading == "not yet":
             return "not yet"
-        reading = "" if r.reading.startswith("within the spread") else f": {r.reading}"
-        return f"{r.top5:.0f} against {r.reference_top5:.0f}, {difference_text(r.difference, r.low, r.high)}{reading}"
+        said = claim(r)
+        reading = "" if said.startswith("within the spread") else f": {said}"
+        t = "" if r.t_reading == "needs 2 seeds a side" else f", t {interval_text(r.t_low, r.t_high)}"
+        return (
+            f"{r.top5:.0f} against {r.reference_top5:.0f}, {difference_text(r.difference, r.low, r.high)}{t}{reading}"
+        )
 
     def block() -> str:
         import pandas as pd
