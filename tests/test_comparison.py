@@ -1,5 +1,5 @@
-"""Dense against its baseline: the difference of top-5 success with a bootstrap interval, and a reading
-only where the interval excludes 0; and the CPU-hour estimate of a grid from measured timings."""
+"""Dense against its baseline: the difference of top-5 success with a bootstrap interval and a t interval over
+seeds, each with a reading only where it excludes 0; and the CPU-hour estimate of a grid from measured timings."""
 
 import json
 import math
