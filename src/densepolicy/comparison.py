@@ -101,10 +101,13 @@ def verdict(low: float, high: float, ours: str, theirs: str) -> str:
     return "within the spread"
 
 
+NO_SEED_SPREAD = "needs 2 seeds a side"  # the t reading of a row with one seed on a side
+
+
 def claim(r) -> str:
     """What a comparison row allows one to say in words: a lead only where both of its intervals exclude 0 on
     the same side, and a lead that one interval finds and the other does not, named with the one that finds it."""
-    if r.t_reading in (r.reading, "needs 2 seeds a side"):
+    if r.t_reading in (r.reading, NO_SEED_SPREAD):
         return r.reading
     if r.reading.startswith("within the spread"):
         return f"{r.t_reading} by the t interval only"
@@ -178,7 +181,7 @@ def row(kind: str, task: str, variant: str, reference: str, ours: list, theirs: 
     if len(ours) == len(theirs) == 1:
         reading += " (one seed each: episodes only)"
     t_low, t_high = seed_interval(ours, theirs)
-    t_reading = "needs 2 seeds a side" if np.isnan(t_low) else verdict(t_low, t_high, variant, reference)
+    t_reading = NO_SEED_SPREAD if np.isnan(t_low) else verdict(t_low, t_high, variant, reference)
     return out | {
         "difference": 100 * difference, "low": 100 * low, "high": 100 * high, "reading": reading,
         "t_low": 100 * t_low, "t_high": 100 * t_high, "t_reading": t_reading,

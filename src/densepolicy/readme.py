@@ -106,14 +106,14 @@ def _scorings(params: str) -> Callable[[], str]:
     and what `comparison.claim` allows one to say where that is not "within the spread"."""
 
     def cell(r) -> str:
-        from .comparison import claim
+        from .comparison import NO_SEED_SPREAD, claim
         from .plots import difference_text, interval_text
 
         if r.reading == "not yet":
             return "not yet"
         said = claim(r)
         reading = "" if said.startswith("within the spread") else f": {said}"
-        t = "" if r.t_reading == "needs 2 seeds a side" else f", t {interval_text(r.t_low, r.t_high)}"
+        t = "" if r.t_reading == NO_SEED_SPREAD else f", t {interval_text(r.t_low, r.t_high)}"
         return (
             f"{r.top5:.0f} against {r.reference_top5:.0f}, {difference_text(r.difference, r.low, r.high)}{t}{reading}"
         )
