@@ -5,6 +5,8 @@ import json
 import math
 from types import SimpleNamespace
 
+import numpy as np
+import pandas as pd
 import pytest
 from scipy import stats
 
@@ -175,6 +177,60 @@ def test_across_profiles_each_side_reads_its_own_profiles_runs(tmp_path):
         row = comparison.across(task, (ours, "dense-state"), (theirs, "dense-state"))
     assert row["kind"] == "across profiles" and (row["seeds"], row["reference_seeds"]) == (2, 1)
     assert row["difference"] == 100 and row["reading"].endswith("dense-state ahead")
+
+
+def test_whether_a_change_favours_one_head_is_the_difference_of_the_heads_gains(tmp_path):
+    heads = ["dense-state", "diffusion-state"]
+    changed, base = (tiny_settings(variants=heads, seeds=[0, 1, 2]) for _ in range(2))
+    layouts = {id(changed): Layout(tmp_path / "changed"), id(base): Layout(tmp_path / "base")}
+    rates = {  # each seed's success at both test points, 4 episodes each
+        (id(base), "dense-state"): [0.0, 0.25, 0.0], (id(base), "diffusion-state"): [0.25, 0.25, 0.5],
+        (id(changed), "dense-state"): [0.5, 0.75, 0.5], (id(changed), "diffusion-state"): [0.75, 0.75, 1.0],
+    }  # fmt: skip
+
+    def write(settings, variant):
+        for run, rate in zip([r for r in grid(settings, layouts[id(settings)]) if r.variant == variant],
+                             rates[id(settings), variant]):  # fmt: skip
+            write_run(run, [rate, rate])
+
+    task = grid(base, layouts[id(base)])[0].task
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(comparison.Layout, "of", lambda s: layouts[id(s)])
+        for settings in (base, changed):
+            write(settings, "dense-state")
+        write(base, "diffusion-state")
+        waiting = comparison.interaction(task, *heads, changed, base)
+        assert (waiting["top5"], waiting["reading"]) == (pytest.approx(50), "not yet")
+        write(changed, "diffusion-state")
+        gains = [comparison.across(task, (changed, head), (base, head)) for head in heads]
+        both = comparison.interaction(task, *heads, changed, base)
+        rates[id(changed), "dense-state"] = [1.0, 1.0, 1.0]  # now Dense gains 92 points and DP3 none
+        rates[id(changed), "diffusion-state"] = rates[id(base), "diffusion-state"]
+        for head in heads:
+            write(changed, head)
+        one = comparison.interaction(task, *heads, changed, base)
+    # Both heads gain 50 points: each gain alone is a lead, and the difference of the gains holds 0.
+    assert [g["difference"] for g in gains] == pytest.approx([50, 50])
+    assert all(g["reading"].endswith("ahead") for g in gains)
+    assert (both["top5"], both["reference_top5"], both["difference"]) == pytest.approx((50, 50, 0))
+    assert both["reading"] == both["t_reading"] == "within the spread"
+    assert (one["reference_top5"], one["difference"]) == (0, pytest.approx(275 / 3))
+    assert one["reading"] == one["t_reading"] == "dense-state ahead" and one["kind"] == "interaction"
+    table = plots.comparison_table(pd.DataFrame([both]), "interaction")
+    assert list(table.columns[1:3]) == ["gain", "against: gain"] and list(table.iloc[0, 1:3]) == ["+50", "+50"]
+
+
+def test_the_t_interval_of_a_difference_of_differences_is_welch_satterthwaites_over_four_sides():
+    sides = [[0.5, 0.6, 0.8], [0.1, 0.2], [0.3, 0.3, 0.4, 0.6], [0.0, 0.2, 0.2]]
+    signs = [1, -1, -1, 1]
+    terms = [([run_of([rate], 10) for rate in rates], sign) for rates, sign in zip(sides, signs)]
+    means = [np.mean(rates) for rates in sides]
+    variances = [np.var(rates, ddof=1) / len(rates) for rates in sides]
+    dof = sum(variances) ** 2 / sum(v**2 / (len(r) - 1) for v, r in zip(variances, sides))
+    half = stats.t.ppf(0.975, dof) * math.sqrt(sum(variances))
+    contrast = sum(sign * mean for sign, mean in zip(signs, means))
+    assert comparison.welch_interval(terms) == pytest.approx((contrast - half, contrast + half))
+    assert all(map(math.isnan, comparison.welch_interval(terms[:3] + [(terms[3][0][:1], 1)])))
 
 
 def test_the_estimate_scales_measured_epoch_and_env_step_costs_to_the_planned_grid(workdir):

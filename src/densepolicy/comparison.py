@@ -4,7 +4,8 @@
 
 Within a profile (`table`, which the aggregate stage writes as results/<scale>/comparison.csv), Dense
 against each baseline and each ablation variant against Dense; across two profiles (`across`), one
-variant's runs against another's, such as one recipe or one observation pipeline against another.
+variant's runs against another's, such as one recipe or one observation pipeline against another; and
+`interaction`, whether a change of profile (DP3's observations to ours) moves one head more than another.
 
 The interval resamples the seeds of each side, and within each run the episodes of every test point,
 both with replacement, and recomputes each run's top-5 mean (DP3's metric) from the resampled test
@@ -58,14 +59,24 @@ def _head_draws(runs: list[list[list[bool]]], draws: int, rng: np.random.Generat
     return per_run[seeds, np.arange(draws)[:, None]].mean(1)
 
 
+Terms = list[tuple[list, int]]  # (runs, +1 or -1): a signed sum of heads' top-5 seed means
+
+
+def bootstrap_contrast(terms: Terms, draws: int = DRAWS, seed: int = 0) -> tuple[float, float, float]:
+    """(the signed sum of the terms' top-5 seed means, its 2.5 and 97.5 percentiles), each term's runs resampled
+    as `_head_draws` does: a difference of two heads, or a difference of two such differences. Seeded: the same
+    runs give the same interval."""
+    rng = np.random.default_rng(seed)
+    observed = sum(sign * _top5_mean(runs) for runs, sign in terms)
+    contrast = sum(sign * _head_draws(runs, draws, rng) for runs, sign in terms)
+    low, high = np.percentile(contrast, [2.5, 97.5])
+    return float(observed), float(low), float(high)
+
+
 def bootstrap_difference(ours: list, theirs: list, draws: int = DRAWS, seed: int = 0) -> tuple[float, float, float]:
     """(difference of top-5 seed means, 2.5 and 97.5 percentiles): each argument a list of runs, a run a list
-    of test points, a test point its episodes' successes. Seeded: the same runs give the same interval."""
-    rng = np.random.default_rng(seed)
-    observed = _top5_mean(ours) - _top5_mean(theirs)
-    difference = _head_draws(ours, draws, rng) - _head_draws(theirs, draws, rng)
-    low, high = np.percentile(difference, [2.5, 97.5])
-    return float(observed), float(low), float(high)
+    of test points, a test point its episodes' successes."""
+    return bootstrap_contrast([(ours, 1), (theirs, -1)], draws, seed)
 
 
 def _top5s(runs: list) -> np.ndarray:
@@ -77,20 +88,25 @@ def _top5_mean(runs: list) -> float:
     return float(_top5s(runs).mean())
 
 
-def seed_interval(ours: list, theirs: list) -> tuple[float, float]:
-    """The 95% Welch t interval of the difference of the two sides' mean top-5 over seeds, each run one
-    observation; NaN with fewer than 2 seeds on a side (no spread to estimate), and the difference itself
-    where neither side's seeds spread."""
-    a, b = _top5s(ours), _top5s(theirs)
-    if len(a) < 2 or len(b) < 2:
+def welch_interval(terms: Terms) -> tuple[float, float]:
+    """The 95% Welch t interval of the signed sum of the terms' mean top-5 over seeds, each run one observation
+    and each term's seeds independent of the others' (the Welch-Satterthwaite degrees of freedom); NaN with
+    fewer than 2 seeds in a term (no spread to estimate), and the sum itself where no term's seeds spread."""
+    top5s = [(_top5s(runs), sign) for runs, sign in terms]
+    if any(len(a) < 2 for a, _ in top5s):
         return NAN, NAN
-    difference = a.mean() - b.mean()
-    var_a, var_b = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
-    if var_a + var_b == 0:
-        return float(difference), float(difference)
-    dof = (var_a + var_b) ** 2 / (var_a**2 / (len(a) - 1) + var_b**2 / (len(b) - 1))  # Welch-Satterthwaite
-    half = stats.t.ppf(0.975, dof) * np.sqrt(var_a + var_b)
-    return float(difference - half), float(difference + half)
+    contrast = sum(sign * a.mean() for a, sign in top5s)
+    variances = [a.var(ddof=1) / len(a) for a, _ in top5s]
+    if sum(variances) == 0:
+        return float(contrast), float(contrast)
+    dof = sum(variances) ** 2 / sum(v**2 / (len(a) - 1) for v, (a, _) in zip(variances, top5s))
+    half = stats.t.ppf(0.975, dof) * np.sqrt(sum(variances))
+    return float(contrast - half), float(contrast + half)
+
+
+def seed_interval(ours: list, theirs: list) -> tuple[float, float]:
+    """The 95% Welch t interval of the difference of the two sides' mean top-5 over seeds."""
+    return welch_interval([(ours, 1), (theirs, -1)])
 
 
 def verdict(low: float, high: float, ours: str, theirs: str) -> str:
@@ -162,6 +178,24 @@ COLUMNS = ["kind", "task", "variant", "reference", "seeds", "reference_seeds", "
            "low", "high", "reading", "t_low", "t_high", "t_reading"]  # fmt: skip
 
 
+NOT_YET = dict(difference=NAN, low=NAN, high=NAN, reading="not yet", t_low=NAN, t_high=NAN, t_reading="not yet")
+
+
+def _intervals(terms: Terms, variant: str, reference: str) -> dict:
+    """A contrast's columns: its value with the 95% bootstrap and Welch t intervals (percent), each with its
+    reading, `variant` ahead where an interval is above 0 and `reference` where it is below."""
+    difference, low, high = bootstrap_contrast(terms)
+    reading = verdict(low, high, variant, reference)
+    if all(len(runs) == 1 for runs, _ in terms):
+        reading += " (one seed each: episodes only)"
+    t_low, t_high = welch_interval(terms)
+    t_reading = NO_SEED_SPREAD if np.isnan(t_low) else verdict(t_low, t_high, variant, reference)
+    return {
+        "difference": 100 * difference, "low": 100 * low, "high": 100 * high, "reading": reading,
+        "t_low": 100 * t_low, "t_high": 100 * t_high, "t_reading": t_reading,
+    }  # fmt: skip
+
+
 def row(kind: str, task: str, variant: str, reference: str, ours: list, theirs: list) -> dict:
     """One comparison (`kind`: baseline, ablation, across profiles): each side's top-5 mean over its
     finished runs (percent, unrounded: a table rounds once; NaN while a side has none), the difference with
@@ -173,19 +207,8 @@ def row(kind: str, task: str, variant: str, reference: str, ours: list, theirs: 
         "reference_top5": 100 * _top5_mean(theirs) if theirs else NAN,
     }
     if not ours or not theirs:
-        return out | dict(
-            difference=NAN, low=NAN, high=NAN, reading="not yet", t_low=NAN, t_high=NAN, t_reading="not yet"
-        )
-    difference, low, high = bootstrap_difference(ours, theirs)
-    reading = verdict(low, high, variant, reference)
-    if len(ours) == len(theirs) == 1:
-        reading += " (one seed each: episodes only)"
-    t_low, t_high = seed_interval(ours, theirs)
-    t_reading = NO_SEED_SPREAD if np.isnan(t_low) else verdict(t_low, t_high, variant, reference)
-    return out | {
-        "difference": 100 * difference, "low": 100 * low, "high": 100 * high, "reading": reading,
-        "t_low": 100 * t_low, "t_high": 100 * t_high, "t_reading": t_reading,
-    }  # fmt: skip
+        return out | NOT_YET
+    return out | _intervals([(ours, 1), (theirs, -1)], variant, reference)
 
 
 def _frame(settings: Settings, runs: list[Run], keep: Keep = every_test_point, kinds=("baseline", "ablation")):
@@ -229,15 +252,36 @@ def rescored(settings: Settings, layout: Layout, budget: int) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)
 
 
+def _finished(settings: Settings, variant: str, task: str) -> list:
+    """The `successes` of one variant's finished runs on one task in one profile."""
+    return finished_successes(grid(settings, Layout.of(settings))).get((variant, task), [])
+
+
 def across(task: str, ours: tuple[Settings, str], theirs: tuple[Settings, str]) -> dict:
     """`row` of variant `ours[1]` in profile `ours[0]` against `theirs[1]` in `theirs[0]` on `task`, each
     named `<scale>/<variant>`."""
-
-    def side(settings: Settings, variant: str) -> list:
-        return finished_successes(grid(settings, Layout.of(settings))).get((variant, task), [])
-
     names = f"{ours[0].scale}/{ours[1]}", f"{theirs[0].scale}/{theirs[1]}"
-    return row("across profiles", task, *names, side(*ours), side(*theirs))
+    return row("across profiles", task, *names, _finished(*ours, task), _finished(*theirs, task))
+
+
+def interaction(task: str, variant: str, reference: str, changed: Settings, base: Settings) -> dict:
+    """Whether the change from profile `base` to `changed` (DP3's observations to ours, say) moves `variant`
+    more than `reference` on `task`: each head's gain, its top-5 seed mean in `changed` minus that in `base`
+    (`top5` and `reference_top5`, percent), and the difference of the two gains with its 95% bootstrap and
+    Welch t intervals over the four sides' seeds. Reading one head's gain interval beside the other's cannot
+    say this: one can exclude 0 and the other not while the gains are within each other's spread. `seeds`
+    counts each head's runs in `changed`; "not yet" until all four sides have a run."""
+    a, a_base, b, b_base = (_finished(s, v, task) for v in (variant, reference) for s in (changed, base))
+    out = dict(
+        kind="interaction", task=task, variant=variant, reference=reference, seeds=len(a), reference_seeds=len(b)
+    )
+    out |= {
+        "top5": 100 * (_top5_mean(a) - _top5_mean(a_base)) if a and a_base else NAN,
+        "reference_top5": 100 * (_top5_mean(b) - _top5_mean(b_base)) if b and b_base else NAN,
+    }
+    if not (a and a_base and b and b_base):
+        return out | NOT_YET
+    return out | _intervals([(a, 1), (a_base, -1), (b, -1), (b_base, 1)], variant, reference)
 
 
 def main(argv=None) -> None:

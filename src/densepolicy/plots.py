@@ -308,10 +308,12 @@ def difference_text(difference: float, low: float, high: float) -> str:
 
 def comparison_table(comparisons: pd.DataFrame | None, kind: str) -> pd.DataFrame:
     """The comparisons of one kind (`baseline`: Dense against each baseline; `ablation`: each variant against
-    Dense), one row per task and pair, from aggregate's comparison.csv: each side's top-5 success (%) over its
-    seeds so far, the difference with its 95% bootstrap interval and its Welch t interval over the seeds, and what
-    each interval allows one to say."""
-    columns = ["seeds", "top-5", "against: top-5", "difference [95% interval]", "reading", "t interval over seeds",
+    Dense; `across profiles`; `interaction`: each head's gain from one profile to another, and the difference of
+    the gains), one row per task and pair, from aggregate's comparison.csv: each side's top-5 success (%) over
+    its seeds so far (for `interaction`, its gain in points), the difference with its 95% bootstrap interval and
+    its Welch t interval over the seeds, and what each interval allows one to say."""
+    side, side_text = ("gain", "{:+.0f}") if kind == "interaction" else ("top-5", "{:.0f}")
+    columns = ["seeds", side, f"against: {side}", "difference [95% interval]", "reading", "t interval over seeds",
                "reading by t"]  # fmt: skip
     if comparisons is None:
         return pd.DataFrame(columns=columns)
@@ -319,8 +321,8 @@ def comparison_table(comparisons: pd.DataFrame | None, kind: str) -> pd.DataFram
     for r in comparisons[comparisons["kind"] == kind].itertuples():
         rows[f"{paper.TASK_COLUMNS.get(r.task, r.task)}: {r.variant} against {r.reference}"] = {
             "seeds": f"{r.seeds} / {r.reference_seeds}",
-            "top-5": NOT_YET if np.isnan(r.top5) else f"{r.top5:.0f}",
-            "against: top-5": NOT_YET if np.isnan(r.reference_top5) else f"{r.reference_top5:.0f}",
+            side: NOT_YET if np.isnan(r.top5) else side_text.format(r.top5),
+            f"against: {side}": NOT_YET if np.isnan(r.reference_top5) else side_text.format(r.reference_top5),
             "difference [95% interval]": "" if np.isnan(r.difference) else difference_text(r.difference, r.low, r.high),
             "reading": r.reading,
             "t interval over seeds": "" if np.isnan(r.t_low) else interval_text(r.t_low, r.t_high),

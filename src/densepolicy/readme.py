@@ -99,6 +99,28 @@ def _across() -> str:
     return _markdown(pd.DataFrame(rows, columns=COLUMNS), "across profiles")
 
 
+# Whether our observations favour one head: each head's gain from the evidence profile to evidence-ourobs, and
+# the difference of the gains (`comparison.interaction`), declared before evidence-ourobs ran.
+INTERACTIONS = (("dense-pointcloud", "diffusion-pointcloud", "params-evidence-ourobs.yaml", "params-evidence.yaml"),)
+
+
+def _interactions() -> str:
+    """A block of each `INTERACTIONS` row on the changed profile's tasks."""
+    import pandas as pd
+
+    from .comparison import COLUMNS, interaction
+    from .settings import load_settings
+
+    rows = []
+    for variant, reference, changed, base in INTERACTIONS:
+        changed_settings, base_settings = load_settings(changed), load_settings(base)
+        rows += [
+            interaction(task, variant, reference, changed_settings, base_settings)
+            for task in changed_settings.train.tasks
+        ]
+    return _markdown(pd.DataFrame(rows, columns=COLUMNS), "interaction")
+
+
 def _scorings(params: str) -> Callable[[], str]:
     """A block of one profile's Dense-against-baseline differences, its runs scored each way of
     `comparison.scorings` (the earlier test points up to the cpu profile's epochs): one row per task and pair
@@ -225,6 +247,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "comparison-evidence": _comparison("params-evidence.yaml", "baseline"),
     "comparison-evidence-ablation": _comparison("params-evidence.yaml", "ablation"),
     "comparison-evidence-across": _across,
+    "comparison-evidence-interaction": _interactions,
     "comparison-evidence-scorings": _scorings("params-evidence.yaml"),
     "budget-evidence": _budget("params-evidence.yaml"),
     "budget-evidence-totals": _budget("params-evidence.yaml", tables=False),
