@@ -3,6 +3,7 @@ seeds, each with a reading only where it excludes 0; and the CPU-hour estimate o
 
 import json
 import math
+import re
 from types import SimpleNamespace
 
 import numpy as np
@@ -14,7 +15,7 @@ from densepolicy import budget, comparison, plots
 from densepolicy.runs import Layout, grid
 from densepolicy.settings import parse_settings
 
-from conftest import TINY_HEADS, tiny_params, tiny_settings
+from conftest import REPO, TINY_HEADS, tiny_params, tiny_settings
 
 
 def run_of(rates: list[float], episodes: int = 20) -> list[list[bool]]:
@@ -218,6 +219,53 @@ def test_whether_a_change_favours_one_head_is_the_difference_of_the_heads_gains(
     assert one["reading"] == one["t_reading"] == "dense-state ahead" and one["kind"] == "interaction"
     table = plots.comparison_table(pd.DataFrame([both]), "interaction")
     assert list(table.columns[1:3]) == ["gain", "against: gain"] and list(table.iloc[0, 1:3]) == ["+50", "+50"]
+
+
+def test_against_another_profile_sets_each_variant_against_its_partner_and_reads_the_interaction(tmp_path):
+    heads = ["dense-state", "diffusion-state"]
+    changed = tiny_settings(variants=heads, seeds=[0, 1])
+    params = tiny_params(variants=["dense_other-state", "diffusion-state"], seeds=[0, 1])
+    params["variants"]["dense_other-state"] = params["variants"]["dense-state"]
+    base = parse_settings(params)
+    layouts = {id(changed): Layout(tmp_path / "changed"), id(base): Layout(tmp_path / "base")}
+    rates = {"dense-state": 1.0, "diffusion-state": 0.5, "dense_other-state": 0.25}
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(comparison.Layout, "of", lambda s: layouts[id(s)])
+        for settings in (changed, base):
+            for run in grid(settings, layouts[id(settings)]):
+                write_run(run, [rates[run.variant] if settings is changed else 0.25] * 2)
+        task = grid(changed, layouts[id(changed)])[0].task
+        same_names = comparison.against(changed, base)
+        paired = comparison.against(changed, base, {"dense-state": "dense_other-state"})
+        expected = [
+            comparison.across(task, (changed, "dense-state"), (base, "dense_other-state")),
+            comparison.across(task, (changed, "diffusion-state"), (base, "diffusion-state")),
+            comparison.interaction(task, *heads, changed, base, {"dense-state": "dense_other-state"}),
+        ]
+    # Without a partner named, Dense has none in the base profile: only DP3's row, and no interaction.
+    assert list(same_names["variant"]) == ["quick/diffusion-state"]
+    assert list(paired["kind"]) == ["across profiles", "across profiles", "interaction"]
+    assert list(paired["reference"][:2]) == ["quick/dense_other-state", "quick/diffusion-state"]
+    pd.testing.assert_frame_equal(paired, pd.DataFrame(expected, columns=comparison.COLUMNS))
+    # Dense gains 75 points and DP3 25: the interaction is the difference of the two gains.
+    assert (paired.iloc[2]["top5"], paired.iloc[2]["reference_top5"], paired.iloc[2]["difference"]) == (75, 25, 50)
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--pair", "a=b"], "--pair needs --against PARAMS"),
+        (["--against", "params-evidence.yaml", "--pair", "dense-pointcloud=nope"],
+         "--pair 'dense-pointcloud=nope': params-evidence.yaml trains no variant 'nope'"),
+        (["--against", "params-evidence.yaml", "--pair", "dense-pointcloud"], "trains no variant '' (expected VARIANT=OTHER)"),
+        (["--budget", "0"], "--budget 0: expected a whole number of epochs"),
+        (["--against", "params-nowhere.yaml"], "params-nowhere.yaml"),
+    ],
+)  # fmt: skip
+def test_the_command_refuses_a_bad_argument_in_one_line_before_reading_any_run(argv, message, monkeypatch):
+    monkeypatch.chdir(REPO)
+    with pytest.raises(SystemExit, match=re.escape(message)):
+        comparison.main(["--params", "params-evidence-ourobs.yaml", *argv])
 
 
 def test_the_t_interval_of_a_difference_of_differences_is_welch_satterthwaites_over_four_sides():

@@ -1,11 +1,13 @@
 """Two variants, task by task: the difference of their top-5 success with a 95% bootstrap interval and a t interval.
 
-    python -m densepolicy.comparison --params params-cpu.yaml
+    python -m densepolicy.comparison --params params-evidence.yaml --budget 100
+    python -m densepolicy.comparison --params params-evidence-ourobs.yaml --against params-evidence.yaml
 
 Within a profile (`table`, which the aggregate stage writes as results/<scale>/comparison.csv), Dense
 against each baseline and each ablation variant against Dense; across two profiles (`across`), one
-variant's runs against another's, such as one recipe or one observation pipeline against another; and
-`interaction`, whether a change of profile (DP3's observations to ours) moves one head more than another.
+variant's runs against another's, such as one recipe or one observation pipeline against another;
+`interaction`, whether a change of profile (DP3's observations to ours) moves one head more than another;
+and `against`, both for every variant that two profiles train.
 
 The interval resamples the seeds of each side, and within each run the episodes of every test point,
 both with replacement, and recomputes each run's top-5 mean (DP3's metric) from the resampled test
@@ -130,6 +132,11 @@ def claim(r) -> str:
     return f"{r.reading} by the bootstrap only"
 
 
+def _trained(settings: Settings) -> list[str]:
+    """The variants a profile trains, main grid first, each once."""
+    return list(dict.fromkeys((*settings.train.variants, *settings.train.extra_variants)))
+
+
 BASELINE_METHODS = ("diffusion", "act")  # the paper's baselines (Table 1); every other method is the Dense family
 
 
@@ -138,7 +145,7 @@ def contrasts(settings: Settings) -> list[tuple[str, str, str]]:
     as variant minus reference: `baseline`, `dense-<modality>` against each baseline (DP3, Diffusion Policy,
     ACT), and `ablation`, each other variant of the Dense family (the paper's ablation: next-token,
     next-chunk; ours: expansion, condition, recipe) against `dense-<modality>`."""
-    trained = list(dict.fromkeys((*settings.train.variants, *settings.train.extra_variants)))
+    trained = _trained(settings)
     out = []
     for name in trained:
         dense = f"dense-{settings.variant(name).modality}"
@@ -257,6 +264,9 @@ def _finished(settings: Settings, variant: str, task: str) -> list:
     return finished_successes(grid(settings, Layout.of(settings))).get((variant, task), [])
 
 
+Partners = dict[str, str]  # a variant of one profile -> the variant of another that it is set against
+
+
 def across(task: str, ours: tuple[Settings, str], theirs: tuple[Settings, str]) -> dict:
     """`row` of variant `ours[1]` in profile `ours[0]` against `theirs[1]` in `theirs[0]` on `task`, each
     named `<scale>/<variant>`."""
@@ -264,14 +274,19 @@ def across(task: str, ours: tuple[Settings, str], theirs: tuple[Settings, str]) 
     return row("across profiles", task, *names, _finished(*ours, task), _finished(*theirs, task))
 
 
-def interaction(task: str, variant: str, reference: str, changed: Settings, base: Settings) -> dict:
+def interaction(
+    task: str, variant: str, reference: str, changed: Settings, base: Settings, partners: Partners | None = None
+) -> dict:
     """Whether the change from profile `base` to `changed` (DP3's observations to ours, say) moves `variant`
-    more than `reference` on `task`: each head's gain, its top-5 seed mean in `changed` minus that in `base`
-    (`top5` and `reference_top5`, percent), and the difference of the two gains with its 95% bootstrap and
-    Welch t intervals over the four sides' seeds. Reading one head's gain interval beside the other's cannot
-    say this: one can exclude 0 and the other not while the gains are within each other's spread. `seeds`
-    counts each head's runs in `changed`; "not yet" until all four sides have a run."""
-    a, a_base, b, b_base = (_finished(s, v, task) for v in (variant, reference) for s in (changed, base))
+    more than `reference` on `task`: each head's gain, its top-5 seed mean in `changed` minus that of its
+    partner in `base` (the same name unless `partners` names another; `top5` and `reference_top5`, percent),
+    and the difference of the two gains with its 95% bootstrap and Welch t intervals over the four sides'
+    seeds. Reading one head's gain interval beside the other's cannot say this: one can exclude 0 and the
+    other not while the gains are within each other's spread. `seeds` counts each head's runs in `changed`;
+    "not yet" until all four sides have a run."""
+    partner = (partners or {}).get
+    a, b = (_finished(changed, v, task) for v in (variant, reference))
+    a_base, b_base = (_finished(base, partner(v, v), task) for v in (variant, reference))
     out = dict(
         kind="interaction", task=task, variant=variant, reference=reference, seeds=len(a), reference_seeds=len(b)
     )
@@ -284,19 +299,70 @@ def interaction(task: str, variant: str, reference: str, changed: Settings, base
     return out | _intervals([(a, 1), (a_base, -1), (b, -1), (b_base, 1)], variant, reference)
 
 
+def against(ours: Settings, theirs: Settings, partners: Partners | None = None) -> pd.DataFrame:
+    """What the change from profile `theirs` to `ours` does: an `across` row of each variant that `ours` trains
+    against its partner in `theirs` (the same name unless `partners` names another), on each task where both
+    profiles plan the pair; then an `interaction` row of each of `ours`' contrasts whose two variants both
+    have a partner there, on each task where all four sides are planned."""
+    ours_runs, theirs_runs = (grid(s, Layout.of(s)) for s in (ours, theirs))
+    ours_planned, theirs_planned = ({(run.variant, run.task) for run in runs} for runs in (ours_runs, theirs_runs))
+    tasks = list(dict.fromkeys(run.task for run in ours_runs))
+    named = {variant: (partners or {}).get(variant, variant) for variant in _trained(ours)}
+    named = {variant: other for variant, other in named.items() if other in _trained(theirs)}
+
+    def both(variant: str, task: str) -> bool:
+        return (variant, task) in ours_planned and (named[variant], task) in theirs_planned
+
+    rows = [across(task, (ours, v), (theirs, other)) for v, other in named.items() for task in tasks if both(v, task)]
+    rows += [
+        interaction(task, variant, reference, ours, theirs, named)
+        for _, variant, reference in contrasts(ours)
+        if {variant, reference} <= named.keys()
+        for task in tasks
+        if both(variant, task) and both(reference, task)
+    ]
+    return pd.DataFrame(rows, columns=COLUMNS)
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--params", default="params.yaml")
+    parser.add_argument("--against", metavar="PARAMS", help="also set each variant against another profile's")
+    parser.add_argument("--pair", action="append", default=[], metavar="VARIANT=OTHER",
+                        help="with --against: VARIANT against its OTHER (default: the same name)")  # fmt: skip
+    parser.add_argument("--budget", type=int, metavar="EPOCHS",
+                        help="also score each run three ways, the third over the test points up to EPOCHS")  # fmt: skip
     args = parser.parse_args(argv)
+    if args.pair and not args.against:
+        raise SystemExit("error: --pair needs --against PARAMS: the profile whose variant it names")
+    if args.budget is not None and args.budget < 1:
+        raise SystemExit(f"error: --budget {args.budget}: expected a whole number of epochs, at least 1")
     try:
         settings = load_settings(args.params)
+        other = load_settings(args.against) if args.against else None
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None
+    partners = {}
+    for pair in args.pair:
+        variant, _, other_variant = pair.partition("=")
+        for params, profile, name in ((args.params, settings, variant), (args.against, other, other_variant)):
+            if name not in _trained(profile):
+                raise SystemExit(
+                    f"error: --pair {pair!r}: {params} trains no variant {name!r} (expected VARIANT=OTHER)"
+                )
+        partners[variant] = other_variant
     from .plots import comparison_table  # the notebooks' table, as the README shows it
 
-    frame = table(settings, Layout.of(settings))
+    frames = [table(settings, Layout.of(settings))]
+    if args.budget is not None:
+        frames.append(rescored(settings, Layout.of(settings), args.budget))
+    if other is not None:
+        frames.append(against(settings, other, partners))
+    frame = pd.concat(frames, ignore_index=True)
+    if frame.empty:
+        print("nothing to compare: no two variants of one modality, and no variant the other profile trains")
     for kind in dict.fromkeys(frame["kind"]):
-        print(comparison_table(frame, kind).to_string(), end="\n\n")
+        print(f"{kind}:", comparison_table(frame, kind).to_string(), sep="\n", end="\n\n")
 
 
 if __name__ == "__main__":
