@@ -77,48 +77,29 @@ def _comparison(params: str, kind: str) -> Callable[[], str]:
     return block
 
 
-# The evidence's side profiles against it: (profile, variant) against (profile, variant), on the first's tasks.
-ACROSS = (
-    (("params-evidence-recipe.yaml", "dense_real_robot-pointcloud"), ("params-evidence.yaml", "dense-pointcloud")),
-    (("params-evidence-ourobs.yaml", "dense-pointcloud"), ("params-evidence.yaml", "dense-pointcloud")),
-    (("params-evidence-ourobs.yaml", "diffusion-pointcloud"), ("params-evidence.yaml", "diffusion-pointcloud")),
+# The evidence's side profiles against it (`comparison.against`), each with the partners of its variants that
+# the evidence profile names otherwise. For evidence-ourobs this includes whether our observations favour one
+# head: the difference of the two heads' gains (`comparison.interaction`), declared before evidence-ourobs ran.
+AGAINST_EVIDENCE = (
+    ("params-evidence-recipe.yaml", {"dense_real_robot-pointcloud": "dense-pointcloud"}),
+    ("params-evidence-ourobs.yaml", {}),
 )
 
 
-def _across() -> str:
-    """A block of one variant in one profile against another's, each pair of `ACROSS` on the first's tasks."""
-    import pandas as pd
+def _against_evidence(kind: str) -> Callable[[], str]:
+    """A block of the rows of one kind (`across profiles`, `interaction`) of each `AGAINST_EVIDENCE` profile."""
 
-    from .comparison import COLUMNS, across
-    from .settings import load_settings
+    def block() -> str:
+        import pandas as pd
 
-    rows = []
-    for (params, variant), (other_params, other) in ACROSS:
-        ours, theirs = load_settings(params), load_settings(other_params)
-        rows += [across(task, (ours, variant), (theirs, other)) for task in ours.train.tasks]
-    return _markdown(pd.DataFrame(rows, columns=COLUMNS), "across profiles")
+        from .comparison import against
+        from .settings import load_settings
 
+        evidence = load_settings("params-evidence.yaml")
+        frames = [against(load_settings(params), evidence, partners) for params, partners in AGAINST_EVIDENCE]
+        return _markdown(pd.concat(frames, ignore_index=True), kind)
 
-# Whether our observations favour one head: each head's gain from the evidence profile to evidence-ourobs, and
-# the difference of the gains (`comparison.interaction`), declared before evidence-ourobs ran.
-INTERACTIONS = (("dense-pointcloud", "diffusion-pointcloud", "params-evidence-ourobs.yaml", "params-evidence.yaml"),)
-
-
-def _interactions() -> str:
-    """A block of each `INTERACTIONS` row on the changed profile's tasks."""
-    import pandas as pd
-
-    from .comparison import COLUMNS, interaction
-    from .settings import load_settings
-
-    rows = []
-    for variant, reference, changed, base in INTERACTIONS:
-        changed_settings, base_settings = load_settings(changed), load_settings(base)
-        rows += [
-            interaction(task, variant, reference, changed_settings, base_settings)
-            for task in changed_settings.train.tasks
-        ]
-    return _markdown(pd.DataFrame(rows, columns=COLUMNS), "interaction")
+    return block
 
 
 def _scorings(params: str) -> Callable[[], str]:
@@ -246,8 +227,8 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "curve-evidence": _of_profile("curve_markdown", "params-evidence.yaml"),
     "comparison-evidence": _comparison("params-evidence.yaml", "baseline"),
     "comparison-evidence-ablation": _comparison("params-evidence.yaml", "ablation"),
-    "comparison-evidence-across": _across,
-    "comparison-evidence-interaction": _interactions,
+    "comparison-evidence-across": _against_evidence("across profiles"),
+    "comparison-evidence-interaction": _against_evidence("interaction"),
     "comparison-evidence-scorings": _scorings("params-evidence.yaml"),
     "budget-evidence": _budget("params-evidence.yaml"),
     "budget-evidence-totals": _budget("params-evidence.yaml", tables=False),
