@@ -99,8 +99,8 @@ def test_evaluating_an_untrained_run_names_the_stage_to_run(workdir):
 
 
 def write_eval(run: Run, rates: list[float]) -> None:
-    run.result_dir.mkdir(parents=True, exist_ok=True)
     """An eval.json of 2 episodes per test point, each rate a multiple of 1/2, its successes to match."""
+    run.result_dir.mkdir(parents=True, exist_ok=True)
     points = [
         {"epoch": 10 * (i + 1), "success_rate": r, "successes": [k < round(2 * r) for k in range(2)], "env_steps": 10}
         for i, r in enumerate(rates)
