@@ -229,6 +229,8 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "comparison-evidence-ablation": _comparison("params-evidence.yaml", "ablation"),
     "comparison-evidence-across": _against_evidence("across profiles"),
     "comparison-evidence-interaction": _against_evidence("interaction"),
+    "curve-evidence-ourobs": _of_profile("curve_markdown", "params-evidence-ourobs.yaml"),
+    "comparison-evidence-ourobs": _comparison("params-evidence-ourobs.yaml", "baseline"),
     "comparison-evidence-scorings": _scorings("params-evidence.yaml"),
     "budget-evidence": _budget("params-evidence.yaml"),
     "budget-evidence-totals": _budget("params-evidence.yaml", tables=False),
