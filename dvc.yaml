@@ -135,6 +135,7 @@ stages:
       - train.batch_size
       - train.precision
       - train.threads
+      - train.kernels
     # persist: a run replaces its outputs itself, only once it has finished (a failed or killed
     # run leaves the previous ones in place and resumes from .scratch/<scale>/).
     outs:
@@ -170,6 +171,7 @@ stages:
       - evaluate.episodes
       - evaluate.episode_length
       - evaluate.batch_episodes
+      - train.kernels
       - adroit
       - demos.seed
       - demos.camera
@@ -209,6 +211,7 @@ stages:
       - train.batch_size
       - train.precision
       - train.threads
+      - train.kernels
   evaluate_extra:
     <<: *evaluate
     matrix:
@@ -221,6 +224,7 @@ stages:
       - evaluate.extra_episodes
       - evaluate.episode_length
       - evaluate.batch_episodes
+      - train.kernels
       - adroit
       - demos.seed
       - demos.camera

@@ -138,6 +138,9 @@ train:
   batch_size: 64
   # fp32 | bf16 (autocast for forward and loss; TF32 matmuls on CUDA). fp32 on CPUs.
   precision: fp32
+  # exact: torch's own kernels, the bits of every committed run; fast: the UNet's convolutions as GEMMs
+  # (DP3's training step 4.7x faster on one CPU thread), other bits. Training and evaluation use it.
+  kernels: exact
   # Minutes between full-state saves besides every test point (resume after a kill); not tracked by DVC.
   save_every_min: 10
   # Torch threads per run: one run per core.

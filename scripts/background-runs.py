@@ -3,7 +3,8 @@ after its own training, task by task and every seed of a task together, so whole
 
     nohup .venv/bin/python scripts/background-runs.py params-cpu.yaml -j 2 > .scratch/background.log 2>&1 &
 
-`--variants dense_per_step-pointcloud ...` takes only those variants' runs, to put one comparison first.
+`--variants dense_per_step-pointcloud ...` takes only those variants' runs, to put one comparison first, and
+`--seeds 0` only those seeds' runs.
 
 A run whose eval.json exists is skipped, and so is a run that another instance of this script is running
 now (it claims each run in .scratch/background-logs/claims/ first, and the claim lasts while that
@@ -29,6 +30,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from densepolicy import runtime
 from densepolicy.aggregate import finished
 from densepolicy.runs import Layout, Run, grid
 from densepolicy.settings import Settings, load_settings
@@ -175,9 +177,15 @@ def main() -> None:
     parser.add_argument("params", type=Path)
     parser.add_argument("-j", "--jobs", type=int, default=os.cpu_count())
     parser.add_argument("--variants", nargs="+", metavar="VARIANT", help="only these variants' runs (default: all)")
+    parser.add_argument("--seeds", nargs="+", type=int, metavar="SEED", help="only these seeds' runs (default: all)")
     args = parser.parse_args()
+    runtime.setup()  # its stages inherit the allocator setting (GLIBC_TUNABLES)
     settings = load_settings(args.params)
-    queue = [run for run in pending_runs(settings) if not args.variants or run.variant in args.variants]
+    queue = [
+        run
+        for run in pending_runs(settings)
+        if (not args.variants or run.variant in args.variants) and (not args.seeds or run.seed in args.seeds)
+    ]
     logs = Path(".scratch") / "background-logs"
     (logs / "claims").mkdir(parents=True, exist_ok=True)
     print(f"{len(queue)} pending runs of {args.params}, {args.jobs} at a time; logs in {logs}/", flush=True)

@@ -22,9 +22,10 @@ import sys
 import tempfile
 from pathlib import Path
 
-import torch
 import yaml
 
+from densepolicy import runtime
+from densepolicy.paramsfile import read_params
 from densepolicy.runs import run_of
 from densepolicy.settings import load_settings
 
@@ -46,13 +47,10 @@ KERNEL_VARIABLES = {key for variables in KERNEL_SETTINGS.values() for key in var
 
 
 def cpu_description() -> str:
-    first_processor = Path("/proc/cpuinfo").read_text().split("\n\n")[0]
-    info = {key.strip(): value.strip() for key, value in (line.split(":", 1) for line in first_processor.splitlines())}
-    flags = [flag for flag in ("avx2", "avx512f", "avx512_bf16", "avx_vnni") if flag in info.get("flags", "").split()]
+    machine = runtime.machine()
     return (
-        f"{info.get('model name', '?')}, family {info.get('cpu family', '?')} model {info.get('model', '?')}, "
-        f"flags {' '.join(flags) or 'none of avx2/avx512'}; torch {torch.__version__} kernels: "
-        f"{torch.backends.cpu.get_cpu_capability()}"
+        f"{machine['cpu']}, flags {' '.join(machine['isa_flags']) or 'none of sse4/avx/fma'}; torch {machine['torch']} "
+        f"kernels: {machine['cpu_capability']}; allocator: {machine['allocator']}"
     )
 
 
@@ -65,8 +63,9 @@ def warmup_epochs(log: list[dict], warmup_steps: int) -> int:
 
 
 def short_params(params: Path, epochs: int, destination: Path) -> None:
-    """The profile with both grids cut to `epochs` epochs and one test point."""
-    data = yaml.safe_load(params.read_text())
+    """The profile, materialised (an overlay with every file it `extends` laid under it), with both grids cut
+    to `epochs` epochs and one test point."""
+    data, _ = read_params(params)
     for key in ("epochs", "eval_every", "extra_epochs", "extra_eval_every"):
         data["train"][key] = epochs
     destination.write_text(yaml.safe_dump(data, sort_keys=False))
@@ -79,7 +78,7 @@ def main() -> None:
     parser.add_argument("task")
     parser.add_argument("seed", type=int)
     args = parser.parse_args()
-
+    runtime.setup()  # the allocator setting its stages inherit, as every entry point's
     settings = load_settings(args.params)
     run = run_of(settings, args.variant, args.task, args.seed)
     if not run.train_log.exists():

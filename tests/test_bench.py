@@ -1,10 +1,14 @@
 """The evaluation benchmark: serial and parallel episodes of one policy, timed side by side, must agree."""
 
+import argparse
+import json
+
 import pytest
 
 from densepolicy import bench, evaluate
+from densepolicy.runs import Layout, Run
 
-from conftest import TASK, tiny_settings
+from conftest import TASK, tiny_params, tiny_settings
 
 
 def test_the_evaluation_bench_times_serial_and_parallel_episodes_of_one_policy(tmp_path):
@@ -36,3 +40,24 @@ def test_a_count_below_one_stops_the_bench_in_one_line(flag, capsys):
 def test_a_missing_params_file_stops_the_bench_in_one_line(tmp_path):
     with pytest.raises(SystemExit, match=r"^error: .*nope.yaml: no params file"):
         bench.main(["train", "--params", str(tmp_path / "nope.yaml")])
+
+
+def test_the_step_bench_times_each_setting_in_its_own_process_against_the_floor(tmp_path, capsys):
+    params = tmp_path / "params.yaml"
+    params.write_text(json.dumps(tiny_params()))
+    rows = bench.bench_step(params, ["diffusion-state"], TASK, steps=1, repeats=1)
+    assert [row["setting"] for row in rows] == [name for name, _, _ in bench.STEP_SETTINGS]
+    assert all(row["median_s"] > 0 and row["floor_s"] > 0 and row["gflop"] > 0 for row in rows)
+    assert all(row["faults_per_step"] >= 0 and row["committed_s"] is None for row in rows)
+    bench.print_step_table(rows, argparse.Namespace(params=params, task=TASK, repeats=1, steps=1))
+    assert "diffusion-state: against glibc defaults, exact: memory kept, exact" in capsys.readouterr().out
+
+
+def test_the_committed_step_time_is_an_epochs_median_over_its_steps(tmp_path):
+    settings = tiny_settings(variants=["dense-state"], seeds=[0])
+    run = Run("dense-state", TASK, 0, Layout(tmp_path, settings.scale))
+    run.train_timing.parent.mkdir(parents=True)
+    run.train_timing.write_text("".join(json.dumps({"epoch": e, "seconds": s}) + "\n" for e, s in enumerate([9, 4, 5])))
+    run.train_log.parent.mkdir(parents=True)
+    run.train_log.write_text(json.dumps({"epoch": 1, "step": 10, "loss": 1.0}) + "\n")
+    assert bench.committed_step_seconds(settings, "dense-state", TASK, Layout(tmp_path, settings.scale)) == 0.5

@@ -7,8 +7,9 @@ from torch import nn
 
 from densepolicy.config import PolicyConfig
 from densepolicy.heads import build_head
+from densepolicy.heads.diffusion import Conv1d
 
-from conftest import tiny_config
+from conftest import fitted_policy, tiny_batch, tiny_config
 
 
 class ConstantUnet(nn.Module):
@@ -58,3 +59,40 @@ def test_the_loss_target_is_the_clean_action_for_sample_prediction_and_the_noise
     noise = torch.randn_like(action)  # the head's first draw
     target = action if prediction_type == "sample" else noise
     assert torch.allclose(loss, target.pow(2).mean())
+
+
+@pytest.mark.parametrize(("kernel", "stride", "padding"), [(5, 1, 2), (3, 2, 1), (1, 1, 0)])
+@pytest.mark.parametrize("length", [1, 2, 4, 9])
+def test_a_convolution_as_one_gemm_equals_torchs_within_rounding(kernel, stride, padding, length):
+    conv = Conv1d(6, 10, kernel, stride, padding)
+    x = torch.randn(5, 6, length)
+    exact = conv(x)
+    conv.as_gemm = True
+    fast = conv(x)
+    assert fast.shape == exact.shape and torch.allclose(fast, exact, atol=1e-5)
+    fast.sum().backward()
+    gemm_grad = conv.weight.grad.clone()
+    conv.weight.grad, conv.as_gemm = None, False
+    conv(x).sum().backward()
+    assert torch.allclose(gemm_grad, conv.weight.grad, atol=1e-4)
+
+
+def test_fast_kernels_turn_every_unet_convolution_into_a_gemm_and_predict_what_exact_ones_do():
+    config = tiny_config("diffusion", "pointcloud")
+    batch = tiny_batch(config)
+    policy = fitted_policy(config, batch)
+    convolutions = [m for m in policy.modules() if isinstance(m, nn.Conv1d)]
+    assert convolutions and all(isinstance(m, Conv1d) for m in convolutions)
+
+    def predicted(kernels: str) -> torch.Tensor:
+        policy.use_kernels(kernels)
+        generators = [torch.Generator().manual_seed(i) for i in range(len(batch["action"]))]
+        return policy.predict_action(batch["obs"], generators)["action_pred"]
+
+    exact = predicted("exact")
+    assert not any(m.as_gemm for m in convolutions)
+    fast = predicted("fast")
+    assert all(m.as_gemm for m in convolutions)
+    assert torch.allclose(fast, exact, atol=1e-4) and torch.equal(predicted("exact"), exact)
+    with pytest.raises(ValueError, match=r"^kernels: unknown value 'gemm'; expected one of exact, fast$"):
+        policy.use_kernels("gemm")

@@ -1,8 +1,14 @@
 """`make check-reproduced`'s verdict: timings may change on a rerun, results may not."""
 
+import json
 import subprocess
+from pathlib import Path
 
-from densepolicy import reproduced
+from densepolicy import reproduced, runtime
+from densepolicy.runs import Run, run_of
+from densepolicy.settings import load_settings
+
+from conftest import TASK, tiny_params
 
 
 def test_timings_may_change_and_results_may_not():
@@ -51,3 +57,61 @@ def test_the_verdict_reads_git(tmp_path, monkeypatch):
     assert reproduced.main([]) == 0
     (tmp_path / "results/quick/table_sim.csv").write_text("b\n")
     assert reproduced.main([]) == 1
+
+
+def committed_run(tmp_path, monkeypatch, record: dict | None, successes: list[bool]) -> Run:
+    """A git checkout holding one run's results (its machine `record` beside its timings, or none), the
+    run's eval.json rewritten with `successes` at each of its 10 test points after the commit."""
+    monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.setenv("GIT_CONFIG_NOSYSTEM", "1")
+    monkeypatch.chdir(tmp_path)
+    params = tiny_params(variants=["dense-state"], seeds=[0])
+    Path("params.yaml").write_text(json.dumps(params))
+    run = run_of(load_settings("params.yaml"), "dense-state", TASK, 0)
+
+    def write_eval(outcomes: list[bool]) -> None:
+        points = [{"epoch": e, "success_rate": sum(outcomes) / len(outcomes), "successes": outcomes} for e in range(10)]
+        run.evaluation.write_text(json.dumps({"top5_success": points[0]["success_rate"], "test_points": points}))
+
+    run.result_dir.mkdir(parents=True)
+    write_eval([True] * 10 + [False] * 10)
+    run.eval_timing.parent.mkdir(parents=True)
+    run.eval_timing.write_text(json.dumps({"seconds": 1.0} | ({"machine": record} if record else {})))
+    if record:
+        run.machine_record.write_text(json.dumps(record))
+    Path("dvc.lock").write_text("schema: '2.0'\nstages: {}\n")
+    subprocess.run(["git", "init", "-q"], check=True)
+    subprocess.run(["git", "add", "-A"], check=True)
+    subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "x"], check=True)
+    write_eval(successes)
+    return run
+
+
+def this_machine(**changed) -> dict:
+    return runtime.machine("exact") | {"threads": 1} | changed
+
+
+def test_a_run_recorded_on_this_machines_kernels_must_reproduce_bit_for_bit(tmp_path, monkeypatch, capsys):
+    run = committed_run(tmp_path, monkeypatch, this_machine(), [True] * 11 + [False] * 9)
+    assert reproduced.main(["--expect"]) == 0
+    assert f"{run.name}: bit for bit expected here" in capsys.readouterr().out
+    assert reproduced.main([]) == 1
+    assert f"RESULT CHANGED: {run.evaluation.as_posix()}" in capsys.readouterr().out
+
+
+def test_a_run_from_other_kernels_or_unrecorded_is_compared_by_its_success_within_the_spread(
+    tmp_path, monkeypatch, capsys
+):
+    run = committed_run(tmp_path, monkeypatch, this_machine(cpu_capability="AVX512"), [True] * 11 + [False] * 9)
+    assert reproduced.main([]) == 0
+    out = capsys.readouterr().out
+    assert f"{run.name}: not bit for bit here: trained with cpu_capability AVX512" in out
+    assert "top-5 55 against 50 committed: +5" in out and "within the spread" in out
+    assert out.splitlines()[-1].startswith("reproduced within the spread: 1 runs not bit for bit")
+
+
+def test_an_unrecorded_run_whose_success_moved_beyond_the_spread_is_not_reproduced(tmp_path, monkeypatch, capsys):
+    committed_run(tmp_path, monkeypatch, None, [True] * 20)
+    assert reproduced.main([]) == 1
+    out = capsys.readouterr().out
+    assert "no machine record: made before runs kept one" in out and "BEYOND THE SPREAD" in out

@@ -25,6 +25,7 @@ CASES = {
     "string for list": (lambda p: p["train"].update(variants="dense-pointcloud"), r"^train\.variants: expected a non-empty list of strings"),
     "missing section": (lambda p: p.pop("evaluate"), r"^evaluate: missing section in params\.yaml; expected episodes and episode_length$"),
     "unknown section": (lambda p: p.update(evaluation={}), r"^evaluation: unknown section in params\.yaml; expected some of "),
+    "unknown kernels": (lambda p: p["train"].update(kernels="gemm"), r"^train\.kernels: unknown value 'gemm'; expected one of exact, fast$"),
     "missing key": (lambda p: p["train"].pop("batch_size"), r"^train\.batch_size: missing; expected an integer >= 1$"),
     "unknown key": (lambda p: p["train"].update(epoch=3), r"^train\.epoch: unknown key; expected one of variants, tasks, seeds"),
     "negative rate": (lambda p: p["variants"]["act-image"].update(optim={**p["variants"]["act-image"]["optim"], "lr": -1e-3}),
@@ -63,7 +64,7 @@ CASES = {
     "proprio of another suite": (lambda p: p["adroit"].update(proprio="hand_fingers"), r"^adroit\.proprio: unknown value 'hand_fingers' for adroit-door; expected one of hand_joints$"),
     "profile head": (lambda p: p["profile"].update(heads=["dense", "dp4"]), r"^profile\.heads: unknown head 'dp4'"),
     "sweep memory": (lambda p: p["sweep"].update(mem_gb=0), r"^sweep\.mem_gb: expected a number > 0 or null, got 0$"),
-    "not a mapping": (lambda p: p.update(train=[1, 2]), r"^train: expected a mapping of variants, tasks, seeds, epochs, eval_every, batch_size, precision, save_every_min, threads, extra_variants, extra_tasks, extra_epochs, extra_eval_every, got \[1, 2\]$"),
+    "not a mapping": (lambda p: p.update(train=[1, 2]), r"^train: expected a mapping of variants, tasks, seeds, epochs, eval_every, batch_size, precision, kernels, save_every_min, threads, extra_variants, extra_tasks, extra_epochs, extra_eval_every, got \[1, 2\]$"),
     # Rules across sections.
     "unknown camera": (lambda p: p["demos"].update(camera="nowhere"),
                        r"^demos\.camera: unknown camera 'nowhere' for hammer-v3; expected one of topview, corner, corner2, corner3, corner4, behindGripper, gripperPOV$"),

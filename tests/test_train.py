@@ -13,7 +13,8 @@ import torch
 from diffusers.training_utils import EMAModel
 from safetensors.torch import load_file
 
-from densepolicy import Policy
+from densepolicy import Policy, runtime
+from densepolicy.config import KERNELS
 from densepolicy.runs import Layout, Run, run_of
 from densepolicy.settings import Budget, parse_settings
 from densepolicy.train import _save_policy, train, warmup_cosine
@@ -232,21 +233,40 @@ def test_a_run_resumed_with_changed_settings_starts_over_and_equals_a_fresh_run(
     assert same_tensors(checkpoint_tensors(run), checkpoint_tensors(fresh))
 
 
-def test_runs_in_separate_processes_under_different_thread_environments_are_byte_identical(tmp_path):
+def test_runs_in_separate_processes_under_different_thread_and_allocator_environments_are_byte_identical(tmp_path):
     # train.threads (1 here) sets torch's threads whatever OMP_NUM_THREADS says, so the environment of
     # the shell does not leak into the result. (Two different train.threads values do change the last
-    # bits of a diffusion run: measured, which is why DVC tracks the key.)
+    # bits of a diffusion run: measured, which is why DVC tracks the key.) Where the allocator puts the
+    # buffers changes timings only: glibc's defaults (mmap_max at its default 65536) give the same bytes as
+    # runtime.setup's setting, which each run records beside its timings.
     outputs = []
     params = tiny_params(epochs=2, eval_every=1, threads=1)
-    for threads in ("1", "2"):
+    for threads, tunables in (("1", "glibc.malloc.mmap_max=65536"), ("2", None)):
         root = tmp_path / f"omp{threads}"
         run = run_of(parse_settings(params), "diffusion-state", TASK, 0, root)
         shutil.copytree(project_with_demos(tmp_path / f"demos{threads}").demo_store(TASK), run.demo_store)
         (root / "params.yaml").write_text(json.dumps(params))
-        env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads}
+        env = {key: value for key, value in os.environ.items() if key != "GLIBC_TUNABLES"}
+        env |= {"OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads} | (
+            {"GLIBC_TUNABLES": tunables} if tunables else {}
+        )
         command = [sys.executable, "-m", "densepolicy.train", "--variant", "diffusion-state", "--task", TASK]
         done = subprocess.run([*command, "--seed", "0"], cwd=root, env=env, capture_output=True, text=True)
         assert done.returncode == 0, done.stderr[-2000:]
         outputs.append({path.name: path.read_bytes() for path in (*run.checkpoint_dir.iterdir(), run.train_log)})
         assert len(outputs[-1]) == 3
+        machine = json.loads(run.machine_record.read_text())
+        assert machine["allocator"] == f"GLIBC_TUNABLES={tunables or runtime.KEEP_FREED_MEMORY}"
+        assert machine["threads"] == 1 and machine["kernels"] == "exact" and machine["torch"] == torch.__version__
+        assert machine["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
     assert outputs[0] == outputs[1]
+
+
+def test_fast_kernels_train_within_rounding_of_exact_ones_and_the_run_records_them(tmp_path):
+    runs = {}
+    for kernels in KERNELS:
+        run = Run("diffusion-state", TASK, 0, project_with_demos(tmp_path / kernels))
+        train(run, tiny_settings(epochs=2, eval_every=1, kernels=kernels), progress=False)
+        runs[kernels] = run
+    assert losses(runs["fast"]) == pytest.approx(losses(runs["exact"]), rel=1e-4)
+    assert json.loads(runs["fast"].machine_record.read_text())["kernels"] == "fast"

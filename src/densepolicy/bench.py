@@ -5,6 +5,8 @@
     python -m densepolicy.bench cloud --params params-paper.yaml [--task hammer-v3] [--steps 200]
     python -m densepolicy.bench evaluate --params params-paper.yaml --variant dense-pointcloud \
         --task hammer-v3 [--episodes 6] [--workers 2]
+    python -m densepolicy.bench step --params params-evidence.yaml --variants dense-pointcloud diffusion-pointcloud \
+        [--task hammer-v3] [--steps 5] [--repeats 3]
 
 `obs` times an environment step and each part of its observations along a scripted-expert rollout.
 `cloud` follows a scripted-expert rollout of a MetaWorld task and counts, per step, the depth pixels
@@ -15,6 +17,12 @@ steps), the per-sample loop (one `dataset[i]` and `default_collate` per sample, 
 against the batched one (`dataset.batch`, sums on the device), side by side in one run, and the save
 of the full training state, which the old loop did after every epoch and the new one at test points
 and every `train.save_every_min` minutes.
+`step` times one training step of each variant against its floor (its FLOPs at this core's measured
+matmul peak) and against the committed runs' own steps (the `--params` profile's seed-0 timings),
+under three settings side by side, each in a fresh process, interleaved `--repeats` times: glibc's
+default allocator with `exact` kernels (what every committed run had), freed memory kept
+(`runtime.keep_freed_memory`, the default since issue 42) with `exact`, and kept with `fast`. It prints
+the allocator's page faults per step too, so that a regression of either shows.
 `evaluate` times evaluation episodes of a variant's untrained policy (sized from the synthetic store)
 on the real task, serially as the stage evaluates a test point without its video, then on
 `--workers` processes as it evaluates its last test point (the video's episode rendered beside them
@@ -27,6 +35,7 @@ protocol's most expensive case.
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from collections import defaultdict
@@ -35,6 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from . import runtime
+from .config import KERNELS
 from .settings import load_settings
 
 
@@ -163,6 +173,110 @@ def bench_train(settings, variant: str, task: str, steps: int, root: Path) -> di
     return medians
 
 
+# The settings `step` compares: (name, GLIBC_TUNABLES for the child, train.kernels). glibc's own
+# mmap_max (65536) as a tunable stands for its defaults: `keep_freed_memory` leaves a set one alone.
+STEP_SETTINGS = (
+    ("glibc defaults, exact", "glibc.malloc.mmap_max=65536", "exact"),
+    ("memory kept, exact", runtime.KEEP_FREED_MEMORY, "exact"),
+    ("memory kept, fast", runtime.KEEP_FREED_MEMORY, "fast"),
+)
+
+
+def matmul_peak(size: int = 1024, repeats: int = 5) -> float:
+    """This core's fp32 FLOP/s on one thread: the best of `repeats` size-cubed matrix products."""
+    import torch
+
+    a, b = torch.randn(size, size), torch.randn(size, size)
+    a @ b
+    best = min(_seconds(lambda: a @ b) for _ in range(repeats))
+    return 2 * size**3 / best
+
+
+def _seconds(fn) -> float:
+    start = time.perf_counter()
+    fn()
+    return time.perf_counter() - start
+
+
+def time_steps(settings, variant: str, task: str, steps: int, kernels: str, root: Path) -> dict:
+    """One process's seconds per training step of `variant` (each of `steps` after 2 warm-ups), its
+    minor page faults per step, and the step's FLOPs (torch's counter, forward and backward)."""
+    import resource
+
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode
+
+    policy, dataset = untrained_policy(settings, variant, task, root)
+    policy.use_kernels(kernels)
+    policy.train()
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-4, fused=True)
+    batch_size = settings.train.batch_size
+
+    def step():
+        loss, _ = policy.compute_loss(dataset.batch(torch.randperm(len(dataset))[:batch_size]))
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+
+    step(), step()  # warm-up: AdamW's moments, the allocator's pools
+    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    seconds = [_seconds(step) for _ in range(steps)]
+    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults
+    with FlopCounterMode(display=False) as counter:
+        step()
+    return {"seconds": seconds, "faults_per_step": faults / steps, "flops": counter.get_total_flops()}
+
+
+def committed_step_seconds(settings, variant: str, task: str, layout=None) -> float | None:
+    """Seconds per step of the profile's committed seed-0 run of `variant` on `task` (its median epoch over
+    its steps per epoch), under `layout` (default: this checkout's), None where it has none."""
+    import json
+
+    from .runs import Layout, Run
+
+    run = Run(variant, task, 0, layout or Layout.of(settings))
+    if not (run.train_timing.is_file() and run.train_log.is_file()):
+        return None
+    epochs = [json.loads(line)["seconds"] for line in run.train_timing.read_text().splitlines()]
+    first = json.loads(run.train_log.read_text().splitlines()[0])
+    return float(np.median(epochs)) / first["step"]
+
+
+def bench_step(params: Path, variants: list[str], task: str, steps: int, repeats: int) -> list[dict]:
+    """`time_steps` of every variant under every STEP_SETTINGS, each a child process, `repeats` rounds."""
+    import json
+    import subprocess
+    import sys
+
+    rows = {(variant, name): [] for variant in variants for name, _, _ in STEP_SETTINGS}
+    faults, flops = {}, {}
+    for _ in range(repeats):
+        for variant in variants:
+            for name, tunables, kernels in STEP_SETTINGS:
+                command = [sys.executable, "-m", "densepolicy.bench", "step-child", "--params", str(params),
+                           "--variant", variant, "--task", task, "--steps", str(steps),
+                           "--kernels", kernels]  # fmt: skip
+                env = {**os.environ, "GLIBC_TUNABLES": tunables, "OMP_NUM_THREADS": "1"}
+                done = subprocess.run(command, env=env, capture_output=True, text=True)
+                if done.returncode:
+                    raise RuntimeError(f"{variant} ({name}): {done.stderr.strip().splitlines()[-1]}")
+                measured = json.loads(done.stdout.splitlines()[-1])
+                rows[variant, name] += measured["seconds"]
+                faults.setdefault((variant, name), []).append(measured["faults_per_step"])
+                flops[variant] = measured["flops"]
+    settings, peak = load_settings(params), matmul_peak()
+    out = []
+    for (variant, name), seconds in rows.items():
+        floor = flops[variant] / peak
+        committed = committed_step_seconds(settings, variant, task)
+        out.append({
+            "variant": variant, "setting": name, "median_s": float(np.median(seconds)), "min_s": min(seconds),
+            "floor_s": floor, "gflop": flops[variant] / 1e9, "peak_gflops": peak / 1e9,
+            "faults_per_step": float(np.median(faults[variant, name])), "committed_s": committed,
+        })  # fmt: skip
+    return out
+
+
 def bench_evaluate(settings, variant: str, task: str, episodes: int, workers: int, root: Path,
                    checkpoint: Path | None = None) -> dict[str, float]:  # fmt: skip
     """Seconds per evaluation episode, serial and on `workers` processes (their start-up included, as
@@ -202,8 +316,12 @@ def bench_evaluate(settings, variant: str, task: str, episodes: int, workers: in
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("what", choices=["obs", "train", "cloud", "evaluate"])
+    parser.add_argument("what", choices=["obs", "train", "cloud", "evaluate", "step", "step-child"])
     parser.add_argument("--variant", default="dense-pointcloud")
+    parser.add_argument("--variants", nargs="+", default=["dense-pointcloud", "diffusion-pointcloud"],
+                        help="step: the variants to time")  # fmt: skip
+    parser.add_argument("--repeats", type=int, default=3, help="step: rounds of every variant and setting")
+    parser.add_argument("--kernels", default="exact", choices=KERNELS, help="step-child: train.kernels")
     parser.add_argument("--task", default="bin-picking-v3")
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
@@ -211,7 +329,7 @@ def main(argv=None) -> None:
     parser.add_argument("--workers", type=int, default=2, help="evaluate: worker processes beside the serial run")
     parser.add_argument("--checkpoint", type=Path, help="evaluate: a saved policy of the variant (default: untrained)")
     args = parser.parse_args(argv)
-    for flag in ("steps", "episodes", "workers"):
+    for flag in ("steps", "episodes", "workers", "repeats"):
         if getattr(args, flag) < 1:
             parser.error(f"--{flag}: expected an integer >= 1, got {getattr(args, flag)}")
     try:
@@ -221,6 +339,18 @@ def main(argv=None) -> None:
 
 
 def run_bench(args: argparse.Namespace) -> None:
+    if args.what == "step-child":  # one setting of `step`, in the process `bench_step` started for it
+        import json
+
+        runtime.setup(threads=1)
+        with tempfile.TemporaryDirectory() as root:
+            measured = time_steps(load_settings(args.params), args.variant, args.task, args.steps, args.kernels,
+                                  Path(root))  # fmt: skip
+        print(json.dumps(measured))
+        return
+    if args.what == "step":
+        print_step_table(bench_step(args.params, args.variants, args.task, args.steps, args.repeats), args)
+        return
     if args.what == "train":
         runtime.setup(threads=1)
         with tempfile.TemporaryDirectory() as root:
@@ -264,6 +394,25 @@ def run_bench(args: argparse.Namespace) -> None:
     print(f"{args.task}: median ms per step over {args.steps} steps")
     for name, ms in medians.items():
         print(f"  {name:<16} {ms:6.2f}")
+
+
+def print_step_table(rows: list[dict], args: argparse.Namespace) -> None:
+    first = rows[0]
+    print(f"training step, {args.params}, {args.task}, 1 thread: median and min over {args.repeats} rounds of "
+          f"{args.steps} steps; floor = FLOPs at {first['peak_gflops']:.0f} GFLOP/s (1024^3 matmul here)")  # fmt: skip
+    print(f"  {'variant':<24} {'setting':<24} {'median s':>9} {'min s':>7} {'floor s':>8} {'x floor':>8} "
+          f"{'committed s':>11} {'vs committed':>12} {'faults/step':>11}")  # fmt: skip
+    for row in rows:
+        committed = row["committed_s"]
+        versus = f"{committed / row['median_s']:.2f}x" if committed else "none"
+        print(f"  {row['variant']:<24} {row['setting']:<24} {row['median_s']:9.3f} {row['min_s']:7.3f} "
+              f"{row['floor_s']:8.3f} {row['median_s'] / row['floor_s']:7.2f}x "
+              f"{committed or float('nan'):11.3f} {versus:>12} {row['faults_per_step']:11.0f}")  # fmt: skip
+    by = {(row["variant"], row["setting"]): row["median_s"] for row in rows}
+    for variant in dict.fromkeys(row["variant"] for row in rows):
+        base = by[variant, STEP_SETTINGS[0][0]]
+        gains = ", ".join(f"{name} {base / by[variant, name]:.2f}x" for name, _, _ in STEP_SETTINGS[1:])
+        print(f"  {variant}: against {STEP_SETTINGS[0][0]}: {gains}")
 
 
 if __name__ == "__main__":

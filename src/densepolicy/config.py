@@ -17,6 +17,10 @@ from dataclasses import dataclass, field
 
 from .schema import at_least, build, check_fields, choices, fail, fraction
 
+# How a policy computes (`train.kernels`, `Policy.use_kernels`): torch's own kernels, or faster ones with other bits.
+KERNELS = ("exact", "fast")
+
+
 # ---------------------------------------------------------------------------------------- heads
 
 

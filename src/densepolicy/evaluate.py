@@ -143,14 +143,14 @@ def evaluate_policy(policy: Policy, task: str, episodes: int, env_settings: dict
 _WORKER: dict = {}
 
 
-def _start_worker(task: str, env_settings: dict) -> None:
+def _start_worker(task: str, env_settings: dict, kernels: str) -> None:
     runtime.setup(gl=True, threads=1)
-    _WORKER.update(task=task, env_settings=env_settings, envs=[])
+    _WORKER.update(task=task, env_settings=env_settings, kernels=kernels, envs=[])
 
 
 def _batch_in_worker(path: str, ks: list[int]) -> list[Outcome]:
     if _WORKER.get("path") != path:
-        policy = load_policy(path)
+        policy = load_policy(path, kernels=_WORKER["kernels"])
         if _WORKER.get("keys") != policy.obs_keys:
             for env in _WORKER["envs"]:
                 env.close()
@@ -174,7 +174,8 @@ def _test_point(outcomes: list[Outcome]) -> dict:
 
 
 def evaluate_in_parallel(checkpoints: list[Path], task: str, episodes: int, env_settings: dict, workers: int,
-                         frames: list, batch: int = 1, progress: bool = True) -> list[dict]:  # fmt: skip
+                         frames: list, batch: int = 1, progress: bool = True,
+                         kernels: str = "exact") -> list[dict]:  # fmt: skip
     """Every (checkpoint, batch of episodes) on `workers` spawned processes; the video's batch (the last
     checkpoint's first, with episode 0) here meanwhile. The batches are fixed by the episode indices and
     each episode seeds its own sampling noise, so the outcomes are those of a serial evaluation."""
@@ -183,12 +184,12 @@ def evaluate_in_parallel(checkpoints: list[Path], task: str, episodes: int, env_
     jobs = [(path, i) for path in checkpoints for i in range(len(groups))]
     recorded = (checkpoints[-1], 0)
     with ProcessPoolExecutor(
-        workers, mp_context=context, initializer=_start_worker, initargs=(task, env_settings)
+        workers, mp_context=context, initializer=_start_worker, initargs=(task, env_settings, kernels)
     ) as pool:
         futures = {
             pool.submit(_batch_in_worker, str(path), groups[i]): (path, i) for path, i in jobs if (path, i) != recorded
         }
-        policy = load_policy(recorded[0])
+        policy = load_policy(recorded[0], kernels=kernels)
         with environments(task, policy.obs_keys, env_settings, len(groups[0]), record=True) as envs:
             outcomes = {recorded: run_episodes(policy, envs, groups[0], frames)}
         for future in tqdm(as_completed(futures), total=len(futures), desc=f"{task} eval", disable=not progress):
@@ -239,11 +240,11 @@ def evaluate_run(run: Run, settings: Settings, progress: bool = True) -> dict:
         check_is_variant(config, run, settings, str(path))
         check_fits_task(config, run.task, settings, str(path))
     env_settings, frames, workers = settings.env_settings(run.task), [], settings.evaluate.workers
-    batch = settings.evaluate.batch_episodes
+    batch, kernels = settings.evaluate.batch_episodes, settings.train.kernels
     started = time.perf_counter()
     if workers > 1:
         results = evaluate_in_parallel(
-            checkpoints, run.task, episodes, env_settings, workers, frames, batch, progress=progress
+            checkpoints, run.task, episodes, env_settings, workers, frames, batch, progress=progress, kernels=kernels
         )
     else:
         # The video is the final test point's first episode, recorded while it is evaluated. The
@@ -252,7 +253,7 @@ def evaluate_run(run: Run, settings: Settings, progress: bool = True) -> dict:
         with environments(run.task, keys, env_settings, len(batches(episodes, batch)[0]), record=True) as envs:
             for path in tqdm(checkpoints, desc=run.name, disable=not progress):
                 record = frames if path == checkpoints[-1] else None
-                results.append(evaluate_on(load_policy(path), envs, episodes, batch, record, progress))
+                results.append(evaluate_on(load_policy(path, kernels=kernels), envs, episodes, batch, record, progress))
     points = [{"epoch": int(path.stem.split("_")[1]), **result} for path, result in zip(checkpoints, results)]
     write_video(frames, run.video)
     rates = [point["success_rate"] for point in points]
@@ -268,6 +269,7 @@ def evaluate_run(run: Run, settings: Settings, progress: bool = True) -> dict:
     }  # fmt: skip
     write_text(run.evaluation, json.dumps(metrics, indent=1))
     timing = {"run": run.name, "seconds": round(seconds, 1), "workers": workers, "batch_episodes": batch}
+    timing["machine"] = runtime.machine(kernels)
     timing["test_points"] = timings
     write_text(run.eval_timing, json.dumps(timing, indent=1))
     return metrics
@@ -294,7 +296,8 @@ def main(argv=None) -> None:
                 raise ValueError(f"--episodes: expected an integer >= 1, got {args.episodes}")
             episodes = args.episodes or settings.evaluate.episodes
             check_fits_task(saved_config(args.checkpoint), args.task, settings, str(args.checkpoint))
-            policy, env_settings = load_policy(args.checkpoint), settings.env_settings(args.task)
+            policy = load_policy(args.checkpoint, kernels=settings.train.kernels)
+            env_settings = settings.env_settings(args.task)
             result = evaluate_policy(policy, args.task, episodes, env_settings, settings.evaluate.batch_episodes)
             print(
                 json.dumps(

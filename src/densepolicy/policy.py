@@ -21,9 +21,10 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from .atomic import replacing
-from .config import PolicyConfig
+from .config import KERNELS, PolicyConfig
 from .encoders import ObservationEncoder
 from .heads import build_head
+from .heads.diffusion import use_gemm_convolutions
 from .normalizer import Normalizer
 
 # One metadata key: safetensors writes its metadata map in a random order per process, so two keys
@@ -34,12 +35,20 @@ _FORMAT_1 = "densepolicy/1"
 
 
 class Policy(nn.Module):
-    def __init__(self, config: PolicyConfig):
+    def __init__(self, config: PolicyConfig, kernels: str = "exact"):
         super().__init__()
         self.config = config
         self.normalizer = Normalizer()
         self.encoder = ObservationEncoder(config)
         self.head = build_head(config)
+        self.use_kernels(kernels)
+
+    def use_kernels(self, kernels: str) -> None:
+        """`exact`: torch's own kernels, the bits every committed run was made with; `fast`: the UNet's
+        convolutions as GEMMs (heads/diffusion.py `Conv1d`), other bits. Weights and files are the same."""
+        if kernels not in KERNELS:
+            raise ValueError(f"kernels: unknown value {kernels!r}; expected one of {', '.join(KERNELS)}")
+        use_gemm_convolutions(self, kernels == "fast")
 
     @property
     def obs_keys(self) -> tuple[str, ...]:
@@ -137,8 +146,8 @@ def saved_tensors(path: str | os.PathLike) -> dict[str, torch.Tensor]:
     return tensors
 
 
-def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu") -> Policy:
-    """Rebuild any saved policy from its file, in eval mode."""
-    policy = Policy(saved_config(path))
+def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu", kernels: str = "exact") -> Policy:
+    """Rebuild any saved policy from its file, in eval mode, computing with `kernels` (`Policy.use_kernels`)."""
+    policy = Policy(saved_config(path), kernels)
     policy.load_state_dict(saved_tensors(path))
     return policy.to(device).eval()

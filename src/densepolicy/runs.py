@@ -108,6 +108,11 @@ class Run:
         return self.layout.timings / "runs" / self.name / "train.jsonl"
 
     @property
+    def machine_record(self) -> Path:
+        """The machine that trained the run (`runtime.machine`): which kernels made its bits."""
+        return self.layout.timings / "runs" / self.name / "machine.json"
+
+    @property
     def eval_timing(self) -> Path:
         """The evaluation's wall time, its worker count and milliseconds per inference at each test point."""
         return self.layout.timings / "runs" / self.name / "eval.json"

@@ -2,7 +2,7 @@
 importing the package: a notebook or another project that imports densepolicy keeps its own
 environment variables, GL backend, plotting backend and thread count.
 
-    runtime.setup()                  every stage: OpenMP waits passively
+    runtime.setup()                  every stage: OpenMP waits passively, glibc keeps freed memory
     runtime.setup(gl=True)           stages that render: a working MUJOCO_GL, triton before GL
     runtime.setup(threads=1)         torch's intra-op threads
     runtime.setup(plots=True)        matplotlib without a display
@@ -10,10 +10,13 @@ environment variables, GL backend, plotting backend and thread count.
 
 from __future__ import annotations
 
+import ctypes
 import importlib.util
 import os
+import platform
 import subprocess
 import sys
+from pathlib import Path
 
 GL_BACKENDS = ("egl", "osmesa", "glfw")
 
@@ -25,6 +28,7 @@ def setup(*, gl: bool = False, threads: int | None = None, plots: bool = False) 
     # child processes and any torch loaded later; `make` and the sweep also export it, for stages
     # whose module imports torch before main() runs.
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    keep_freed_memory()
     if gl:
         _load_triton_first()
         select_gl_backend()
@@ -36,6 +40,78 @@ def setup(*, gl: bool = False, threads: int | None = None, plots: bool = False) 
         import matplotlib
 
         matplotlib.use("Agg")
+
+
+# glibc's malloc gives an allocation above its mmap threshold (32 MB at most) its own mapping and unmaps
+# it when freed. The point encoder's activations are (64, 2, 512, 128) floats, 33.5 MB each, so every
+# training step mapped and unmapped about 175 MB: 49-57k page faults, a third of the step (issue 42,
+# measured on one thread of an AMD EPYC: 3D Dense 0.457 -> 0.311 s, DP3-small 0.480 -> 0.303 s, the
+# checkpoints and log md5-identical, peak memory 1.29 against 1.25 GB). Never mapping, never trimming:
+# the freed buffers are reused by the next step. What a computation gives does not depend on where its
+# buffers lie, so this changes timings only.
+M_TRIM_THRESHOLD, M_MMAP_MAX = -1, -4  # mallopt's parameter numbers (malloc.h)
+KEEP_FREED_MEMORY = f"glibc.malloc.mmap_max=0:glibc.malloc.trim_threshold={2**31 - 1}"
+
+
+def keep_freed_memory() -> None:
+    """Make glibc keep freed memory for reuse, in this process (mallopt) and in the children it starts
+    (GLIBC_TUNABLES, read when a process starts), unless GLIBC_TUNABLES is set already: that is the
+    user's choice, left alone (`allocator` reports which holds)."""
+    if not _glibc() or "GLIBC_TUNABLES" in os.environ:
+        return
+    libc = ctypes.CDLL(None)
+    if libc.mallopt(M_MMAP_MAX, 0) and libc.mallopt(M_TRIM_THRESHOLD, 2**31 - 1):
+        os.environ["GLIBC_TUNABLES"] = KEEP_FREED_MEMORY
+
+
+def allocator() -> str:
+    """The allocator setting this process runs with, for the record of a run (`machine`)."""
+    if not _glibc():
+        return "not glibc: the platform's defaults"
+    tunables = os.environ.get("GLIBC_TUNABLES")
+    return f"GLIBC_TUNABLES={tunables}" if tunables else "glibc's defaults"
+
+
+def machine(kernels: str | None = None) -> dict:
+    """What made a run's bits, for its timings (not its results: the lock must not move with the machine):
+    the CPU and the instruction-set flags that choose torch's kernels, torch's own kernel choice, its
+    threads, the `train.kernels` setting and the allocator setting. Two runs whose `cpu_capability`,
+    torch and threads agree use the same kernels, so the same seed gives the same bits (README,
+    "Reproducibility")."""
+    import torch
+
+    flags = set()
+    model = platform.processor() or platform.machine()
+    if Path("/proc/cpuinfo").is_file():
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() == "model name":
+                model = value.strip()
+            elif key.strip() == "flags":
+                flags = set(value.split())
+                break
+    return {
+        "cpu": model,
+        "cores": os.cpu_count(),
+        "isa_flags": sorted(flag for flag in flags if flag.startswith(ISA_FLAG_PREFIXES)),
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "torch": torch.__version__,
+        "threads": torch.get_num_threads(),
+        "kernels": kernels,
+        "allocator": allocator(),
+    }
+
+
+def _glibc() -> bool:
+    try:
+        return os.confstr("CS_GNU_LIBC_VERSION").startswith("glibc")
+    except (ValueError, OSError):  # no such name: not glibc
+        return False
+
+
+# The /proc/cpuinfo flags that decide which kernels torch and oneDNN run: vector widths, FMA, and the
+# bf16, fp16 and matrix units.
+ISA_FLAG_PREFIXES = ("sse4", "avx", "fma", "f16c", "amx")
 
 
 def select_gl_backend() -> str:

@@ -20,7 +20,7 @@ import re
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from .config import METHOD_SPECS, MODALITY_SPECS, ImageEncoderConfig, PolicyConfig
+from .config import KERNELS, METHOD_SPECS, MODALITY_SPECS, ImageEncoderConfig, PolicyConfig
 from .envs import CLOUD_FRAMES, SUITES, Suite, suite_of
 from .paramsfile import read_params
 from .profiled import selected_heads
@@ -217,6 +217,11 @@ class TrainSettings:
     precision: str = field(default="fp32", metadata=choices("fp32", "bf16"))
     """`bf16`: forward and loss under bfloat16 autocast (and TF32 matmuls on CUDA); `fp32` everywhere
     else, and in every determinism test."""
+    kernels: str = field(default="exact", metadata=choices(*KERNELS))
+    """`exact`: torch's own kernels, whose bits every committed run has; `fast`: DP3's and Diffusion
+    Policy's UNet convolutions each as one GEMM (4.7x DP3's training step at 512-1024-2048 on one CPU
+    thread), which sums in another order: about 1e-6 apart per convolution, so other bits. Training and
+    evaluation both compute with it."""
     save_every_min: float = field(default=10.0, metadata=at_least(0))
     """Minutes between two saves of the full training state (besides every test point); 0: every
     epoch. A killed run resumes from its last save to the same end state."""

@@ -386,6 +386,8 @@ class SubmititArray:
     def _submit(self, stages: list[PendingStage]) -> list:
         threads = self.settings.cpus_per_task
         env = {"OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)} if threads else {}
+        # The allocator setting of this process (runtime.setup), whatever environment the cluster gives a job.
+        env |= {key: os.environ[key] for key in ("GLIBC_TUNABLES",) if key in os.environ}
         jobs = self.executor.map_array(
             StageJob(),
             [stage.cmd for stage in stages],

@@ -47,9 +47,9 @@ if TYPE_CHECKING:
 EMA_POWER, EMA_MAX_DECAY = 0.75, 0.9999
 
 
-def fitted_policy(config, store: Path, device: torch.device) -> tuple[Policy, SequenceDataset]:
+def fitted_policy(config, store: Path, device: torch.device, kernels: str = "exact") -> tuple[Policy, SequenceDataset]:
     """A new policy with its normalizer fitted on the store's data, and the store's windows, both on `device`."""
-    policy = Policy(config).to(device)
+    policy = Policy(config, kernels).to(device)
     dataset = SequenceDataset.for_policy(store, config)
     policy.normalizer.fit(dataset.normalizer_data(policy.normalized_keys))
     policy.to(device)  # again: the fitted statistics are new buffers
@@ -91,7 +91,7 @@ def _atomic_torch_save(obj, path: Path, what: str) -> None:
 
 def _fingerprint(config: dict, schedule: TrainSettings, budget: Budget, optim: OptimizerSettings, store: Path) -> str:
     """What a resumed run must share with the interrupted one: settings that change its trajectory, and the demos."""
-    trajectory = {key: getattr(schedule, key) for key in ("batch_size", "precision")}
+    trajectory = {key: getattr(schedule, key) for key in ("batch_size", "precision", "kernels")}
     trajectory |= {"epochs": budget.epochs, "eval_every": budget.eval_every}
     blob = json.dumps([config, trajectory, dataclasses.asdict(optim), manifest(store)], sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()
@@ -109,7 +109,7 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
         torch.backends.cuda.matmul.allow_tf32 = torch.backends.cudnn.allow_tf32 = schedule.precision == "bf16"
 
     seed_everything(run.seed)
-    policy, dataset = fitted_policy(config, run.demo_store, device)
+    policy, dataset = fitted_policy(config, run.demo_store, device, schedule.kernels)
     autocast = {"device_type": device.type, "dtype": torch.bfloat16, "enabled": schedule.precision == "bf16"}
     batch_size = schedule.batch_size
     batches_per_epoch = -(-len(dataset) // batch_size)
@@ -187,7 +187,7 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
             last_save, saved_epoch = time.monotonic(), epoch + 1
         if stop_after_epoch is not None and epoch + 1 >= stop_after_epoch:
             return None
-    return _publish(run, scratch, log, timings)
+    return _publish(run, scratch, log, timings, runtime.machine(schedule.kernels))
 
 
 def _save_state(
@@ -248,7 +248,7 @@ def _save_policy(policy: Policy, ema: EMAModel | None, path: Path) -> None:
     ema.restore(policy.parameters())
 
 
-def _publish(run: Run, scratch: Path, log: list[dict], timings: list[dict]) -> Path:
+def _publish(run: Run, scratch: Path, log: list[dict], timings: list[dict], machine: dict) -> Path:
     """Swap the finished checkpoints into place and write the log; only now are old outputs replaced.
 
     Two outputs cannot change in one step: a kill between them leaves the scratch state of the
@@ -260,6 +260,7 @@ def _publish(run: Run, scratch: Path, log: list[dict], timings: list[dict]) -> P
             os.replace(finished, staged)
     write_text(run.train_log, "".join(json.dumps(record) + "\n" for record in log), "the train log")
     write_text(run.train_timing, "".join(json.dumps(record) + "\n" for record in timings), "the training timings")
+    write_text(run.machine_record, json.dumps(machine, indent=1) + "\n", "the run's machine record")
     shutil.rmtree(scratch)
     return run.checkpoint_dir
 

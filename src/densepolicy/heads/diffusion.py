@@ -32,8 +32,35 @@ class StepEmbedding(nn.Module):
         return self.mlp(torch.cat([angles.sin(), angles.cos()], -1))
 
 
+class Conv1d(nn.Conv1d):
+    """nn.Conv1d, or with `as_gemm` the same convolution as one matrix product: pad, unfold the windows,
+    `F.linear` (`train.kernels: fast`). At DP3's horizon 4 the sequences are 1 to 4 steps long, and
+    oneDNN convolves them one sample at a time, reading the weights again for each; one GEMM over the
+    batch made DP3's training step 4.7x faster at 512-1024-2048 and 2.15x at 64-128-256 with the
+    allocator fix (issue 42, one thread of an AMD EPYC). Another summation order: about 1e-6 apart per
+    convolution, so the default (`exact`) keeps oneDNN's bits. The parameters are nn.Conv1d's, so a
+    checkpoint loads into either form."""
+
+    as_gemm = False
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.as_gemm:
+            return super().forward(x)
+        (kernel,), (stride,), (padding,) = self.kernel_size, self.stride, self.padding
+        windows = F.pad(x, (padding, padding)).unfold(2, kernel, stride)  # (B, C, L', k)
+        out = F.linear(windows.transpose(1, 2).flatten(2), self.weight.flatten(1), self.bias)  # (B, L', C_out)
+        return out.transpose(1, 2)
+
+
+def use_gemm_convolutions(module: nn.Module, on: bool) -> None:
+    """Every UNet convolution in `module` as one GEMM (`on`) or oneDNN's (`Conv1d`)."""
+    for conv in module.modules():
+        if isinstance(conv, Conv1d):
+            conv.as_gemm = on
+
+
 def conv_block(c_in: int, c_out: int, kernel: int, groups: int) -> nn.Sequential:
-    return nn.Sequential(nn.Conv1d(c_in, c_out, kernel, padding=kernel // 2), nn.GroupNorm(groups, c_out), nn.Mish())
+    return nn.Sequential(Conv1d(c_in, c_out, kernel, padding=kernel // 2), nn.GroupNorm(groups, c_out), nn.Mish())
 
 
 class ResidualBlock(nn.Module):
@@ -43,7 +70,7 @@ class ResidualBlock(nn.Module):
         super().__init__()
         self.conv1, self.conv2 = conv_block(c_in, c_out, kernel, groups), conv_block(c_out, c_out, kernel, groups)
         self.film = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, 2 * c_out))
-        self.residual = nn.Conv1d(c_in, c_out, 1) if c_in != c_out else nn.Identity()
+        self.residual = Conv1d(c_in, c_out, 1) if c_in != c_out else nn.Identity()
 
     def forward(self, x, cond):
         scale, bias = self.film(cond)[:, :, None].chunk(2, dim=1)
@@ -65,7 +92,7 @@ class ConditionalUnet1D(nn.Module):
                 [
                     block(c_in, c_out),
                     block(c_out, c_out),
-                    nn.Conv1d(c_out, c_out, 3, 2, 1) if i < len(levels) - 1 else nn.Identity(),
+                    Conv1d(c_out, c_out, 3, 2, 1) if i < len(levels) - 1 else nn.Identity(),
                 ]
             )
             for i, (c_in, c_out) in enumerate(levels)
@@ -76,7 +103,7 @@ class ConditionalUnet1D(nn.Module):
             nn.ModuleList([block(2 * c_out, c_in), block(c_in, c_in), nn.ConvTranspose1d(c_in, c_in, 4, 2, 1)])
             for c_in, c_out in reversed(levels[1:])
         )
-        self.final = nn.Sequential(conv_block(dims[0], dims[0], k, g), nn.Conv1d(dims[0], action_dim, 1))
+        self.final = nn.Sequential(conv_block(dims[0], dims[0], k, g), Conv1d(dims[0], action_dim, 1))
 
     def forward(self, sample: torch.Tensor, step: torch.Tensor, global_cond: torch.Tensor) -> torch.Tensor:
         """sample (B, T, Da), step (B,), global_cond (B, C) -> (B, T, Da)."""
