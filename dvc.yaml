@@ -246,6 +246,9 @@ stages:
       - results/${item.scale}/runs
       - src/densepolicy/aggregate.py
       - src/densepolicy/comparison.py
+      - src/densepolicy/evaluations.py
+      - src/densepolicy/paper.py
+      - src/densepolicy/config.py
       - src/densepolicy/metrics.py
       - src/densepolicy/atomic.py
       - src/densepolicy/runs.py

@@ -12,6 +12,7 @@ import pytest
 from scipy import stats
 
 from densepolicy import budget, comparison, plots
+from densepolicy.metrics import top_k_mean
 from densepolicy.runs import Layout, grid
 from densepolicy.settings import parse_settings
 
@@ -30,8 +31,64 @@ def test_a_clear_gap_excludes_zero_and_equal_heads_are_within_the_spread():
     assert difference == pytest.approx(0.87 - 0.15) and 0 < low < difference < high
     assert comparison.verdict(low, high, "Dense", "baseline") == "Dense ahead"
     assert comparison.verdict(-high, -low, "Dense", "baseline") == "baseline ahead"
-    _, low, high = comparison.bootstrap_difference(strong, strong)
-    assert low < 0 < high and comparison.verdict(low, high, "Dense", "baseline") == "within the spread"
+    # The same runs on both sides differ by 0 in every draw: the starts are shared, so their luck cancels.
+    assert comparison.bootstrap_difference(strong, strong) == (0.0, 0.0, 0.0)
+    # Equal rates on other starts: within the spread.
+    other_starts = [[point[::-1] for point in run] for run in strong]
+    difference, low, high = comparison.bootstrap_difference(strong, other_starts)
+    assert (
+        difference == 0 and low < 0 < high and comparison.verdict(low, high, "Dense", "baseline") == "within the spread"
+    )
+
+
+def random_starts(rng, successes: int, points: int = 10, episodes: int = 20, shared: bool = False) -> list[list[bool]]:
+    """A run whose every test point succeeds on `successes` of its `episodes` starts: drawn anew at each point,
+    or (`shared`) the same starts at every point, as when some starts are easy and the rest hard."""
+    starts = rng.choice(episodes, successes, replace=False)
+    picks = [starts if shared else rng.choice(episodes, successes, replace=False) for _ in range(points)]
+    return [[k in set(chosen) for k in range(episodes)] for chosen in picks]
+
+
+def test_the_interval_widens_when_a_runs_test_points_succeed_on_the_same_starts():
+    """The 20 starts are the same at every test point: where a run's successes fall on the same starts at each
+    (correlated outcomes, as measured: +0.44 to +0.75 across test points), its top-5 rests on 20 starts, not
+    on 100 episodes, and resampling the starts as shared units shows it."""
+    rng = np.random.default_rng(0)
+    theirs = [random_starts(rng, 5) for _ in range(3)]
+    independent = [random_starts(rng, 10) for _ in range(3)]
+    correlated = [random_starts(rng, 10, shared=True) for _ in range(3)]
+    widths = {}
+    for name, ours in (("independent", independent), ("correlated", correlated)):
+        _, low, high = comparison.bootstrap_difference(ours, theirs)
+        widths[name] = high - low
+    assert widths["correlated"] > 1.5 * widths["independent"]
+
+
+def test_runs_evaluated_on_different_numbers_of_starts_share_none_and_are_refused_by_name():
+    with pytest.raises(
+        ValueError, match=r"^episodes per test point differ \(Dense on hammer-v3: 20, DP3 on hammer-v3: 10\)"
+    ):
+        comparison.bootstrap_strata([[([run_of([0.5])], 1), ([run_of([0.5], 10)], -1)]],
+                                    names=[["Dense on hammer-v3", "DP3 on hammer-v3"]])  # fmt: skip
+
+
+def test_the_average_over_tasks_is_the_mean_of_their_differences_its_interval_stratified_by_task():
+    rng = np.random.default_rng(1)
+    sides = {task: ([random_starts(rng, k + seed, shared=True) for seed in (-1, 0, 1)],
+                    [random_starts(rng, 5 + seed, shared=True) for seed in (0, 1, 2)])
+             for task, k in (("hammer-v3", 15), ("box-close-v3", 10))}  # fmt: skip
+    sides["shelf-place-v3"] = ([run_of([0.5])], [])  # one side only: left out of the average
+    row = comparison.average("baseline", "dense-pointcloud", "diffusion-pointcloud", sides)
+    per_task = [comparison.row("baseline", t, "dense-pointcloud", "diffusion-pointcloud", *sides[t])
+                for t in ("hammer-v3", "box-close-v3")]  # fmt: skip
+    assert (row["task"], row["tasks"], row["seeds"], row["reference_seeds"]) == ("Avg", 2, 3, 3)
+    assert row["difference"] == pytest.approx(np.mean([r["difference"] for r in per_task]))
+    assert row["top5"] == pytest.approx(np.mean([r["top5"] for r in per_task]))
+    # Averaging two independent tasks narrows the interval below either task's own.
+    assert row["high"] - row["low"] < min(r["high"] - r["low"] for r in per_task)
+    assert row["t_low"] < row["difference"] < row["t_high"]
+    # The paper's Avg over the same two tasks (Table 1: 3D Dense 100 and 69, DP3 76 and 42).
+    assert (row["paper_top5"], row["paper_reference_top5"]) == pytest.approx((84.5, 59))
 
 
 def test_the_top5_is_dp3s_the_best_five_test_points_and_seeds_widen_the_interval():
@@ -53,7 +110,7 @@ def test_the_t_interval_over_seeds_is_welchs_and_wider_than_the_bootstrap_for_th
     assert comparison.seed_interval(ours, theirs) == pytest.approx((welch.low, welch.high))  # 20 episodes round
     difference, low, high = comparison.bootstrap_difference(ours, theirs)
     t_low, t_high = comparison.seed_interval(ours, theirs)
-    assert t_low < 0 < low and t_high - t_low > 1.5 * (high - low)
+    assert t_low < 0 < low and t_high - t_low > high - low
     row = comparison.row("baseline", "box-close-v3", "Dense", "DP3", ours, theirs)
     assert (row["reading"], row["t_reading"]) == ("Dense ahead", "within the spread")
     # Seeds that do not spread give the difference itself; one seed on a side gives no interval.
@@ -70,7 +127,7 @@ def test_a_lead_is_claimed_only_where_both_intervals_find_it():
     assert said("within the spread", "DP3 ahead") == "DP3 ahead by the t interval only"
     assert said("within the spread", "within the spread") == "within the spread"
     # One seed a side: the bootstrap's reading, which says that it holds the episodes' spread only.
-    one_seed = "Dense ahead (one seed each: episodes only)"
+    one_seed = "Dense ahead (one seed each: starts only)"
     assert said(one_seed, "needs 2 seeds a side") == one_seed
 
 
@@ -85,7 +142,9 @@ def write_run(run, rates, epoch_seconds=2.0, eval_seconds=40.0, workers=1):
         for i, r in enumerate(rates)
     ]
     run.evaluation.parent.mkdir(parents=True, exist_ok=True)
-    run.evaluation.write_text(json.dumps({"test_points": points}))
+    identity = {"variant": run.variant, "task": run.task, "seed": run.seed, "scale": run.layout.scale, "episodes": 4}
+    scores = {"top5_success": top_k_mean(rates), "final_success": rates[-1]}
+    run.evaluation.write_text(json.dumps(identity | scores | {"test_points": points}))
     run.train_timing.parent.mkdir(parents=True, exist_ok=True)
     run.train_timing.write_text("".join(json.dumps({"epoch": e, "seconds": epoch_seconds}) + "\n" for e in (1, 2)))
     run.eval_timing.write_text(json.dumps({"seconds": eval_seconds, "workers": workers, "test_points": []}))
@@ -98,12 +157,12 @@ def test_the_comparison_table_reads_not_yet_until_both_heads_have_runs(workdir):
     def cells():  # the one row, as the notebooks and the README show it
         return list(plots.comparison_table(comparison.table(settings, workdir), "baseline").iloc[0])
 
-    assert cells() == ["0 / 0", "not yet", "not yet", "", "not yet", "", "not yet"]
+    assert cells() == ["0 / 0", "not yet", "not yet", "", "", "not yet", "", "not yet"]
     dense, diffusion = runs
     write_run(dense, [1.0, 1.0])  # one side in: its top-5 shows, the difference waits for the other
-    assert cells() == ["1 / 0", "100", "not yet", "", "not yet", "", "not yet"]
+    assert cells() == ["1 / 0", "100", "not yet", "", "", "not yet", "", "not yet"]
     write_run(diffusion, [0.0, 0.0])
-    assert cells() == ["1 / 1", "100", "0", "+100 [+100, +100]", "dense-state ahead (one seed each: episodes only)",
+    assert cells() == ["1 / 1", "100", "0", "", "+100 [+100, +100]", "dense-state ahead (one seed each: starts only)",
                        "", "needs 2 seeds a side"]  # fmt: skip
 
 

@@ -109,6 +109,7 @@ def write_eval(run: Run, rates: list[float]) -> None:
         "variant": run.variant,
         "task": run.task,
         "seed": run.seed,
+        "scale": run.layout.scale,
         "episodes": 2,
         "top5_success": top_k_mean(rates),
         "final_success": rates[-1],
@@ -123,7 +124,7 @@ def test_aggregate_writes_mean_and_std_over_seeds_and_running_top5_curves(workdi
     write_eval(Run("dense-state", TASK, 1, workdir), [0.0, 0.0, 0.0, 0.0, 0.0, 0.5])
     evaluations = aggregate.load_evaluations(grid(params, workdir))
     row = aggregate.table(evaluations, params).iloc[0]
-    assert (row["seeds"], row["top5_mean"], row["top5_std"]) == (2, 30.0, 20.0)  # 50 and 10, ddof=0
+    assert (row["seeds"], row["top5_mean"], row["top5_std"]) == (2, 30.0, 28.28)  # 50 and 10, ddof=1
     assert (row["final_mean"], row["method"], row["modality"]) == (25.0, "dense", "state")
     curves = aggregate.curves(evaluations, params)
     seed0 = curves[curves.seed == 0]
@@ -148,7 +149,7 @@ def test_a_markdown_table_of_the_finished_runs_says_how_many_seeds_each_cell_has
     params = tiny_settings(variants=["dense-state"], seeds=[0, 1])
     write_eval(grid(params, workdir)[0], [0.0, 0.5])
     text = aggregate.markdown(params, workdir)
-    assert "1 of 2 runs finished" in text and "| `dense-state` | 25 ± 0 (1 seed) | - |" in text
+    assert "1 of 2 runs finished" in text and "| `dense-state` | 25 (1 seed) | - |" in text
 
 
 def test_a_cell_still_to_come_reads_not_yet_and_one_outside_the_grid_says_so(workdir):
@@ -161,9 +162,12 @@ def test_a_cell_still_to_come_reads_not_yet_and_one_outside_the_grid_says_so(wor
             write_eval(run, [0.5])
     text = aggregate.markdown(settings, workdir)
     # The grid's order of tasks and variants, whether or not a run of them has finished.
-    assert "| variant | Reach (ours) | Reach (paper) | Hammer (ours) | Hammer (paper) |" in text
-    assert "| `dense-state` | not yet | - | 50 ± 0 (1 seed) | - |" in text
-    assert "| `diffusion-state` | 50 ± 0 (1 seed) | - | not in the grid | - |" in text
+    assert (
+        "| variant | Reach (ours) | Reach (paper) | Hammer (ours) | Hammer (paper) | Avg (ours) | Avg (paper, same tasks) |"
+        in text
+    )
+    assert "| `dense-state` | not yet | - | 50 (1 seed) | - | 50 (1 task) | - |" in text
+    assert "| `diffusion-state` | 50 (1 seed) | - | not in the grid | - | 50 (1 task) | - |" in text
 
 
 def test_a_variant_and_a_task_with_no_finished_run_yet_have_their_row_and_column(workdir):
@@ -172,10 +176,11 @@ def test_a_variant_and_a_task_with_no_finished_run_yet_have_their_row_and_column
     settings = parse_settings(params)
     write_eval(grid(settings, workdir)[0], [0.5])  # dense-state on the first task only
     lines = aggregate.markdown(settings, workdir).splitlines()
-    assert lines[2] == "| variant | Reach (ours) | Reach (paper) | Hammer (ours) | Hammer (paper) |"
+    header = "| variant | Reach (ours) | Reach (paper) | Hammer (ours) | Hammer (paper) | Avg (ours) | Avg (paper, same tasks) |"
+    assert lines[2] == header
     assert lines[4:] == [
-        "| `dense-state` | 50 ± 0 (1 seed) | - | not yet | - |",
-        "| `diffusion-state` | not yet | - | not yet | - |",
+        "| `dense-state` | 50 (1 seed) | - | not yet | - | 50 (1 task) | - |",
+        "| `diffusion-state` | not yet | - | not yet | - | not yet | - |",
     ]
 
 

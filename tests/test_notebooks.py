@@ -278,7 +278,7 @@ def test_a_cell_still_to_come_reads_not_yet_and_stays_out_of_the_average():
     sim = plots.sim_table(pd.DataFrame(rows, columns=["variant", "task", "seeds", "top5_mean", "top5_std"]))
     assert sim.loc["3D Dense", "Box Close"].startswith("ours: not yet\npaper: ")
     assert sim.loc["3D Dense", "Peg Insert Side"].startswith("ours: not run\n")
-    assert sim.loc["3D Dense", "Avg"].startswith("ours: 40 ± 10\n(1/11 tasks)\n")
+    assert sim.loc["3D Dense", "Avg"].startswith("ours: 40 ± 10 (1/11 tasks)\n")
 
 
 def test_a_cell_with_fewer_seeds_than_the_rest_says_how_many(tmp_path):
@@ -382,3 +382,24 @@ def test_the_render_stage_swaps_in_a_whole_folder_reproducibly_and_refuses_missi
     ):
         render.render("table_sim", layout)
     assert {p.name: p.read_bytes() for p in written.iterdir()} == before, "the committed figures stay"
+
+
+def test_table_1_names_a_narrower_unet_than_dp3s_and_its_avg_carries_the_stratified_difference():
+    rows = [("dense-pointcloud", "3D Dense", "hammer-v3", 3, 41.0, 14.0), ("dense-pointcloud", "3D Dense", "box-close-v3", 3, 61.0, 12.0),
+            ("diffusion-pointcloud", "DP3-small (64-128-256)", "hammer-v3", 3, 30.0, 14.0),
+            ("diffusion-pointcloud", "DP3-small (64-128-256)", "box-close-v3", 1, 45.0, np.nan)]  # fmt: skip
+    table = pd.DataFrame(rows, columns=["variant", "name", "task", "seeds", "top5_mean", "top5_std"])
+    comparisons = pd.DataFrame(
+        [("baseline", "Avg", 2, "dense-pointcloud", "diffusion-pointcloud", 13.5, -1.0, 27.0)],
+        columns=["kind", "task", "tasks", "variant", "reference", "difference", "low", "high"],
+    )
+    sim = plots.sim_table(table, comparisons)
+    assert "DP3" not in sim.index and "DP3\n(ours: DP3-small (64-128-256))" in sim.index
+    # One seed has no std (ddof 1): its mean alone, and the Avg's std is undefined too.
+    assert sim.loc["DP3\n(ours: DP3-small (64-128-256))", "Box Close"].startswith("ours: 45\n(1 of 3 seeds)\n")
+    dense_avg = sim.loc["3D Dense", "Avg"]
+    assert dense_avg == "ours: 51 ± 13 (2/11 tasks)\npaper: 72 ± 4; same 2: 84\nvs DP3-small +14 [-1, +27]"
+    curves = table.assign(epoch=40, seed=0, success=table["top5_mean"])
+    labels, colours = plots._labels(curves, plots.WALLCLOCK_VARIANTS)
+    assert labels["diffusion-pointcloud"] == "DP3-small (64-128-256)" and labels["dense-pointcloud"] == "3D Dense"
+    assert colours["DP3-small (64-128-256)"] == plots.EFFICIENCY_COLOURS["DP3"]

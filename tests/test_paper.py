@@ -83,3 +83,17 @@ def test_the_average_column_is_the_mean_over_the_eleven_tasks():
 def test_every_metaworld_task_is_a_column_of_table_1():
     assert set(paper.METAWORLD_TASKS.values()) == set(paper.SIM_BENCHMARKS["MetaWorld"])
     assert all(len(values) == len(paper.LEARNING_EFFICIENCY_EPOCHS) for values in paper.LEARNING_EFFICIENCY.values())
+
+
+@pytest.mark.parametrize(("down_dims", "name"), [((512, 1024, 2048), "DP3"), ((128, 256, 384), "Simple DP3"),
+                                                 ((64, 128, 256), "DP3-small (64-128-256)"),
+                                                 ((1024, 2048, 4096), "DP3-wide (1024-2048-4096)")])  # fmt: skip
+def test_a_3d_diffusion_head_is_named_by_its_unets_width_never_dp3_unless_it_is_dp3s(down_dims, name):
+    assert paper.variant_name("diffusion-pointcloud", "diffusion", "pointcloud", down_dims) == name
+    assert paper.variant_name("dense-pointcloud", "dense", "pointcloud", None) == "3D Dense"
+    assert paper.variant_name("my-variant", "dense", "state", None) == "my-variant"
+
+
+def test_the_papers_average_over_a_subset_of_tasks_is_table_1s_rule_on_those_columns():
+    assert paper.reported_average("3D Dense", ["Hammer", "Box Close"]) == (84.5, 4.0)
+    assert paper.reported_average("3D Dense", []) is None and paper.reported_average("ACT", ["Hammer"]) is None

@@ -33,10 +33,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import comparison, runtime
+from . import comparison, paper, runtime
 from .atomic import replacing
+from .config import METHOD_SPECS
+from .evaluations import read_evaluation
 from .metrics import top_k_mean
 from .runs import Layout, Run, grid
+from .schema import build
 from .settings import Budget, Settings, load_settings
 
 
@@ -46,6 +49,7 @@ def finished(runs: list[Run]) -> list[Run]:
 
 
 def load_evaluations(runs: list[Run]) -> list[dict]:
+    """Each run's eval.json, checked against the run (`read_evaluation`)."""
     missing = [run for run in runs if not run.evaluation.is_file()]
     if missing:
         run = missing[0]
@@ -53,11 +57,11 @@ def load_evaluations(runs: list[Run]) -> list[dict]:
             f"{run.evaluation}: missing; run `dvc repro {run.evaluate_stage}`"
             f" ({len(missing)} of {len(runs)} evaluations missing)"
         )
-    return [json.loads(run.evaluation.read_text()) for run in runs]
+    return [read_evaluation(run) for run in runs]
 
 
 def curves(evaluations: list[dict], settings: Settings) -> pd.DataFrame:
-    rows = []
+    rows, named = [], names(settings)
     for ev in evaluations:
         variant = settings.variant(ev["variant"])
         rates = [point["success_rate"] for point in ev["test_points"]]
@@ -67,6 +71,7 @@ def curves(evaluations: list[dict], settings: Settings) -> pd.DataFrame:
                     "variant": ev["variant"],
                     "method": variant.method,
                     "modality": variant.modality,
+                    "name": named[ev["variant"]],
                     "task": ev["task"],
                     "seed": ev["seed"],
                     "test_point": i + 1,
@@ -91,10 +96,21 @@ def wallclock_curves(runs: list[Run], curve: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=[*curve.columns, "train_hours"])
 
 
+def names(settings: Settings) -> dict[str, str]:
+    """Each variant's name in tables and figures (`paper.variant_name`: DP3 by its UNet's width)."""
+    out = {}
+    for name, variant in settings.variants.items():
+        head = build(METHOD_SPECS[variant.method].config, variant.head, f"variants.{name}.head")
+        out[name] = paper.variant_name(name, variant.method, variant.modality, getattr(head, "down_dims", None))
+    return out
+
+
 def table(evaluations: list[dict], settings: Settings, to_come: list[Run] = ()) -> pd.DataFrame:
     """Per variant x task, over the seeds evaluated; a cell of `to_come` (the unfinished runs of a grid in
     progress) with none evaluated yet is a row of 0 seeds, at its planned budget, so that the notebooks' tables
-    say "not yet" there rather than "not run"."""
+    say "not yet" there rather than "not run". Stds are over seeds with ddof 1 (NaN for one seed); `name` is
+    the variant's in tables and figures (`names`). Table 1's Avg is drawn from these rows (`plots.sim_table`),
+    and its interval is comparison.csv's row of task "Avg"."""
     runs = pd.DataFrame(
         [
             {
@@ -114,62 +130,76 @@ def table(evaluations: list[dict], settings: Settings, to_come: list[Run] = ()) 
         .agg(
             seeds=("seed", "count"),
             top5_mean=("top5", "mean"),
-            top5_std=("top5", lambda x: np.std(x)),
+            top5_std=("top5", lambda x: np.std(x, ddof=1) if len(x) > 1 else np.nan),
             final_mean=("final", "mean"),
-            final_std=("final", lambda x: np.std(x)),
+            final_std=("final", lambda x: np.std(x, ddof=1) if len(x) > 1 else np.nan),
             episodes=("episodes", "max"),
             epochs=("epochs", "max"),
         )
         .reset_index()
     )
-    out.insert(1, "method", [settings.variant(v).method for v in out["variant"]])
-    out.insert(2, "modality", [settings.variant(v).modality for v in out["variant"]])
-    out.insert(len(out.columns) - 2, "scale", settings.scale)
     done = set(zip(out["variant"], out["task"]))
     cells = {(run.variant, run.task): settings.budget(run.extra) for run in to_come}
     waiting = [
-        {"variant": variant, "method": settings.variant(variant).method, "modality": settings.variant(variant).modality,
-         "task": task, "seeds": 0, "scale": settings.scale, "episodes": budget.episodes, "epochs": budget.epochs}
+        {"variant": variant, "task": task, "seeds": 0, "episodes": budget.episodes, "epochs": budget.epochs}
         for (variant, task), budget in cells.items() if (variant, task) not in done
     ]  # fmt: skip
-    if waiting:
-        out = pd.concat([out, pd.DataFrame(waiting, columns=out.columns)], ignore_index=True)
+    out = pd.concat([out, pd.DataFrame(waiting, columns=out.columns)], ignore_index=True) if waiting else out
+    named = names(settings)
+    out.insert(1, "method", [settings.variant(v).method for v in out["variant"]])
+    out.insert(2, "modality", [settings.variant(v).modality for v in out["variant"]])
+    out.insert(3, "name", [named[v] for v in out["variant"]])
+    out.insert(len(out.columns) - 2, "scale", settings.scale)
     return out.round(2)
 
 
 def markdown(settings: Settings, layout: Layout) -> str:
-    """Top-5 success of the profile's finished runs, mean ± std over the seeds done, beside Table 1: a row per
-    variant and a column per task of the grid, "not yet" where its runs are still to come, "not in the grid"
-    where it has none (an extra variant's other tasks)."""
-    from . import paper
-
+    """Top-5 success of the profile's finished runs, mean ± std (ddof 1) over the seeds done, beside Table 1: a
+    row per variant (its name where that is not its Table 1 row's, `names`) and a column per task of the grid,
+    "not yet" where its runs are still to come, "not in the grid" where it has none (an extra variant's other
+    tasks); with more than one task, the Avg over the tasks run (Table 1's rule, `paper.average`) beside the
+    paper's Avg over the same tasks."""
     runs = grid(settings, layout)
     done = finished(runs)
     if not done:
         return f"No run of profile `{settings.scale}` has finished yet."
     frame = table(load_evaluations(done), settings, [run for run in runs if run not in done])
     tasks = list(dict.fromkeys(run.task for run in runs))
-    names = {variant: method for method, variant in paper.SIM_ROWS.items()}
+    named = names(settings)
+    # Each variant's Table 1 row: its own, or the method it is by name (DP3 at DP3's width, dp3-pointcloud).
+    rows = {variant: method for method, variant in paper.SIM_ROWS.items()}
+    rows |= {variant: name for variant, name in named.items() if variant not in rows and name in paper.TABLE_SIM}
     header = ["variant"] + [
         f"{paper.TASK_COLUMNS.get(task, task)} {side}" for task in tasks for side in ("(ours)", "(paper)")
     ]
+    header += ["Avg (ours)", "Avg (paper, same tasks)"] if len(tasks) > 1 else []
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for variant in dict.fromkeys(run.variant for run in runs):
-        cells = []
+        cells, ran = [], []
         for task in tasks:
             row = frame[(frame["variant"] == variant) & (frame["task"] == task)]
             seeds = 0 if row.empty else int(row.seeds.iloc[0])
             if seeds:
-                ours = f"{row.top5_mean.iloc[0]:.0f} ± {row.top5_std.iloc[0]:.0f} ({seeds} seed{'s' * (seeds != 1)})"
-            reported = paper.TABLE_SIM.get(names.get(variant, ""), {}).get(paper.TASK_COLUMNS.get(task, ""))
+                mean, std = row.top5_mean.iloc[0], row.top5_std.iloc[0]
+                ours = f"{mean:.0f}{'' if np.isnan(std) else f' ± {std:.0f}'} ({seeds} seed{'s' * (seeds != 1)})"
+                ran.append((task, (mean, std)))
+            reported = paper.TABLE_SIM.get(rows.get(variant, ""), {}).get(paper.TASK_COLUMNS.get(task, ""))
             if not seeds:  # a cell of the grid has a row, of 0 seeds while its runs are to come
                 ours = "not in the grid" if row.empty else "not yet"
             cells += [ours, "-" if reported is None else f"{reported[0]} ± {reported[1]}"]
-        lines.append(f"| `{variant}` | " + " | ".join(cells) + " |")
+        if len(tasks) > 1:
+            mean, std = paper.average([cell for _, cell in ran])
+            columns = [paper.TASK_COLUMNS.get(task, task) for task, _ in ran]
+            same = paper.reported_average(rows.get(variant, ""), columns)
+            spread = "" if np.isnan(std) else f" ± {std:.0f}"
+            avg = f"{mean:.0f}{spread} ({len(ran)} task{'s' * (len(ran) != 1)})" if ran else "not yet"
+            cells += [avg, "-" if same is None else f"{same[0]:.0f} ± {same[1]:.0f}"]
+        label = f"`{variant}`" + ("" if named[variant] in (variant, rows.get(variant)) else f" ({named[variant]})")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
     note = f"Profile `{settings.scale}`: {budget_note(settings.budget(extra=False))}"
     if settings.train.extra_variants and settings.budget(extra=True) != settings.budget(extra=False):
         note += f"; its extra grid ({', '.join(settings.train.extra_variants)}): {budget_note(settings.budget(True))}"
-    note += f"; {len(done)} of {len(runs)} runs finished."
+    note += f"; {len(done)} of {len(runs)} runs finished; ± is the std over seeds (ddof 1)."
     return "\n".join([note, "", *lines])
 
 
@@ -210,7 +240,7 @@ def evaluation_cost(settings: Settings, layout: Layout) -> str:
     rows = {}
     for run in finished(grid(settings, layout)):
         if run.eval_timing.is_file():
-            steps = sum(point["env_steps"] for point in json.loads(run.evaluation.read_text())["test_points"])
+            steps = sum(point["env_steps"] for point in read_evaluation(run)["test_points"])
             timing = json.loads(run.eval_timing.read_text())
             rows.setdefault(run.variant, []).append((timing["seconds"], steps, timing["workers"]))
     if not rows:

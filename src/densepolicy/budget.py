@@ -17,6 +17,7 @@ import argparse
 import json
 from statistics import mean
 
+from .evaluations import read_evaluation
 from .runs import Layout, Run, grid
 from .settings import Settings, load_settings
 
@@ -28,7 +29,7 @@ def _measured(settings: Settings, layout: Layout) -> dict[tuple[str, str], dict[
     cells: dict[tuple[str, str], list[tuple[float, float, float]]] = {}
     for run in _timed_runs(grid(settings, layout)):
         epochs = _epoch_seconds(run)
-        points = json.loads(run.evaluation.read_text())["test_points"]
+        points = read_evaluation(run)["test_points"]
         timing = json.loads(run.eval_timing.read_text())
         steps = sum(point["env_steps"] for point in points)
         episodes = sum(len(point["successes"]) for point in points)

@@ -9,11 +9,23 @@ variant's runs against another's, such as one recipe or one observation pipeline
 `interaction`, whether a change of profile (DP3's observations to ours) moves one head more than another;
 and `against`, both for every variant that two profiles train.
 
-The interval resamples the seeds of each side, and within each run the episodes of every test point,
-both with replacement, and recomputes each run's top-5 mean (DP3's metric) from the resampled test
-points; it is the 2.5 and 97.5 percentiles of the difference of the two sides' seed means. A row
-says that one side is ahead only where the interval excludes 0, and "within the spread" otherwise.
-With one seed per side the interval holds the episodes' spread only, and the row says so.
+Every run is evaluated on the same starts: episode k of every test point is start k of the task's `eval`
+split (k = 0 .. 19), for every seed and head, and eval.json lists a test point's successes in that order. So
+the starts are the units a comparison shares: an easy start succeeds at every test point and for both heads,
+and outcomes on one start correlate across test points and between heads. The bootstrap resamples them as
+such: in each draw one resample of the start indices, applied to every test point, seed and head of the
+contrast, rescores each run's test points and so its top-5 mean (DP3's metric); each side's seeds are
+resampled within it, both with replacement; the interval is the 2.5 and 97.5 percentiles of the difference of
+the two sides' seed means. (Resampling each test point's episodes on their own would treat a run's top-5 as
+resting on 100 independent episodes: too narrow where its test points share their starts' luck.) Runs whose
+episode counts differ share no starts and are refused. A row says that one side is ahead only where the
+interval excludes 0, and "within the spread" otherwise. With one seed per side the interval holds the starts'
+spread only, and the row says so.
+
+A contrast planned on more than one task also has a row of task "Avg" (`average`): over the tasks both sides
+ran, the mean of each side's top-5 seed means beside the paper's Avg over the same tasks, and the mean of the
+task differences, its bootstrap interval stratified by task (each task's starts, a different environment's,
+and seeds resampled within it, then the task differences averaged in each draw) and its Welch t interval.
 
 With a handful of seeds that interval is narrow: resampling 3 seeds gives their mean 2/3 of the variance
 that the seeds' spread estimates, and its percentiles sit near the normal's 2.0 standard errors, where
@@ -30,13 +42,14 @@ difference can be read apart from what the method does.
 from __future__ import annotations
 
 import argparse
-import json
 from collections.abc import Callable
 
 import numpy as np
 import pandas as pd
 from scipy import stats
 
+from . import paper
+from .evaluations import read_evaluation
 from .metrics import TOP_K
 from .runs import Layout, Run, grid
 from .settings import Settings, load_settings
@@ -45,39 +58,65 @@ DRAWS = 10_000
 NAN = float("nan")
 
 
-def _run_draws(test_points: list[list[bool]], draws: int, rng: np.random.Generator) -> np.ndarray:
-    """(draws,) top-5 means of one run, its episodes resampled within every test point."""
-    successes = np.array(test_points, dtype=float)  # (test points, episodes)
-    points, episodes = successes.shape
-    picks = rng.integers(0, episodes, (draws, points, episodes))
-    rates = np.take_along_axis(np.broadcast_to(successes, (draws, points, episodes)), picks, 2).mean(2)
-    return np.sort(rates, 1)[:, ::-1][:, :TOP_K].mean(1)
+Terms = list[tuple[list, float]]  # (runs, weight): a weighted sum of heads' top-5 seed means, the weights ±1 in a
+# difference or a difference of differences, ±1/T in an average over T tasks
 
 
-def _head_draws(runs: list[list[list[bool]]], draws: int, rng: np.random.Generator) -> np.ndarray:
-    """(draws,) seed means of one head: seeds resampled, and episodes within each run."""
-    per_run = np.stack([_run_draws(run, draws, rng) for run in runs])  # (seeds, draws)
+def _episodes(strata: list[Terms], names: list[list[str]] | None) -> list[int]:
+    """Each stratum's episodes per test point, which every run of it must share: its starts (`split="eval"`,
+    k = 0 .. episodes - 1, at every test point of every run) are the units the bootstrap resamples. A ValueError
+    naming each term's episode counts where a stratum's runs differ."""
+    out = []
+    for i, terms in enumerate(strata):
+        counts = [sorted({len(point) for run in runs for point in run}) for runs, _ in terms]
+        if len({n for term in counts for n in term}) != 1:
+            named = names[i] if names else [f"term {j}" for j in range(len(terms))]
+            said = ", ".join(f"{name}: {'/'.join(map(str, n))}" for name, n in zip(named, counts))
+            raise ValueError(f"episodes per test point differ ({said}): a contrast resamples the starts its runs share")
+        out.append(counts[0][0])
+    return out
+
+
+def _term_draws(runs: list, counts: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """(draws,) seed means of one head's top-5: each run's test points rescored on the resampled starts
+    (`counts`, (draws, episodes): how often each start is drawn), then its seeds resampled."""
+    per_run = []
+    for run in runs:
+        rates = counts @ np.asarray(run, dtype=float).T / counts.shape[1]  # (draws, test points)
+        per_run.append(np.sort(rates, 1)[:, ::-1][:, :TOP_K].mean(1))
+    per_run = np.stack(per_run)  # (seeds, draws)
+    draws = counts.shape[0]
     seeds = rng.integers(0, len(runs), (draws, len(runs)))
     return per_run[seeds, np.arange(draws)[:, None]].mean(1)
 
 
-Terms = list[tuple[list, int]]  # (runs, +1 or -1): a signed sum of heads' top-5 seed means
-
-
-def bootstrap_contrast(terms: Terms, draws: int = DRAWS, seed: int = 0) -> tuple[float, float, float]:
-    """(the signed sum of the terms' top-5 seed means, its 2.5 and 97.5 percentiles), each term's runs resampled
-    as `_head_draws` does: a difference of two heads, or a difference of two such differences. Seeded: the same
-    runs give the same interval."""
+def bootstrap_strata(
+    strata: list[Terms], draws: int = DRAWS, seed: int = 0, names: list[list[str]] | None = None
+) -> tuple[float, float, float]:
+    """(the sum over `strata` of each one's weighted sum of its terms' top-5 seed means, its 2.5 and 97.5
+    percentiles). In each draw every stratum (a task) resamples its starts once, shared by all its terms, and
+    each term its seeds; the strata are independent of one another. `names` (per stratum, per term) name the
+    sides in the error where their episodes differ. Seeded: the same runs give the same interval."""
     rng = np.random.default_rng(seed)
-    observed = sum(sign * _top5_mean(runs) for runs, sign in terms)
-    contrast = sum(sign * _head_draws(runs, draws, rng) for runs, sign in terms)
+    observed, contrast = 0.0, np.zeros(draws)
+    for terms, episodes in zip(strata, _episodes(strata, names)):
+        counts = rng.multinomial(episodes, np.full(episodes, 1 / episodes), size=draws).astype(float)
+        for runs, weight in terms:
+            observed += weight * _top5_mean(runs)
+            contrast += weight * _term_draws(runs, counts, rng)
     low, high = np.percentile(contrast, [2.5, 97.5])
     return float(observed), float(low), float(high)
 
 
+def bootstrap_contrast(terms: Terms, draws: int = DRAWS, seed: int = 0) -> tuple[float, float, float]:
+    """(the weighted sum of the terms' top-5 seed means, its 2.5 and 97.5 percentiles) on one task, its starts
+    shared by every term: a difference of two heads, or a difference of two such differences."""
+    return bootstrap_strata([terms], draws, seed)
+
+
 def bootstrap_difference(ours: list, theirs: list, draws: int = DRAWS, seed: int = 0) -> tuple[float, float, float]:
     """(difference of top-5 seed means, 2.5 and 97.5 percentiles): each argument a list of runs, a run a list
-    of test points, a test point its episodes' successes."""
+    of test points, a test point its episodes' successes in the order of their starts."""
     return bootstrap_contrast([(ours, 1), (theirs, -1)], draws, seed)
 
 
@@ -91,14 +130,16 @@ def _top5_mean(runs: list) -> float:
 
 
 def welch_interval(terms: Terms) -> tuple[float, float]:
-    """The 95% Welch t interval of the signed sum of the terms' mean top-5 over seeds, each run one observation
-    and each term's seeds independent of the others' (the Welch-Satterthwaite degrees of freedom); NaN with
-    fewer than 2 seeds in a term (no spread to estimate), and the sum itself where no term's seeds spread."""
-    top5s = [(_top5s(runs), sign) for runs, sign in terms]
+    """The 95% Welch t interval of the weighted sum of the terms' mean top-5 over seeds, each run one observation
+    and each term's seeds independent of the others' (Welch-Satterthwaite's degrees of freedom for a weighted
+    sum of independent means: each term's variance weight**2 s**2 / n); NaN with fewer than 2 seeds in a term
+    (no spread to estimate), and the sum itself where no term's seeds spread. Like the per-task one, it holds
+    the starts fixed: it reads their noise only through the seeds' spread."""
+    top5s = [(_top5s(runs), weight) for runs, weight in terms]
     if any(len(a) < 2 for a, _ in top5s):
         return NAN, NAN
-    contrast = sum(sign * a.mean() for a, sign in top5s)
-    variances = [a.var(ddof=1) / len(a) for a, _ in top5s]
+    contrast = sum(weight * a.mean() for a, weight in top5s)
+    variances = [weight**2 * a.var(ddof=1) / len(a) for a, weight in top5s]
     if sum(variances) == 0:
         return float(contrast), float(contrast)
     dof = sum(variances) ** 2 / sum(v**2 / (len(a) - 1) for v, (a, _) in zip(variances, top5s))
@@ -165,7 +206,7 @@ def every_test_point(epoch: int, last: int) -> bool:
 
 def successes(run: Run, keep: Keep = every_test_point) -> list[list[bool]]:
     """Each kept test point's per-episode successes of a finished run (its eval.json)."""
-    points = json.loads(run.evaluation.read_text())["test_points"]
+    points = read_evaluation(run)["test_points"]
     kept = [point["successes"] for point in points if keep(point["epoch"], points[-1]["epoch"])]
     if not kept:
         raise ValueError(f"{run.evaluation}: none of its test points (epochs {[p['epoch'] for p in points]}) is kept")
@@ -181,20 +222,23 @@ def finished_successes(runs: list[Run], keep: Keep = every_test_point) -> dict[t
     return out
 
 
-COLUMNS = ["kind", "task", "variant", "reference", "seeds", "reference_seeds", "top5", "reference_top5", "difference",
-           "low", "high", "reading", "t_low", "t_high", "t_reading"]  # fmt: skip
+COLUMNS = ["kind", "task", "tasks", "variant", "reference", "seeds", "reference_seeds", "top5", "reference_top5",
+           "paper_top5", "paper_reference_top5", "difference", "low", "high", "reading", "t_low", "t_high",
+           "t_reading"]  # fmt: skip
 
 
 NOT_YET = dict(difference=NAN, low=NAN, high=NAN, reading="not yet", t_low=NAN, t_high=NAN, t_reading="not yet")
 
 
-def _intervals(terms: Terms, variant: str, reference: str) -> dict:
-    """A contrast's columns: its value with the 95% bootstrap and Welch t intervals (percent), each with its
-    reading, `variant` ahead where an interval is above 0 and `reference` where it is below."""
-    difference, low, high = bootstrap_contrast(terms)
+def _intervals(strata: list[Terms], names: list[list[str]], variant: str, reference: str) -> dict:
+    """A contrast's columns: its value with the 95% bootstrap (`bootstrap_strata`) and Welch t intervals
+    (percent), each with its reading, `variant` ahead where an interval is above 0 and `reference` where it is
+    below; `names` name each stratum's terms in the error where their episodes differ."""
+    difference, low, high = bootstrap_strata(strata, names=names)
+    terms = [term for stratum in strata for term in stratum]
     reading = verdict(low, high, variant, reference)
     if all(len(runs) == 1 for runs, _ in terms):
-        reading += " (one seed each: episodes only)"
+        reading += " (one seed each: starts only)"
     t_low, t_high = welch_interval(terms)
     t_reading = NO_SEED_SPREAD if np.isnan(t_low) else verdict(t_low, t_high, variant, reference)
     return {
@@ -203,33 +247,70 @@ def _intervals(terms: Terms, variant: str, reference: str) -> dict:
     }  # fmt: skip
 
 
+def _reported(variant: str, reference: str, tasks: list[str]) -> dict:
+    """The paper's Table 1 value of each side over `tasks` (its Avg over them where there are several,
+    `paper.reported_average`), for a variant that is one of Table 1's rows; NaN otherwise."""
+    rows = {ours: method for method, ours in paper.SIM_ROWS.items()}
+    columns = [paper.TASK_COLUMNS.get(task, task) for task in tasks]
+    reported = [paper.reported_average(rows.get(side, ""), columns) for side in (variant, reference)]
+    return dict(zip(("paper_top5", "paper_reference_top5"), (NAN if r is None else r[0] for r in reported)))
+
+
 def row(kind: str, task: str, variant: str, reference: str, ours: list, theirs: list) -> dict:
     """One comparison (`kind`: baseline, ablation, across profiles): each side's top-5 mean over its
-    finished runs (percent, unrounded: a table rounds once; NaN while a side has none), the difference with
-    its 95% bootstrap interval and Welch t interval, each with its reading, once both sides have a run ("not
-    yet" before)."""
-    out = dict(kind=kind, task=task, variant=variant, reference=reference, seeds=len(ours), reference_seeds=len(theirs))
+    finished runs (percent, unrounded: a table rounds once; NaN while a side has none) with the paper's
+    beside it where Table 1 has both, the difference with its 95% bootstrap interval and Welch t interval,
+    each with its reading, once both sides have a run ("not yet" before)."""
+    out = dict(kind=kind, task=task, tasks=1, variant=variant, reference=reference, seeds=len(ours),
+               reference_seeds=len(theirs))  # fmt: skip
     out |= {
         "top5": 100 * _top5_mean(ours) if ours else NAN,
         "reference_top5": 100 * _top5_mean(theirs) if theirs else NAN,
-    }
+    } | _reported(variant, reference, [task])
     if not ours or not theirs:
         return out | NOT_YET
-    return out | _intervals([(ours, 1), (theirs, -1)], variant, reference)
+    names = [[f"{variant} on {task}", f"{reference} on {task}"]]
+    return out | _intervals([[(ours, 1), (theirs, -1)]], names, variant, reference)
+
+
+def average(kind: str, variant: str, reference: str, sides: dict[str, tuple[list, list]]) -> dict:
+    """The `row` of task "Avg": over the tasks of `sides` (task -> (ours, theirs)) that both sides ran, the
+    mean of each side's top-5 seed means (`top5`, `reference_top5`), the paper's Avg over those same tasks
+    beside them, and the mean of the task differences with its bootstrap interval stratified by task (each
+    task's starts and seeds resampled within it, `bootstrap_strata`) and its Welch t interval (the mean as a
+    weighted sum of the tasks' independent seed means, `welch_interval`). `tasks` counts the tasks averaged;
+    `seeds`, `reference_seeds` are each side's fewest seeds on one of them. "not yet" until one task has both."""
+    ran = {task: pair for task, pair in sides.items() if all(pair)}
+    out = dict(kind=kind, task=paper.AVG, tasks=len(ran), variant=variant, reference=reference)
+    if not ran:
+        sides_nan = dict(top5=NAN, reference_top5=NAN, paper_top5=NAN, paper_reference_top5=NAN)
+        return out | dict(seeds=0, reference_seeds=0) | sides_nan | NOT_YET
+    weight = 1 / len(ran)
+    out |= {
+        "seeds": min(len(ours) for ours, _ in ran.values()),
+        "reference_seeds": min(len(theirs) for _, theirs in ran.values()),
+        "top5": 100 * np.mean([_top5_mean(ours) for ours, _ in ran.values()]),
+        "reference_top5": 100 * np.mean([_top5_mean(theirs) for _, theirs in ran.values()]),
+    } | _reported(variant, reference, list(ran))
+    strata = [[(ours, weight), (theirs, -weight)] for ours, theirs in ran.values()]
+    names = [[f"{variant} on {task}", f"{reference} on {task}"] for task in ran]
+    return out | _intervals(strata, names, variant, reference)
 
 
 def _frame(settings: Settings, runs: list[Run], keep: Keep = every_test_point, kinds=("baseline", "ablation")):
     """A `row` of each contrast of `kinds` on every task where both sides are planned, from the finished runs
-    among `runs`, each scored over the test points it `keep`s."""
+    among `runs`, each scored over the test points it `keep`s; then, for a contrast planned on more than one
+    task, its `average`."""
     planned = {(run.variant, run.task) for run in runs}
     done = finished_successes(runs, keep)
-    rows = [
-        row(kind, task, variant, reference, done.get((variant, task), []), done.get((reference, task), []))
-        for kind, variant, reference in contrasts(settings)
-        if kind in kinds
-        for task in dict.fromkeys(run.task for run in runs)
-        if {(variant, task), (reference, task)} <= planned
-    ]
+    rows = []
+    for kind, variant, reference in (contrast for contrast in contrasts(settings) if contrast[0] in kinds):
+        tasks = [task for task in dict.fromkeys(run.task for run in runs)
+                 if {(variant, task), (reference, task)} <= planned]  # fmt: skip
+        sides = {task: (done.get((variant, task), []), done.get((reference, task), [])) for task in tasks}
+        rows += [row(kind, task, variant, reference, *pair) for task, pair in sides.items()]
+        if len(tasks) > 1:
+            rows.append(average(kind, variant, reference, sides))
     return pd.DataFrame(rows, columns=COLUMNS)
 
 
@@ -287,16 +368,19 @@ def interaction(
     partner = (partners or {}).get
     a, b = (_finished(changed, v, task) for v in (variant, reference))
     a_base, b_base = (_finished(base, partner(v, v), task) for v in (variant, reference))
-    out = dict(
-        kind="interaction", task=task, variant=variant, reference=reference, seeds=len(a), reference_seeds=len(b)
-    )
+    out = dict(kind="interaction", task=task, tasks=1, variant=variant, reference=reference, seeds=len(a),
+               reference_seeds=len(b))  # fmt: skip
     out |= {
         "top5": 100 * (_top5_mean(a) - _top5_mean(a_base)) if a and a_base else NAN,
         "reference_top5": 100 * (_top5_mean(b) - _top5_mean(b_base)) if b and b_base else NAN,
-    }
+        "paper_top5": NAN, "paper_reference_top5": NAN,
+    }  # fmt: skip
     if not (a and a_base and b and b_base):
         return out | NOT_YET
-    return out | _intervals([(a, 1), (a_base, -1), (b, -1), (b_base, 1)], variant, reference)
+    sides = [(changed, variant), (base, partner(variant, variant)), (changed, reference),
+             (base, partner(reference, reference))]  # fmt: skip
+    names = [f"{profile.scale}/{name} on {task}" for profile, name in sides]
+    return out | _intervals([[(a, 1), (a_base, -1), (b, -1), (b_base, 1)]], [names], variant, reference)
 
 
 def against(ours: Settings, theirs: Settings, partners: Partners | None = None) -> pd.DataFrame:

@@ -7,6 +7,8 @@ A value the paper leaves out ("-" in its tables) is None.
 
 from __future__ import annotations
 
+import numpy as np
+
 # Table 1 ("simtask"): success (%), mean of the top-5 test points, mean ± std over seeds 0, 1, 2.
 # Its header spells one column "Shelfplace"; the paper's text and figures say "Shelf Place", as we do.
 SIM_BENCHMARKS = {
@@ -37,6 +39,40 @@ SIM_ROWS = {
     "state DP (beyond the paper)": "diffusion-state",
 }
 TASK_COLUMNS = {**ADROIT_TASKS, **METAWORLD_TASKS}
+AVG = "Avg"  # Table 1's last column; ours is the task "Avg" of table_sim.csv and comparison.csv
+
+# DP3's UNet widths (its repository's configs) -> the name a row or legend gives our 3-D diffusion head
+# at that width: dp3.yaml's DP3, and simple_dp3.yaml's lighter Simple DP3 (the same encoder and workspace).
+DP3_DOWN_DIMS = (512, 1024, 2048)
+DP3_WIDTHS = {DP3_DOWN_DIMS: "DP3", (128, 256, 384): "Simple DP3"}
+
+
+def variant_name(variant: str, method: str, modality: str, down_dims: tuple[int, ...] | None) -> str:
+    """The name every table and figure gives a variant: its Table 1 row, but the 3-D diffusion head named by its
+    UNet's width `down_dims` (`DP3_WIDTHS`; any other width, say 64-128-256, "DP3-small (64-128-256)"), so that
+    a narrower UNet is never shown as DP3; a variant outside Table 1, its own name."""
+    if method == "diffusion" and modality == "pointcloud":
+        size = "small" if sum(down_dims) < sum(DP3_DOWN_DIMS) else "wide"
+        return DP3_WIDTHS.get(tuple(down_dims), f"DP3-{size} ({'-'.join(map(str, down_dims))})")
+    return {ours: row for row, ours in SIM_ROWS.items()}.get(variant, variant)
+
+
+def average(cells: list[tuple[float, float]]) -> tuple[float, float]:
+    """Table 1's Avg of (mean, std) cells: the mean of the means and the mean of the stds, as the paper
+    computes its own (tests/test_paper.py); NaN where there are none."""
+    if not cells:
+        return float("nan"), float("nan")
+    means, stds = zip(*cells)
+    return float(np.mean(means)), float(np.mean(stds))
+
+
+def reported_average(method: str, columns: list[str]) -> tuple[float, float] | None:
+    """The paper's Avg of `method` over `columns` only (the tasks that ours ran), None unless Table 1 has
+    `method` on every one of them."""
+    reported = TABLE_SIM.get(method, {})
+    if not columns or not set(columns) <= reported.keys():
+        return None
+    return average([reported[column] for column in columns])
 
 
 def _row(*cells: tuple[int, int]) -> dict[str, tuple[int, int]]:

@@ -150,7 +150,8 @@ def _save(fig, path: str | Path):
 
 
 def _mean_std(mean: float, std: float) -> str:
-    return f"{mean:.0f} ± {std:.0f}"
+    """ "mean ± std"; the mean alone where there is no std (one seed: ddof 1 leaves it undefined)."""
+    return f"{mean:.0f}" if np.isnan(std) else f"{mean:.0f} ± {std:.0f}"
 
 
 def _ours(result, seeds: int) -> str:
@@ -168,10 +169,14 @@ def _most_seeds(table: pd.DataFrame | None) -> int:
     return 0 if table is None or table.empty else int(table["seeds"].max())
 
 
-def sim_table(table: pd.DataFrame | None) -> pd.DataFrame:
+def sim_table(table: pd.DataFrame | None, comparisons: pd.DataFrame | None = None) -> pd.DataFrame:
     """Table 1 as text: one cell per method x task, ours above the paper's; "not yet" where the grid's runs are
-    still to come, "not run" where it has none."""
+    still to come, "not run" where it has none. A row whose variant the table names otherwise than the paper's
+    method (`paper.variant_name`: a narrower UNet than DP3's is DP3-small) says so in its label. A Dense row's
+    Avg adds its difference from each baseline over the tasks both ran, with the interval stratified by task
+    (`comparisons`' rows of task "Avg")."""
     ours = {} if table is None else {(r.variant, r.task): r for r in table.itertuples()}
+    names = {r.variant: r.name for r in ours.values() if "name" in table}
     seeds = _most_seeds(table)
     columns = {**{task: None for task in paper.SIM_TASKS}, **{name: env for env, name in paper.TASK_COLUMNS.items()}}
     rows = {}
@@ -187,29 +192,45 @@ def sim_table(table: pd.DataFrame | None) -> pd.DataFrame:
                 mine = "not reproducible"
             theirs = _mean_std(*reported[task]) if task in reported else "not in the paper"
             cells[task] = f"ours: {mine}\npaper: {theirs}"
-        cells["Avg"] = _average(run, reported)
-        rows[method] = cells
+        cells[paper.AVG] = _average(run, method) + _average_differences(comparisons, variant, names)
+        named = names.get(variant, method)
+        rows[method if named == method else f"{method}\n(ours: {named})"] = cells
     return pd.DataFrame.from_dict(rows, orient="index")
 
 
-def _average(run: list, reported: dict) -> str:
-    """The paper's Avg is the mean over its 11 tasks of the means and of the stds; ours, over the tasks run."""
+def _average(run: list, method: str) -> str:
+    """The Avg cell: ours over the tasks run (`paper.average`, Table 1's rule), above the paper's Avg over its 11
+    tasks and over the same tasks as ours (`paper.reported_average`)."""
     if not run:
         mine = NOT_RUN
     else:
-        mean = np.mean([r.top5_mean for _, r in run])
-        std = np.mean([r.top5_std for _, r in run])
-        mine = f"{_mean_std(mean, std)}\n({len(run)}/{len(paper.SIM_TASKS)} tasks)"  # one line overflows the PNG's cell
+        mean, std = paper.average([(r.top5_mean, r.top5_std) for _, r in run])
+        mine = f"{_mean_std(mean, std)} ({len(run)}/{len(paper.SIM_TASKS)} tasks)"
+    reported = paper.TABLE_SIM.get(method)
     if not reported:
         return f"ours: {mine}\npaper: not in the paper"
-    same = [reported[task][0] for task, _ in run]
-    subset = f"\npaper, same {len(same)}: {np.mean(same):.0f}" if same else ""
-    return f"ours: {mine}\npaper: {_mean_std(*reported['Avg'])}{subset}"
+    same = paper.reported_average(method, [task for task, _ in run])
+    subset = f"; same {len(run)}: {same[0]:.0f}" if same and len(run) < len(paper.SIM_TASKS) else ""
+    return f"ours: {mine}\npaper: {_mean_std(*reported[paper.AVG])}{subset}"
+
+
+def _average_differences(comparisons: pd.DataFrame | None, variant: str, names: dict[str, str]) -> str:
+    """Lines "vs <baseline>: difference [interval]" from the baseline comparisons' Avg rows of `variant`."""
+    if comparisons is None:
+        return ""
+    rows = comparisons[(comparisons["kind"] == "baseline") & (comparisons["task"] == paper.AVG)
+                       & (comparisons["variant"] == variant)]  # fmt: skip
+    return "".join(
+        f"\nvs {names.get(r.reference, r.reference).split(' (')[0]} {difference_text(r.difference, r.low, r.high)}"
+        for r in rows.itertuples() if not np.isnan(r.difference)
+    )  # fmt: skip
 
 
 def table_figure(cells: pd.DataFrame, path: str | Path, title: str, col_width: float = 1.25, row_height: float = 0.55):
     """A text table as a PNG, for the figures folder and the README."""
     n_rows, n_cols = cells.shape
+    lines = max(2, *(str(cell).count("\n") + 1 for cell in cells.to_numpy().flat))  # the tallest cell's
+    row_height *= lines / 2
     fig, ax = plt.subplots(figsize=(2.2 + col_width * n_cols, 0.9 + row_height * (n_rows + 1)))
     ax.axis("off")
     drawn = ax.table(
@@ -221,7 +242,7 @@ def table_figure(cells: pd.DataFrame, path: str | Path, title: str, col_width: f
     )
     drawn.auto_set_font_size(False)
     drawn.set_fontsize(7.5)
-    drawn.scale(1, 3.2)
+    drawn.scale(1, (11 * lines + 10) / 10)  # 3.2 for two lines, as every table had
     for (row, _), cell in drawn.get_celld().items():
         if row == 0:
             cell.set_text_props(weight="bold")
@@ -309,20 +330,24 @@ def difference_text(difference: float, low: float, high: float) -> str:
 def comparison_table(comparisons: pd.DataFrame | None, kind: str) -> pd.DataFrame:
     """The comparisons of one kind (`baseline`: Dense against each baseline; `ablation`: each variant against
     Dense; `across profiles`; `interaction`: each head's gain from one profile to another, and the difference of
-    the gains), one row per task and pair, from aggregate's comparison.csv: each side's top-5 success (%) over
-    its seeds so far (for `interaction`, its gain in points), the difference with its 95% bootstrap interval and
-    its Welch t interval over the seeds, and what each interval allows one to say."""
+    the gains), one row per task and pair, then their Avg over the tasks both sides ran, from aggregate's
+    comparison.csv: each side's top-5 success (%) over its seeds so far (for `interaction`, its gain in points),
+    the paper's difference on the same tasks where Table 1 has both sides, the difference with its 95%
+    bootstrap interval and its Welch t interval over the seeds, and what each interval allows one to say."""
     side, side_text = ("gain", "{:+.0f}") if kind == "interaction" else ("top-5", "{:.0f}")
-    columns = ["seeds", side, f"against: {side}", "difference [95% interval]", "reading", "t interval over seeds",
-               "reading by t"]  # fmt: skip
+    columns = ["seeds", side, f"against: {side}", "paper: difference", "difference [95% interval]", "reading",
+               "t interval over seeds", "reading by t"]  # fmt: skip
     if comparisons is None:
         return pd.DataFrame(columns=columns)
     rows = {}
     for r in comparisons[comparisons["kind"] == kind].itertuples():
-        rows[f"{paper.TASK_COLUMNS.get(r.task, r.task)}: {r.variant} against {r.reference}"] = {
+        task = f"{paper.AVG} of {r.tasks} tasks" if r.task == paper.AVG else paper.TASK_COLUMNS.get(r.task, r.task)
+        reported = getattr(r, "paper_top5", np.nan) - getattr(r, "paper_reference_top5", np.nan)
+        rows[f"{task}: {r.variant} against {r.reference}"] = {
             "seeds": f"{r.seeds} / {r.reference_seeds}",
             side: NOT_YET if np.isnan(r.top5) else side_text.format(r.top5),
             f"against: {side}": NOT_YET if np.isnan(r.reference_top5) else side_text.format(r.reference_top5),
+            "paper: difference": "" if np.isnan(reported) else f"{reported:+.0f}",
             "difference [95% interval]": "" if np.isnan(r.difference) else difference_text(r.difference, r.low, r.high),
             "reading": r.reading,
             "t interval over seeds": "" if np.isnan(r.t_low) else interval_text(r.t_low, r.t_high),
@@ -437,11 +462,12 @@ def efficiency_figure(curves: pd.DataFrame | None, path: str | Path, title: str)
     curve in its own panel."""
     import seaborn as sns
 
-    rows = {}
-    for modality, labels in EFFICIENCY_VARIANTS.items():
-        runs = pd.DataFrame() if curves is None else curves[curves["variant"].isin(labels)]
+    rows, palette = {}, {}
+    for modality, default in EFFICIENCY_VARIANTS.items():
+        runs = pd.DataFrame() if curves is None else curves[curves["variant"].isin(default)]
         if not runs.empty:
-            rows[modality] = runs.assign(method=runs["variant"].map(labels))
+            labels, colours = _labels(runs, default)
+            rows[modality], palette = runs.assign(method=runs["variant"].map(labels)), palette | colours
     tasks = {modality: sorted(runs["task"].unique()) for modality, runs in rows.items()}
     # The paper's panel closes the first row, beside the 2D runs it compares with where the profile has them.
     beside = len(next(iter(tasks.values()), []))
@@ -454,7 +480,7 @@ def efficiency_figure(curves: pd.DataFrame | None, path: str | Path, title: str)
     for row, (modality, runs) in zip(axes, rows.items()):
         for ax, task in zip(row, tasks[modality]):
             frame = runs[runs["task"] == task]
-            sns.lineplot(frame, x="epoch", y="success", hue="method", palette=EFFICIENCY_COLOURS, errorbar="sd",
+            sns.lineplot(frame, x="epoch", y="success", hue="method", palette=palette, errorbar="sd",
                          marker="o", ax=ax)  # fmt: skip
             ax.set(title=f"ours ({modality}, simulation): {paper.TASK_COLUMNS.get(task, task)}", visible=True,
                    xlabel="training epoch", ylabel="success (%)", ylim=(-3, 103))  # fmt: skip
@@ -478,6 +504,19 @@ def efficiency_figure(curves: pd.DataFrame | None, path: str | Path, title: str)
 WALLCLOCK_VARIANTS = EFFICIENCY_VARIANTS["3D"]
 
 
+def _labels(curves: pd.DataFrame, default: dict[str, str]) -> tuple[dict[str, str], dict[str, str]]:
+    """Each variant's label in a figure, and each label's colour: the figure's own (`default`), but the name the
+    results give a variant (curves.csv `name`, `paper.variant_name`) where it is not its Table 1 row's, so that
+    DP3-small is never drawn as DP3."""
+    rows = {variant: row for row, variant in SIM_ROWS.items()}
+    named = dict(zip(curves["variant"], curves["name"])) if "name" in curves else {}
+    labels = {}
+    for variant, label in default.items():
+        name = named.get(variant)
+        labels[variant] = name if name is not None and name != rows.get(variant, name) else label
+    return labels, {labels[variant]: EFFICIENCY_COLOURS[label] for variant, label in default.items()}
+
+
 def wallclock_figure(curves: pd.DataFrame | None, path: str | Path, title: str):
     """Success against the training hours spent to reach each test point, 3D Dense and DP3, per task: the
     simulation analogue of the paper's training-efficiency figure, by the clock instead of the epoch."""
@@ -486,10 +525,11 @@ def wallclock_figure(curves: pd.DataFrame | None, path: str | Path, title: str):
     runs = pd.DataFrame() if curves is None else curves[curves["variant"].isin(WALLCLOCK_VARIANTS)]
     tasks = sorted(runs["task"].unique()) if not runs.empty else []
     fig, axes = plt.subplots(1, max(1, len(tasks)), figsize=(4.2 * max(1, len(tasks)), 3.6), squeeze=False)
+    labels, palette = _labels(runs, WALLCLOCK_VARIANTS)
     for ax, task in zip(axes[0], tasks):
-        frame = runs[runs["task"] == task].assign(method=lambda f: f["variant"].map(WALLCLOCK_VARIANTS))
+        frame = runs[runs["task"] == task].assign(method=lambda f: f["variant"].map(labels))
         # Each seed's own curve: their test points fall at different hours.
-        sns.lineplot(frame, x="train_hours", y="success", hue="method", palette=EFFICIENCY_COLOURS, units="seed",
+        sns.lineplot(frame, x="train_hours", y="success", hue="method", palette=palette, units="seed",
                      estimator=None, marker="o", ax=ax)  # fmt: skip
         ax.set(
             title=paper.TASK_COLUMNS.get(task, task),

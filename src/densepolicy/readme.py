@@ -86,8 +86,17 @@ AGAINST_EVIDENCE = (
 )
 
 
-def _against_evidence(kind: str) -> Callable[[], str]:
-    """A block of the rows of one kind (`across profiles`, `interaction`) of each `AGAINST_EVIDENCE` profile."""
+# The DP3 capacity check (issue 43): DP3's own widths, and DP3-small under `fast`, each against the evidence
+# profile's DP3-small (exact kernels).
+DP3_WIDTHS = (
+    ("params-evidence-dp3.yaml", {"simple_dp3-pointcloud": "diffusion-pointcloud",
+                                  "dp3-pointcloud": "diffusion-pointcloud"}),
+)  # fmt: skip
+
+
+def _against_evidence(kind: str, profiles=AGAINST_EVIDENCE) -> Callable[[], str]:
+    """A block of the rows of one kind (`across profiles`, `interaction`) of each of `profiles` against the
+    evidence profile."""
 
     def block() -> str:
         import pandas as pd
@@ -96,7 +105,7 @@ def _against_evidence(kind: str) -> Callable[[], str]:
         from .settings import load_settings
 
         evidence = load_settings("params-evidence.yaml")
-        frames = [against(load_settings(params), evidence, partners) for params, partners in AGAINST_EVIDENCE]
+        frames = [against(load_settings(params), evidence, partners) for params, partners in profiles]
         return _markdown(pd.concat(frames, ignore_index=True), kind)
 
     return block
@@ -229,6 +238,8 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "comparison-evidence-ablation": _comparison("params-evidence.yaml", "ablation"),
     "comparison-evidence-across": _against_evidence("across profiles"),
     "comparison-evidence-interaction": _against_evidence("interaction"),
+    "comparison-evidence-dp3": _against_evidence("across profiles", DP3_WIDTHS),
+    "results-evidence-dp3": _of_profile("markdown", "params-evidence-dp3.yaml"),
     "curve-evidence-ourobs": _of_profile("curve_markdown", "params-evidence-ourobs.yaml"),
     "comparison-evidence-ourobs": _comparison("params-evidence-ourobs.yaml", "baseline"),
     "comparison-evidence-scorings": _scorings("params-evidence.yaml"),
