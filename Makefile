@@ -49,10 +49,11 @@ repro-serial: venv profile-params machine
 
 # Did you reproduce us? Reruns every stage of the profile from scratch through the sweep (its runs
 # JOBS at a time, or SWEEP's backend), then lists what differs from the commit: timings only means
-# every result was reproduced bit for bit.
+# every result was reproduced bit for bit. It first says, per run, whether this machine's kernels can
+# reproduce it bit for bit; a run that cannot is compared by its success, within the spread.
 check-reproduced: venv profile-check machine
 	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/python -m densepolicy.sweep --force $(PROFILE_FLAG) $(SWEEP)
-	$(VENV)/bin/python -m densepolicy.reproduced
+	$(VENV)/bin/python -m densepolicy.reproduced $(if $(PROFILE),--params params-$(PROFILE).yaml)
 
 # The profile stage depends on the name of the device it would time, so its timings are redone on
 # another machine (and kept on this one); rewritten only when the name changes.
