@@ -7,8 +7,9 @@ scale: evidence
 
 demos:
   # Four of the paper's tasks where its margin over DP3 is large (Table 1: Hammer 100 vs 76, Shelf Place
-  # 77 vs 17, Box Close 69 vs 42, Disassemble 98 vs 69).
-  tasks: [hammer-v3, shelf-place-v3, box-close-v3, disassemble-v3]
+  # 77 vs 17, Box Close 69 vs 42, Disassemble 98 vs 69), then Table 1's other three MetaWorld columns (issue 43:
+  # Bin Picking 47 vs 34, Peg Insert Side 82 vs 69, Reach 31 vs 24).
+  tasks: [hammer-v3, shelf-place-v3, box-close-v3, disassemble-v3, bin-picking-v3, peg-insert-side-v3, reach-v3]
 adroit:
   # CPU budget: none (the 100-epoch cpu profile put both heads near 0 on Door).
   tasks: []
@@ -21,9 +22,10 @@ encoders:
   pointcloud: {point_dims: [64, 128]}
 
 train:
-  # 3D Dense against DP3-small on the four MetaWorld tasks, 3 seeds, both in DP3's workspace.
+  # 3D Dense against DP3-small on Table 1's seven MetaWorld columns, 3 seeds, both in DP3's workspace. DP3-small
+  # stands in for DP3: Simple DP3 (DP3's own lighter UNet) was within its spread on Hammer (params-evidence-dp3.yaml).
   variants: [dense-pointcloud, diffusion-pointcloud]
-  tasks: [hammer-v3, shelf-place-v3, box-close-v3, disassemble-v3]
+  tasks: [hammer-v3, shelf-place-v3, box-close-v3, disassemble-v3, bin-picking-v3, peg-insert-side-v3, reach-v3]
   # CPU budget: 400 of 3000 epochs (13%; on Hammer 4400 optimizer steps, about 10% of DP3's 45000), from the budget
   # pilot (results/cpu-pilot, 600 epochs): 3D Dense's success stopped rising by epoch 225, DP3-small's by 325.
   epochs: 400
