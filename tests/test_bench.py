@@ -61,3 +61,14 @@ def test_the_committed_step_time_is_an_epochs_median_over_its_steps(tmp_path):
     run.train_log.parent.mkdir(parents=True)
     run.train_log.write_text(json.dumps({"epoch": 1, "step": 10, "loss": 1.0}) + "\n")
     assert bench.committed_step_seconds(settings, "dense-state", TASK, Layout(tmp_path, settings.scale)) == 0.5
+
+
+def test_the_render_bench_times_each_rasteriser_setting_in_its_own_process_and_compares_the_bytes(tmp_path, capsys):
+    params = tmp_path / "params.yaml"
+    params.write_text(json.dumps(tiny_params()))
+    rows = bench.bench_render(params, TASK, steps=4, repeats=1)
+    assert [row["setting"] for row in rows] == [name for name, _ in bench.RENDER_SETTINGS]
+    assert all(row["observe_ms"] > 0 and row["depth_ms"] > 0 for row in rows)
+    assert len({digest for row in rows for digest in row["sha256"]}) == 1
+    bench.print_render_table(rows, argparse.Namespace(params=params, task=TASK, repeats=1, steps=4))
+    assert "observations' bytes the same in every process" in capsys.readouterr().out

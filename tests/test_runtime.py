@@ -62,3 +62,10 @@ def test_a_bad_gl_backend_is_one_line_from_a_rendering_stage_and_training_needs_
                           cwd=tmp_path, env=env, timeout=300)  # fmt: skip
     assert done.returncode == 0, done.stderr[-2000:]
     assert (layout.results / "runs/dense-state" / TASK / "seed0/train_log.jsonl").is_file()
+
+
+def test_a_rendering_stage_rasterises_in_its_own_thread_unless_the_user_chose_otherwise():
+    code = "import os; from densepolicy import runtime; runtime.setup(gl=True); print(os.environ['LP_NUM_THREADS'])"
+    env = {key: value for key, value in os.environ.items() if key != "LP_NUM_THREADS"}
+    assert run_python(code, env).stdout.split() == ["0"]
+    assert run_python(code, {**env, "LP_NUM_THREADS": "3"}).stdout.split() == ["3"]

@@ -5,6 +5,7 @@
     python -m densepolicy.bench cloud --params params-paper.yaml [--task hammer-v3] [--steps 200]
     python -m densepolicy.bench evaluate --params params-paper.yaml --variant dense-pointcloud \
         --task hammer-v3 [--episodes 6] [--workers 2]
+    python -m densepolicy.bench render --params params-evidence.yaml [--task hammer-v3] [--steps 200] [--repeats 3]
     python -m densepolicy.bench step --params params-evidence.yaml --variants dense-pointcloud diffusion-pointcloud \
         [--task hammer-v3] [--steps 5] [--repeats 3]
 
@@ -23,6 +24,10 @@ under three settings side by side, each in a fresh process, interleaved `--repea
 default allocator with `exact` kernels (what every committed run had), freed memory kept
 (`runtime.keep_freed_memory`, the default since issue 42) with `exact`, and kept with `fast`. It prints
 the allocator's page faults per step too, so that a regression of either shows.
+`render` times the point-cloud observation (depth frame, unprojection, crop, sampling) and its depth
+frame along expert rollouts, with llvmpipe's rasteriser threads at Mesa's default (one per core) and
+with none (`runtime.rasterise_in_calling_thread`, the default), each in a fresh process, interleaved
+`--repeats` times, and checks that both give every observation's bytes the same (one SHA-256 over them).
 `evaluate` times evaluation episodes of a variant's untrained policy (sized from the synthetic store)
 on the real task, serially as the stage evaluates a test point without its video, then on
 `--workers` processes as it evaluates its last test point (the video's episode rendered beside them
@@ -182,6 +187,61 @@ STEP_SETTINGS = (
 )
 
 
+# The settings `render` compares: (name, LP_NUM_THREADS for the child; None: one per core, Mesa's default).
+RENDER_SETTINGS = (("rasteriser threads: one per core", None), ("rasteriser threads: none", runtime.RASTERISER_THREADS))
+
+
+def time_observations(task: str, steps: int, env_settings: dict) -> dict:
+    """Milliseconds of each point-cloud observation and of its depth frame along expert rollouts of `task`
+    (episodes 0, 1, ... until `steps` observations), and one SHA-256 over every observation's bytes."""
+    import hashlib
+
+    from .envs import make_env
+
+    observe_ms, depth_ms, digest = [], [], hashlib.sha256()
+    with make_env(task, obs_keys=("point_cloud", "agent_pos"), **env_settings) as env:
+        camera, episode = env.cameras["point_cloud"], 0
+        env.reset(episode)
+        while len(observe_ms) < steps:
+            _, _, success, truncated, _ = env.step(env.expert_action(), observe=False)
+            start = time.perf_counter()
+            obs = env.observe()
+            observe_ms.append(1e3 * (time.perf_counter() - start))
+            depth_ms.append(1e3 * _seconds(lambda: camera.render_depth(env.data)))
+            for key in sorted(obs):
+                digest.update(obs[key].tobytes())
+            if success or truncated:
+                episode += 1
+                env.reset(episode)
+    return {"observe_ms": observe_ms, "depth_ms": depth_ms, "sha256": digest.hexdigest()}
+
+
+def bench_render(params: Path, task: str, steps: int, repeats: int) -> list[dict]:
+    """`time_observations` under every RENDER_SETTINGS, each a child process, `repeats` rounds."""
+    import json
+    import subprocess
+    import sys
+
+    measured = {name: {"observe_ms": [], "depth_ms": [], "sha256": set()} for name, _ in RENDER_SETTINGS}
+    for _ in range(repeats):
+        for name, threads in RENDER_SETTINGS:
+            command = [sys.executable, "-m", "densepolicy.bench", "render-child", "--params", str(params),
+                       "--task", task, "--steps", str(steps)]  # fmt: skip
+            env = {**os.environ, "LP_NUM_THREADS": threads or str(os.cpu_count()), "OMP_NUM_THREADS": "1"}
+            done = subprocess.run(command, env=env, capture_output=True, text=True)
+            if done.returncode:
+                raise RuntimeError(f"{name}: {done.stderr.strip().splitlines()[-1]}")
+            child = json.loads(done.stdout.splitlines()[-1])
+            for key in ("observe_ms", "depth_ms"):
+                measured[name][key] += child[key]
+            measured[name]["sha256"].add(child["sha256"])
+    return [
+        {"setting": name, "observe_ms": float(np.median(m["observe_ms"])), "depth_ms": float(np.median(m["depth_ms"])),
+         "sha256": sorted(m["sha256"])}
+        for name, m in measured.items()
+    ]  # fmt: skip
+
+
 def matmul_peak(size: int = 1024, repeats: int = 5) -> float:
     """This core's fp32 FLOP/s on one thread: the best of `repeats` size-cubed matrix products."""
     import torch
@@ -316,11 +376,11 @@ def bench_evaluate(settings, variant: str, task: str, episodes: int, workers: in
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("what", choices=["obs", "train", "cloud", "evaluate", "step", "step-child"])
+    parser.add_argument("what", choices=["obs", "train", "cloud", "evaluate", "step", "step-child", "render", "render-child"])
     parser.add_argument("--variant", default="dense-pointcloud")
     parser.add_argument("--variants", nargs="+", default=["dense-pointcloud", "diffusion-pointcloud"],
                         help="step: the variants to time")  # fmt: skip
-    parser.add_argument("--repeats", type=int, default=3, help="step: rounds of every variant and setting")
+    parser.add_argument("--repeats", type=int, default=3, help="step, render: rounds of every setting")
     parser.add_argument("--kernels", default="exact", choices=KERNELS, help="step-child: train.kernels")
     parser.add_argument("--task", default="bin-picking-v3")
     parser.add_argument("--steps", type=int, default=200)
@@ -347,6 +407,16 @@ def run_bench(args: argparse.Namespace) -> None:
             measured = time_steps(load_settings(args.params), args.variant, args.task, args.steps, args.kernels,
                                   Path(root))  # fmt: skip
         print(json.dumps(measured))
+        return
+    if args.what == "render-child":  # one setting of `render`, in the process `bench_render` started for it
+        import json
+
+        runtime.setup(gl=True, threads=1)
+        env_settings = load_settings(args.params).demo_settings(args.task).env_settings()
+        print(json.dumps(time_observations(args.task, args.steps, env_settings)))
+        return
+    if args.what == "render":
+        print_render_table(bench_render(args.params, args.task, args.steps, args.repeats), args)
         return
     if args.what == "step":
         print_step_table(bench_step(args.params, args.variants, args.task, args.steps, args.repeats), args)
@@ -394,6 +464,19 @@ def run_bench(args: argparse.Namespace) -> None:
     print(f"{args.task}: median ms per step over {args.steps} steps")
     for name, ms in medians.items():
         print(f"  {name:<16} {ms:6.2f}")
+
+
+def print_render_table(rows: list[dict], args: argparse.Namespace) -> None:
+    print(f"point-cloud observation, {args.params}, {args.task}: median ms over {args.repeats} rounds of "
+          f"{args.steps} observations of expert rollouts, each setting in a fresh process, on {os.cpu_count()} cores")
+    print(f"  {'setting':<34} {'observation ms':>14} {'depth frame ms':>14}")
+    for row in rows:
+        print(f"  {row['setting']:<34} {row['observe_ms']:14.2f} {row['depth_ms']:14.2f}")
+    base, new = rows
+    digests = {digest for row in rows for digest in row["sha256"]}
+    print(f"  {new['setting']} against {base['setting']}: observation {base['observe_ms'] / new['observe_ms']:.2f}x, "
+          f"depth frame {base['depth_ms'] / new['depth_ms']:.2f}x; observations' bytes "
+          + ("the same in every process" if len(digests) == 1 else f"DIFFER ({len(digests)} digests)"))
 
 
 def print_step_table(rows: list[dict], args: argparse.Namespace) -> None:

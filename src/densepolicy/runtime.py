@@ -3,7 +3,8 @@ importing the package: a notebook or another project that imports densepolicy ke
 environment variables, GL backend, plotting backend and thread count.
 
     runtime.setup()                  every stage: OpenMP waits passively, glibc keeps freed memory
-    runtime.setup(gl=True)           stages that render: a working MUJOCO_GL, triton before GL
+    runtime.setup(gl=True)           stages that render: a working MUJOCO_GL, triton before GL, frames
+                                     rasterised in the calling thread
     runtime.setup(threads=1)         torch's intra-op threads
     runtime.setup(plots=True)        matplotlib without a display
 """
@@ -31,6 +32,7 @@ def setup(*, gl: bool = False, threads: int | None = None, plots: bool = False) 
     keep_freed_memory()
     if gl:
         _load_triton_first()
+        rasterise_in_calling_thread()
         select_gl_backend()
     if threads is not None:
         import torch
@@ -112,6 +114,21 @@ def _glibc() -> bool:
 # The /proc/cpuinfo flags that decide which kernels torch and oneDNN run: vector widths, FMA, and the
 # bf16, fp16 and matrix units.
 ISA_FLAG_PREFIXES = ("sse4", "avx", "fma", "f16c", "amx")
+
+
+# Mesa's software rasteriser (llvmpipe, behind both EGL and OSMesa here) gives every context one thread per
+# core and splits each frame's tiles between them. A 128-pixel depth frame is too small to pay for the
+# hand-off, least of all with the other core busy with another run. With LP_NUM_THREADS=0 (no rasteriser
+# threads) Hammer's depth frame took 7.1 ms instead of 13.8 and its whole point-cloud observation 10.3
+# instead of 15.8 (1.5x), every observation's bytes the same (`bench render`, 3 rounds of 150, beside two
+# training runs on the 2 cores; Box Close, Bin Picking and Reach kept their bytes too).
+RASTERISER_THREADS = "0"
+
+
+def rasterise_in_calling_thread() -> None:
+    """Make llvmpipe rasterise in the thread that renders, unless LP_NUM_THREADS is set already (the user's
+    choice). Mesa reads it when the first GL context is made, so this comes before any."""
+    os.environ.setdefault("LP_NUM_THREADS", RASTERISER_THREADS)
 
 
 def select_gl_backend() -> str:
