@@ -27,6 +27,8 @@ stages:
       - demos.n_demos
       - demos.max_attempts
       - demos.episode_length
+      - demos.stop_at_success
+      - demos.success_steps
       - demos.seed
       - demos.camera
       - demos.camera_pos

@@ -10,6 +10,10 @@ demos:
   # 77 vs 17, Box Close 69 vs 42, Disassemble 98 vs 69), then Table 1's other three MetaWorld columns (issue 43:
   # Bin Picking 47 vs 34, Peg Insert Side 82 vs 69, Reach 31 vs 24).
   tasks: [hammer-v3, shelf-place-v3, box-close-v3, disassemble-v3, bin-picking-v3, peg-insert-side-v3, reach-v3]
+  # The demos every CPU profile trained on: each ends at its first success (DP3's run 200 steps and need 5 in
+  # success, params-paper.yaml), so a run sees 5-8% of DP3's samples.
+  stop_at_success: true
+  success_steps: 1
 adroit:
   # CPU budget: none (the 100-epoch cpu profile put both heads near 0 on Door).
   tasks: []

@@ -4,6 +4,10 @@ demos:
   n_demos: 10
   max_attempts: 50
   episode_length: 200
+  # DP3's demo script (authors.DP3_DEMOS): every episode runs its 200 steps, the frames after success
+  # kept, and counts with at least 5 steps in success. MetaWorld only: Adroit's are scored at the last step.
+  stop_at_success: false
+  success_steps: 5
   seed: 0
   # DP3's MetaWorld observations (its metaworld_wrapper.py and task yamls): corner2 moved to (0.6, 0.295,
   # 0.8), znear 0.1 / zfar 1.5 of the model's extent, 128 x 128 depth, the cloud in the frame its generator

@@ -7,6 +7,9 @@ demos:
   n_demos: 10
   max_attempts: 50
   episode_length: 200
+  # A demo ends at its first success (params-paper.yaml: DP3's full 200 steps, 5 of them in success).
+  stop_at_success: true
+  success_steps: 1
   seed: 0
   camera: corner2
   # The model's own corner2 pose and clipping planes (params-paper.yaml: DP3's).

@@ -86,6 +86,30 @@ def test_generation_stops_after_max_attempts():
         collect("reach-v3", dataclasses.replace(SETTINGS, n_demos=2, max_attempts=3, episode_length=3), progress=False)
 
 
+def test_dp3_style_demos_run_their_full_length_and_begin_as_the_first_success_demos_do():
+    first_success = dataclasses.replace(SETTINGS, n_demos=1, max_attempts=2)
+    dp3_style = dataclasses.replace(first_success, stop_at_success=False, success_steps=5)
+    (short,), kept, _, _ = collect("reach-v3", first_success, progress=False)
+    (full,), kept_full, summary, _ = collect("reach-v3", dp3_style, progress=False)
+    assert kept == kept_full and summary["replays_succeeding"] == 1
+    length = len(short["action"])
+    assert len(full["action"]) == SETTINGS.episode_length > length
+    for key in short:  # the same start and expert: the frames up to the first success are the same bytes
+        np.testing.assert_array_equal(full[key][:length], short[key])
+
+
+def test_a_demo_needs_its_success_steps_and_one_that_stops_at_success_cannot_need_more(tmp_path):
+    needs_too_many = dataclasses.replace(SETTINGS, stop_at_success=False, success_steps=10_000, max_attempts=1)
+    with pytest.raises(ValueError, match=r"^demos.max_attempts: the reach-v3 expert succeeded in 0 of 1 episodes"):
+        collect("reach-v3", needs_too_many, progress=False)
+    params = tmp_path / "params.yaml"
+    params.write_text((Path(__file__).parents[1] / "params.yaml").read_text().replace(
+        "  stop_at_success: true\n  success_steps: 1\n", "  stop_at_success: true\n  success_steps: 5\n", 1
+    ))  # fmt: skip
+    with pytest.raises(ValueError, match=r"^demos.success_steps: a demo that stops at its first success has one"):
+        load_settings(params)
+
+
 @pytest.mark.parametrize(
     "modality, keys", [("pointcloud", ("point_cloud", "agent_pos")), ("image", ("image", "agent_pos"))]
 )

@@ -12,6 +12,10 @@ ISSUES = "the authors' answers, DensePolicy GitHub issues #1 and #2"
 DP3 = "DP3's dp3.yaml (YanjieZe/3D-Diffusion-Policy)"
 RUNNER = "DP3's runner executes action_pred[:, To-1 : To-1+Ta]: with T = 4, n_action_steps 4 executes 3"
 WRAPPER = "DP3's MetaWorld wrapper (diffusion_policy_3d/env/metaworld/metaworld_wrapper.py)"
+DP3_DEMOS = (
+    "DP3's MetaWorld demo script (third_party/Metaworld/gen_demonstration_expert.py): an episode runs until its "
+    "wrapper's done at episode_length, and is kept if ep_success_times >= 5"
+)
 TASK_YAML = "DP3's MetaWorld task yamls (config/task/metaworld_*.yaml): shape_meta"
 ACT = "the ACT paper (Zhao et al. 2023), its hyperparameter table"
 BERT = "BertConfig(hidden_size=256, num_attention_heads=8, intermediate_size=1024, num_hidden_layers=4)"
@@ -43,6 +47,8 @@ SETTINGS: tuple[tuple[str, object, str], ...] = (
     ("evaluate.episode_length", 200, f"{DP3}: max_steps 200"),
     ("demos.n_demos", 10, "the paper, section 4.1: 10 demonstrations per task"),
     ("demos.episode_length", 200, f"{WRAPPER}: episode_length 200"),
+    ("demos.stop_at_success", False, DP3_DEMOS),
+    ("demos.success_steps", 5, DP3_DEMOS),
     ("demos.camera", "corner2", f"{WRAPPER}: cam_names ['corner2']"),
     ("demos.camera_pos", [0.6, 0.295, 0.8], f"{WRAPPER}: cam_pos[2] = [0.6, 0.295, 0.8]"),
     ("demos.depth_clip", [0.1, 1.5], f"{WRAPPER}: vis.map znear 0.1, zfar 1.5"),

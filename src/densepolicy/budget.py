@@ -7,7 +7,8 @@ and task took (an epoch costs about the same at any batch size or recipe, so a v
 network under another recipe takes that one's figures), plus its test points times
 its episodes times the env steps per episode and CPU seconds per env step (wall time x workers) of
 those runs. Where the measured profile has no run of the variant on the task, the variant's cost on
-another task is scaled by the 3D Dense cost ratio of the two tasks. The measured runs learned little,
+another task is scaled by the 3D Dense cost ratio of the two tasks, and on a task that no measured run
+has, the variant's mean over its measured tasks is taken. The measured runs learned little,
 so their episodes ran long: the evaluation part is an upper bound for heads that succeed and stop early.
 """
 
@@ -54,12 +55,17 @@ def _cost_of(run: Run, settings: Settings, measured: dict, measured_variants: di
         cell, source = measured[same_network[0], run.task], f"measured, as `{same_network[0]}`"
     if cell is None:
         other = next((task for variant, task in measured if variant == run.variant), None)
-        if other is None or (REFERENCE, run.task) not in measured or (REFERENCE, other) not in measured:
+        if other is None:
             raise ValueError(f"{run.name}: no measured run of {run.variant} to estimate it from")
-        ratio = measured[REFERENCE, run.task]["epoch_s"] / measured[REFERENCE, other]["epoch_s"]
-        base = measured[run.variant, other]
-        cell = {**base, "epoch_s": base["epoch_s"] * ratio}
-        source = f"{other} x {REFERENCE}'s {run.task}/{other} ratio {ratio:.2f}"
+        if (REFERENCE, run.task) in measured and (REFERENCE, other) in measured:
+            ratio = measured[REFERENCE, run.task]["epoch_s"] / measured[REFERENCE, other]["epoch_s"]
+            base = measured[run.variant, other]
+            cell = {**base, "epoch_s": base["epoch_s"] * ratio}
+            source = f"{other} x {REFERENCE}'s {run.task}/{other} ratio {ratio:.2f}"
+        else:  # a task no measured run has: the variant's mean over the tasks it was measured on
+            cells = [value for (variant, _), value in measured.items() if variant == run.variant]
+            cell = {key: mean(value[key] for value in cells) for key in cells[0]}
+            source = f"the mean of its {len(cells)} measured tasks"
     budget = settings.budget(run.extra)
     train = budget.epochs * cell["epoch_s"] / 3600
     steps = len(budget.test_points) * budget.episodes * cell["steps_per_episode"]

@@ -7,10 +7,11 @@
 The store (`densepolicy.store`) follows Diffusion Policy's replay buffer, with a manifest of its
 arrays' hashes that every read verifies.
 
-Each suite brings its expert (`envs.SUITES`): MetaWorld's scripted policies, whose episodes end at
-the first success, and the Adroit planning experts (densepolicy.experts), whose episodes run their
-full length and count if they succeed at the last step (DP3's Adroit protocol). Only successful
-episodes are kept.
+Each suite brings its expert (`envs.SUITES`): MetaWorld's scripted policies, and the Adroit planning
+experts (densepolicy.experts), whose episodes run their full length and count if they succeed at the
+last step (DP3's Adroit protocol). A MetaWorld episode ends at its first success (`demos.stop_at_success`),
+or runs its full length and counts with at least `demos.success_steps` steps in success, as DP3's demo
+script keeps them. Only successful episodes are kept.
 """
 
 from __future__ import annotations
@@ -33,28 +34,44 @@ from .settings import DemoSettings, load_settings
 from .store import read_arrays, write_store
 
 
-def rollout(env, expert, k: int) -> tuple[dict[str, np.ndarray], bool]:
-    """Demo episode k: (arrays over steps, whether it ended in success)."""
+def rollout(env, expert, k: int, settings: DemoSettings) -> tuple[dict[str, np.ndarray], bool]:
+    """Demo episode k: (arrays over steps, whether it is a demo: `kept`)."""
     obs, _ = env.reset(k, split="demo")
     expert.reset()
-    steps = []
+    steps, outcomes = [], []
     while True:
         action = expert()
         steps.append({**obs, "action": action})
         obs, _, terminated, truncated, info = env.step(action)
-        if terminated or truncated:
+        outcomes.append(bool(info["success"]))
+        if _episode_over(terminated, truncated, outcomes[-1], settings):
             break
-    return {key: np.stack([step[key] for step in steps]) for key in steps[0]}, bool(info["success"])
+    return {key: np.stack([step[key] for step in steps]) for key in steps[0]}, kept(env, outcomes, settings)
 
 
-def replay(env, k: int, actions: np.ndarray) -> bool:
-    """Demo episode k's actions executed open-loop from its start: whether it ends in success again."""
+def replay(env, k: int, actions: np.ndarray, settings: DemoSettings) -> bool:
+    """Demo episode k's actions executed open-loop from its start: whether it counts as a success again."""
     env.reset(k, split="demo")
+    outcomes = []
     for action in actions:
         _, _, terminated, truncated, info = env.step(action, observe=False)
-        if terminated or truncated:
+        outcomes.append(bool(info["success"]))
+        if _episode_over(terminated, truncated, outcomes[-1], settings):
             break
-    return bool(info["success"])
+    return kept(env, outcomes, settings)
+
+
+def _episode_over(terminated: bool, truncated: bool, success: bool, settings: DemoSettings) -> bool:
+    # A MetaWorld episode terminates at a success, which ends a demo only if it stops at its first success.
+    return truncated or (terminated and (settings.stop_at_success or not success))
+
+
+def kept(env, outcomes: list[bool], settings: DemoSettings) -> bool:
+    """Whether an episode with these per-step successes is a demo: its last step's success where the suite
+    scores episodes there (Adroit), else at least `success_steps` steps in success (MetaWorld)."""
+    if suite_of(env.task).scored_at_last_step:
+        return outcomes[-1]
+    return sum(outcomes) >= settings.success_steps
 
 
 def collect(task: str, settings: DemoSettings, progress: bool = True) -> tuple[list[dict], list[int], dict, float]:
@@ -65,12 +82,12 @@ def collect(task: str, settings: DemoSettings, progress: bool = True) -> tuple[l
     with make_env(task, **settings.env_settings()) as env, tqdm(total=n_demos, desc=task, disable=not progress) as bar:
         demonstrator = suite.make_expert(env, settings.expert)
         for k in range(max_attempts):
-            episode, success = rollout(env, demonstrator, k)
+            episode, success = rollout(env, demonstrator, k, settings)
             bar.set_postfix(attempts=k + 1)
             if success:
                 episodes.append(episode)
                 kept.append(k)
-                replayed += replay(env, k, episode["action"])
+                replayed += replay(env, k, episode["action"], settings)
                 bar.update()
                 if len(episodes) == n_demos:
                     break

@@ -66,6 +66,12 @@ class DemoSettings:
     """Points per cloud after farthest-point sampling (DP3's MetaWorld tasks: 512)."""
     crop_box: tuple[tuple[float, float, float], tuple[float, float, float]]
     """((x, y, z) min, (x, y, z) max) of the kept points, metres, in `cloud_frame` after `cloud_rotation`."""
+    stop_at_success: bool = True
+    """End a MetaWorld demo at its first success; false: run it to `episode_length`, keeping the frames after
+    success, as DP3's demo script does (`authors.DP3_DEMOS`). Adroit's demos run their full length either way."""
+    success_steps: int = field(default=1, metadata=at_least(1))
+    """Steps in success a kept MetaWorld demo needs (DP3's demo script: 5, with stop_at_success false);
+    Adroit's demos count if they succeed at their last step (DP3's Adroit protocol)."""
     cloud_frame: str = field(default="world", metadata=choices(*CLOUD_FRAMES))
     """world: the simulation's frame; camera: the camera's own axes (x right, y up, z back), the frame
     DP3's point-cloud generator returns in MetaWorld (`envs/observations.py`)."""
@@ -86,6 +92,9 @@ class DemoSettings:
     """The expert's own settings, checked by the suite's expert factory (MetaWorld's take none)."""
 
     def __post_init__(self) -> None:
+        if self.stop_at_success and self.success_steps > 1:
+            fail("demos.success_steps", f"a demo that stops at its first success has one step in success, got "
+                 f"{self.success_steps}; set demos.stop_at_success: false to need more")  # fmt: skip
         _check_crop_box(self.crop_box, "demos.crop_box")
         _check_depth_clip(self.depth_clip, "demos.depth_clip")
 
