@@ -170,6 +170,33 @@ def restored(path: Path) -> Iterator[None]:
             (shutil.copytree if backup.is_dir() else shutil.copy2)(backup, path)
 
 
+def overlay(text: str) -> Callable[[Clone], contextmanager]:
+    """A context with params-overlay.yaml (`text`, names filled in) written beside params.yaml, then removed."""
+
+    @contextmanager
+    def setup(clone: Clone) -> Iterator[dict]:
+        path = clone.root / "params-overlay.yaml"
+        path.write_text(clone.fill(text))
+        try:
+            yield {}
+        finally:
+            path.unlink(missing_ok=True)
+
+    return setup
+
+
+def with_variant(name: str) -> Callable[[str, Clone], str]:
+    """A params edit: the first variant copied under `name`, and trained in its place."""
+
+    def edit(text: str, clone: Clone) -> str:
+        params = yaml.safe_load(text)
+        params["variants"][name] = params["variants"][clone.names["variant"]]
+        params["train"]["variants"] = [name]
+        return yaml.safe_dump(params, sort_keys=False)
+
+    return edit
+
+
 def store_edit(change: Callable[[dict[str, np.ndarray]], None]) -> Callable[[Clone], contextmanager]:
     """The clone's demo store with `change` applied to its arrays in place, and a manifest that agrees:
     what a hash cannot see (densepolicy.store's manifest: shape, dtype and SHA-256 per array)."""
@@ -294,6 +321,14 @@ CASES = [
     Case("train.variants: an unknown variant", TRAIN, set_key("train.variants", ["missing"]), expect="train.variants"),
     Case("train.seeds: [-1]", TRAIN, set_key("train.seeds", [-1]), expect="train.seeds"),
     Case("train.seeds: [0, 0]", TRAIN, set_key("train.seeds", [0, 0]), expect="train.seeds"),
+    Case("train.seeds: [4294967296], past numpy's seeds", TRAIN, set_key("train.seeds", [2**32]), expect="train.seeds"),
+    Case("demos.stop_at_success with success_steps 5", DEMOS, set_key("demos.success_steps", 5),
+         expect="demos.success_steps"),
+    # Names that become folders and stage names, and profiles that would write over another's.
+    Case("a variant named a/b", train("a/b"), with_variant("a/b"), expect="variants.a/b", fast=True),
+    Case("a variant named ..", train(".."), with_variant(".."), expect="variants...", fast=True),
+    Case("an overlay without its own scale", [*TRAIN, "--params", "params-overlay.yaml"],
+         setup=overlay("extends: params.yaml\ntrain: {{epochs: 3}}\n"), expect="overwrite", fast=True),
     Case("train.seeds: a mapping", TRAIN, set_key("train.seeds", {"a": 1}), expect="train.seeds", fast=True),
     Case("train.precision: fp16", TRAIN, set_key("train.precision", "fp16"), expect="train.precision"),
     Case("train.threads: 0", TRAIN, set_key("train.threads", 0), expect="train.threads"),
@@ -344,6 +379,8 @@ CASES = [
     # Flags.
     Case("train --seed 99, not in the grid", train(seed="99"), expect="99"),
     Case("train --seed abc", train(seed="abc"), expect="--seed"),
+    Case("train --seed -1", train(seed="-1"), expect="--seed", fast=True),
+    Case("evaluate --seed 4294967296", [*EVALUATE_RUN[:-1], str(2**32)], expect="--seed"),
     Case("train --variant nope", train(variant="nope"), expect="nope"),
     Case("train --task nope-v3", train(task="nope-v3"), expect="nope-v3", fast=True),
     Case("train --params a missing file", [*TRAIN, "--params", "nope.yaml"], expect="nope.yaml"),

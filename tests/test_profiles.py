@@ -79,7 +79,7 @@ train: {epochs: 100, seeds: [0, 1, 2], note: null}
 
 def test_an_anchor_changed_where_it_is_defined_changes_every_alias_and_merge(tmp_path):
     write(tmp_path, "base.yaml", BASE)
-    top = write(tmp_path, "top.yaml", "extends: base.yaml\nheads: {dense: {n_layers: 2}}\ntrain: {seeds: [0]}\n")
+    top = write(tmp_path, "top.yaml", "extends: base.yaml\nscale: top\nheads: {dense: {n_layers: 2}}\ntrain: {seeds: [0]}\n")
     params, _ = read_params(top)
     assert params["variants"]["a"]["head"] == {"n_layers": 2, "dropout": 0.1}
     assert params["variants"]["b"]["head"] == {"n_layers": 2, "dropout": 0.2}
@@ -88,7 +88,7 @@ def test_an_anchor_changed_where_it_is_defined_changes_every_alias_and_merge(tmp
 
 def test_a_mapping_reached_through_an_alias_changes_there_only(tmp_path):
     write(tmp_path, "base.yaml", BASE)
-    top = write(tmp_path, "top.yaml", "extends: base.yaml\nvariants: {a: {optim: {lr: 1.0e-4}}}\n")
+    top = write(tmp_path, "top.yaml", "extends: base.yaml\nscale: top\nvariants: {a: {optim: {lr: 1.0e-4}}}\n")
     params, _ = read_params(top)
     assert params["variants"]["a"]["optim"] == {"lr": 1e-4, "ema": False}
     assert params["variants"]["b"]["optim"] == params["optimizers"]["dense"] == {"lr": 3e-4, "ema": False}
@@ -96,7 +96,7 @@ def test_a_mapping_reached_through_an_alias_changes_there_only(tmp_path):
 
 def test_the_materialised_text_keeps_anchor_names_and_values_as_written(tmp_path):
     write(tmp_path, "base.yaml", BASE)
-    top = write(tmp_path, "top.yaml", "extends: base.yaml\ntrain: {epochs: 300}\n")
+    top = write(tmp_path, "top.yaml", "extends: base.yaml\nscale: top\ntrain: {epochs: 300}\n")
     text, _ = materialise(top)
     assert "&dense_head" in text and "*dense_optim" in text and "lr: 3.0e-4" in text
     assert "extends" not in text and yaml.safe_load(text)["train"]["epochs"] == 300
@@ -104,10 +104,10 @@ def test_the_materialised_text_keeps_anchor_names_and_values_as_written(tmp_path
 
 def test_unset_removes_a_key_and_null_is_a_value(tmp_path):
     write(tmp_path, "base.yaml", BASE)
-    top = write(tmp_path, "top.yaml", "extends: base.yaml\ntrain:\n  epochs: !unset\n  seeds: null\n")
+    top = write(tmp_path, "top.yaml", "extends: base.yaml\nscale: top\ntrain:\n  epochs: !unset\n  seeds: null\n")
     assert read_params(top)[0]["train"] == {"seeds": None, "note": None}
-    bad = write(tmp_path, "bad.yaml", "extends: base.yaml\ntrain:\n  epoch: !unset\n")
-    with pytest.raises(SettingsError, match=r"bad\.yaml, line 3: train\.epoch: !unset, but the extended profile has no such key$"):  # fmt: skip
+    bad = write(tmp_path, "bad.yaml", "extends: base.yaml\nscale: top\ntrain:\n  epoch: !unset\n")
+    with pytest.raises(SettingsError, match=r"bad\.yaml, line 4: train\.epoch: !unset, but the extended profile has no such key$"):  # fmt: skip
         read_params(bad)
 
 
@@ -117,6 +117,11 @@ BAD_FILES = {
     "extends itself": ("extends: x.yaml\n", r"x\.yaml: `extends` comes back to itself"),
     "extends nothing": ("extends: missing.yaml\n", r"missing\.yaml: no params file \(extended by "),
     "extends not a path": ("extends: [a]\n", r"x\.yaml, line 1: extends: expected the path of a params file$"),
+    "overlay without its own scale": (
+        "extends: base.yaml\ntrain: {epochs: 7}\n",
+        r"x\.yaml: scale: missing; a profile that `extends` another must name its own, or its runs would overwrite "
+        r"those of .*base\.yaml \(scale base\)$",
+    ),
     "not a mapping": ("- a\n", r"x\.yaml: expected a mapping of sections"),
     "unset without a base": ("train: !unset\n", r"x\.yaml: could not determine a constructor for the tag '!unset'"),
 }  # fmt: skip
@@ -125,6 +130,7 @@ BAD_FILES = {
 @pytest.mark.parametrize("case", BAD_FILES)
 def test_a_bad_params_file_is_one_line_naming_the_file_and_line(tmp_path, case):
     text, message = BAD_FILES[case]
+    write(tmp_path, "base.yaml", "scale: base\ntrain: {epochs: 1}\n")
     path = write(tmp_path, "x.yaml", text)
     with pytest.raises((SettingsError, FileNotFoundError), match=message) as error:
         read_params(path)

@@ -19,7 +19,12 @@ def dense_image_encoder(**encoder):
 
 
 CASES = {
-    "empty list": (lambda p: p["train"].update(seeds=[]), r"^train\.seeds: expected a non-empty list of integers >= 0, got \[\]$"),
+    "empty list": (lambda p: p["train"].update(seeds=[]), r"^train\.seeds: expected a non-empty list of integers in \[0, 4294967296\), got \[\]$"),
+    "seed past numpy's": (lambda p: p["train"].update(seeds=[2**32]), r"^train\.seeds: expected a non-empty list of integers in \[0, 4294967296\), got \[4294967296\]$"),
+    "variant name with a slash": (lambda p: p["variants"].update({"a/b": p["variants"]["dense-state"]}),
+                                  r"^variants\.a/b: expected a variant name of letters, digits, -, _ and \. \(it names folders and stages\), got 'a/b'$"),
+    "more success steps than a first-success demo has": (lambda p: p["demos"].update(success_steps=5),
+                                                         r"^demos\.success_steps: a demo that stops at its first success has one step in success, got 5"),
     "zero count": (lambda p: p["demos"].update(n_demos=0), r"^demos\.n_demos: expected an integer >= 1, got 0$"),
     "bool for int": (lambda p: p["evaluate"].update(episodes=True), r"^evaluate\.episodes: expected an integer >= 1, got True$"),
     "string for list": (lambda p: p["train"].update(variants="dense-pointcloud"), r"^train\.variants: expected a non-empty list of strings"),

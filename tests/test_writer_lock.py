@@ -157,7 +157,7 @@ def test_a_sweep_writes_its_profile_over_params_yaml_only_under_the_checkouts_lo
     """`make repro PROFILE=...` wrote params.yaml before the sweep took its lock, so a second one rewrote
     the params.yaml that the first one's stages were reading; now the sweep writes it, holding the lock."""
     committed = (pipeline / "params.yaml").read_text()
-    (pipeline / "params-longer.yaml").write_text("extends: params.yaml\ntrain: {epochs: 7}\n")
+    (pipeline / "params-longer.yaml").write_text("extends: params.yaml\nscale: longer\ntrain: {epochs: 7}\n")
     first = holder(sweep_lock(pipeline), pipeline)
     try:
         for flags in ([], ["--dry-run"]):

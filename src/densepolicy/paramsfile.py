@@ -38,6 +38,7 @@ from yaml.nodes import MappingNode, Node, ScalarNode
 from .schema import SettingsError
 
 EXTENDS = "extends"
+SCALE = "scale"
 UNSET = "!unset"
 _MERGE = "tag:yaml.org,2002:merge"
 Path_ = tuple[str, ...]
@@ -164,6 +165,14 @@ def _materialised(path: Path, names: dict, chain: tuple[Path, ...] = ()) -> Mapp
         raise SettingsError(f"{path}, line {key.start_mark.line + 1}: {EXTENDS}: expected the path of a params file")
     node.value = [(k, v) for k, v in node.value if k.value != EXTENDS]
     base = _materialised(path.parent / target.value, names, (*chain, path.resolve()))
+    if not any(k.value == SCALE for k, _ in node.value):
+        # The scale names the folders a profile writes: an overlay without its own would write its runs
+        # over the committed ones of the profile it extends.
+        inherited = next((v.value for k, v in base.value if k.value == SCALE and isinstance(v, ScalarNode)), None)
+        raise SettingsError(
+            f"{path}: {SCALE}: missing; a profile that `{EXTENDS}` another must name its own, or its runs would "
+            f"overwrite those of {path.parent / target.value} (scale {inherited})"
+        )
     flattener = yaml.SafeLoader("")
     _merge(base, node, (), _homes(base), flattener.flatten_mapping)
     return base

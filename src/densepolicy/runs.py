@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .envs import check_task
-from .settings import Settings
+from .settings import Settings, check_seed
 
 
 @dataclass(frozen=True)
@@ -163,6 +163,7 @@ def grid(settings: Settings, layout: Layout = Layout()) -> list[Run]:
 
 def check_run(settings: Settings, run: Run) -> None:
     """Every check of a run's own arguments that can fail, before any compute."""
+    check_seed(run.seed, "--seed")
     settings.variant(run.variant)
     check_task(run.task)
     settings.demo_settings(run.task)

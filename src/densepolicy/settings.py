@@ -43,6 +43,16 @@ PARAMS = Path("params.yaml")
 
 # ------------------------------------------------------------------------------------------ demos
 
+# numpy's seeds (np.random.seed, MetaWorld's MT1) are 32-bit unsigned.
+SEEDS_BELOW = 2**32
+
+
+def check_seed(seed: int, where: str) -> int:
+    """`seed`, or one line naming `where` (a flag or a key) when numpy could not take it."""
+    if not 0 <= seed < SEEDS_BELOW:
+        fail(where, f"expected an integer in [0, {SEEDS_BELOW}), got {seed}")
+    return seed
+
 
 @dataclass(frozen=True)
 class DemoSettings:
@@ -54,7 +64,7 @@ class DemoSettings:
     """Expert episodes tried at most before the stage fails."""
     episode_length: int = field(metadata=at_least(1))
     """Steps per demo episode at most (DP3: 200)."""
-    seed: int = field(metadata=at_least(0))
+    seed: int = field(metadata={"min": 0, "below": SEEDS_BELOW})
     """Seed of the episode starts (demo and evaluation splits)."""
     camera: str
     """The camera of the RGB frames and point clouds."""
@@ -215,7 +225,7 @@ class TrainSettings:
     """Keys of `variants` to train."""
     tasks: tuple[str, ...] = field(metadata=nonempty())
     """Tasks to train on; each needs its demos stage (`demos.tasks` or its suite section's `tasks`)."""
-    seeds: tuple[int, ...] = field(metadata={"nonempty": True, "min": 0})
+    seeds: tuple[int, ...] = field(metadata={"nonempty": True, "min": 0, "below": SEEDS_BELOW})
     """Training seeds (paper: 0, 1, 2)."""
     epochs: int = field(metadata=at_least(1))
     """Passes over the demo windows."""
@@ -512,6 +522,10 @@ def parse_settings(params, where: str = "params.yaml") -> Settings:
     variants = params["variants"]
     if not isinstance(variants, dict) or not variants:
         fail("variants", "expected a non-empty mapping of variant name -> {method, modality, head, encoder, optim}")
+    for name in variants:
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", str(name)):
+            fail(f"variants.{name}", "expected a variant name of letters, digits, -, _ and . (it names folders and "
+                 f"stages), got {str(name)!r}")  # fmt: skip
     variants = {str(name): build(VariantSettings, value, f"variants.{name}") for name, value in variants.items()}
     for name, variant in variants.items():
         _check_policy_keys(variant.policy, f"variants.{name}.policy")
