@@ -152,7 +152,7 @@ def trained(run: Run, epochs: int) -> bool:
     if run.scratch_dir.exists() or not run.train_log.is_file():
         return False
     last_epoch = json.loads(run.train_log.read_text().splitlines()[-1])["epoch"]
-    return last_epoch == epochs and (run.checkpoint_dir / f"epoch_{epochs:05d}.safetensors").is_file()
+    return last_epoch == epochs and run.checkpoint(epochs).is_file()
 
 
 def run_one(run: Run, settings: Settings, params: Path, logs: Path) -> str:

@@ -259,6 +259,41 @@ def checkpoint_edit(which: str, value: float) -> Callable[[Clone], contextmanage
     return setup
 
 
+def checkpoint_without(which: str) -> Callable[[Clone], contextmanager]:
+    """The run's last checkpoint without its first tensor whose name holds `which`, its metadata kept."""
+
+    @contextmanager
+    def setup(clone: Clone) -> Iterator[dict]:
+        from safetensors import safe_open
+        from safetensors.numpy import load_file, save_file
+
+        path = clone.root / clone.fill("{checkpoint}")
+        with restored(path):
+            with safe_open(path, "np") as saved:
+                metadata = saved.metadata()
+            tensors = load_file(path)
+            del tensors[next(name for name in sorted(tensors) if which in name)]
+            save_file(tensors, path, metadata)
+            yield {}
+
+    return setup
+
+
+def stray_checkpoint_file(name: str) -> Callable[[Clone], contextmanager]:
+    """A file `name` among the run's checkpoints, removed afterwards."""
+
+    @contextmanager
+    def setup(clone: Clone) -> Iterator[dict]:
+        path = (clone.root / clone.fill("{checkpoint}")).parent / name
+        path.write_text("left here by hand\n")
+        try:
+            yield {}
+        finally:
+            path.unlink(missing_ok=True)
+
+    return setup
+
+
 def namespaces_work() -> bool:
     try:
         return subprocess.run(["unshare", "-Urm", "true"], capture_output=True).returncode == 0
@@ -414,6 +449,10 @@ CASES = [
          expect="non-finite", fast=True),
     Case("an infinite normalizer statistic in the checkpoint", EVALUATE_RUN,
          setup=checkpoint_edit("normalizer", np.inf), expect="non-finite"),
+    Case("a checkpoint whose header makes a tensor it lacks", EVALUATE_RUN, setup=checkpoint_without("weight"),
+         expect="which the file does not hold", fast=True),
+    Case("a stray file among the run's checkpoints", EVALUATE_RUN, setup=stray_checkpoint_file("notes.txt"),
+         expect="notes.txt", fast=True),
     Case("evaluate --checkpoint with a NaN weight", evaluate("{checkpoint}", "{task}", "--episodes", "1"),
          setup=checkpoint_edit("weight", np.nan), expect="non-finite"),
     # Two writers of one output.

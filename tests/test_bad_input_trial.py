@@ -31,10 +31,7 @@ sys.modules[spec.name] = trial  # its dataclasses look their module up
 spec.loader.exec_module(trial)
 
 # Cases whose fix has not landed yet: the trial reports them BAD until it does.
-AWAITING = {
-    "a file-size limit (EFBIG, ulimit -f 16 kB)": "a write past RLIMIT_FSIZE (EFBIG) is not one of the resource "
-    "errors that name the path yet (ENOSPC, EACCES, EROFS); torch's and safetensors' writers raise their own errors",
-}
+AWAITING: dict[str, str] = {}
 FAST = [
     pytest.param(
         case, id=case.name, marks=[pytest.mark.xfail(reason=AWAITING[case.name])] if case.name in AWAITING else []

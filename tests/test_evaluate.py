@@ -1,6 +1,7 @@
 """Evaluation by DP3's protocol: the top-5 metric, a run's eval.json and video, any saved policy, aggregation."""
 
 import json
+import shutil
 import subprocess
 import sys
 
@@ -96,6 +97,28 @@ def test_evaluating_an_untrained_run_names_the_stage_to_run(workdir):
         FileNotFoundError, match=r"no checkpoints; train the run first \(`dvc repro train@dense-state-reach-v3-0`\)"
     ):
         evaluate_run(Run("dense-state", TASK, 0, workdir), tiny_settings(), progress=False)
+
+
+@pytest.mark.parametrize(
+    "change, error, message",
+    [
+        (lambda folder: (folder / "notes.txt").write_text("x"), ValueError,
+         r"checkpoints: holds notes\.txt, which no test point of the run explains \(expected epoch_00001\.safetensors "
+         r"\.\.\. epoch_00002\.safetensors\); remove it or retrain"),
+        (lambda folder: (folder / "epoch_00001.safetensors").unlink(), FileNotFoundError,
+         r"checkpoints: lacks epoch_00001\.safetensors; retrain the run"),
+    ],
+)  # fmt: skip
+def test_a_checkpoint_folder_with_a_file_no_test_point_explains_stops_before_any_episode(
+    trained, tmp_path, change, error, message
+):
+    run, params = trained
+    copy = Run(run.variant, run.task, run.seed, Layout(tmp_path, run.layout.scale))
+    shutil.copytree(run.checkpoint_dir, copy.checkpoint_dir)
+    change(copy.checkpoint_dir)
+    with pytest.raises(error, match=message) as raised:
+        evaluate_run(copy, params, progress=False)
+    assert "\n" not in str(raised.value) and not copy.evaluation.exists()
 
 
 def write_eval(run: Run, rates: list[float]) -> None:

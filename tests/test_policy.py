@@ -1,6 +1,7 @@
 """The shared policy interface: shapes, save/load, normalizer, determinism, and one-line config errors."""
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -281,3 +282,27 @@ def test_the_proprio_mask_zeroes_inputs_in_training_and_is_off_at_inference():
         assert torch.equal(masked.eval()(agent_pos), unmasked.eval()(agent_pos))
         # Probability 1: every element is zeroed, so the output is the network's response to zeros.
         assert torch.equal(masked.train()(agent_pos), unmasked(torch.zeros_like(agent_pos)))
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda tensors, weight: tensors.pop(weight), r"its config makes the tensor {weight}, which the file does not hold$"),
+        (lambda tensors, weight: tensors.update(extra=torch.zeros(2)), r"holds the tensor extra, which its config does not make$"),
+        (lambda tensors, weight: tensors.update({weight: torch.ones(7)}), r"the tensor {weight} is \(7,\), its config makes \("),
+    ],
+)  # fmt: skip
+def test_a_checkpoint_whose_header_disagrees_with_its_tensors_is_one_line(tmp_path, edit, message):
+    from safetensors.torch import load_file, save_file
+
+    config = tiny_config("dense", "state")
+    path = fitted_policy(config, tiny_batch(config)).save(tmp_path / "policy.safetensors")
+    with safe_open(str(path), framework="pt") as f:
+        metadata = f.metadata()
+    tensors = load_file(path)
+    weight = min(name for name in tensors if not name.startswith("normalizer."))
+    edit(tensors, weight)
+    save_file(tensors, tmp_path / "edited.safetensors", metadata=metadata)
+    with pytest.raises(ValueError, match=message.format(weight=re.escape(weight))) as error:
+        load_policy(tmp_path / "edited.safetensors")
+    assert "\n" not in str(error.value)

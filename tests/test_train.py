@@ -75,6 +75,24 @@ def test_a_kill_between_publishing_the_checkpoints_and_the_log_is_finished_by_th
     assert not run.scratch_dir.exists()
 
 
+@pytest.mark.parametrize("damage", ["truncated", "not a state"])
+def test_a_damaged_training_state_is_named_and_the_run_starts_over_to_the_bytes_of_a_fresh_one(workdir, damage, capsys):
+    settings = tiny_settings(epochs=2)
+    fresh = Run("dense-state", TASK, 0, workdir)
+    train(fresh, settings, progress=False)
+    expected = (fresh.checkpoint(2).read_bytes(), fresh.train_log.read_text())
+    state = fresh.scratch_dir / "state.pt"
+    state.parent.mkdir(parents=True, exist_ok=True)
+    if damage == "truncated":
+        torch.save({"fingerprint": "x", "epoch": 1, "weights": torch.zeros(1000)}, state)
+        state.write_bytes(state.read_bytes()[:300])
+    else:
+        torch.save({"epoch": 1}, state)
+    train(fresh, settings, progress=False)
+    assert f"{state} is damaged (" in capsys.readouterr().out
+    assert (fresh.checkpoint(2).read_bytes(), fresh.train_log.read_text()) == expected
+
+
 def test_same_seed_same_results_and_another_seed_differs(workdir):
     params = tiny_settings(epochs=2)
     a, b = Run("dense-state", TASK, 0, workdir), Run("dense-state", TASK, 1, workdir)

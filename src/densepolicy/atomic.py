@@ -28,6 +28,7 @@ _REFUSALS = {
     errno.EDQUOT: "disk quota exceeded",
     errno.EACCES: "permission denied",
     errno.EROFS: "read-only file system",
+    errno.EFBIG: "file too large for this process's limit (ulimit -f) or the file system",
 }
 # What a failed writer's folder is asked to take, to learn the system's reason (`_refusal`): more than a
 # page or block, the most a full disk can have left after a writer filled it.

@@ -229,6 +229,17 @@ def evaluate_run(run: Run, settings: Settings, progress: bool = True) -> dict:
         raise FileNotFoundError(
             f"{run.checkpoint_dir}: no checkpoints; train the run first (`dvc repro {run.train_stage}`)"
         )
+    # A training publishes one checkpoint per test point, all at once: anything else in the folder is
+    # another run's or damage, named before any episode runs.
+    expected = [run.checkpoint(epoch) for epoch in settings.budget(run.extra).test_points]
+    if unexplained := sorted({path.name for path in run.checkpoint_dir.iterdir()} - {path.name for path in expected}):
+        raise ValueError(f"{run.checkpoint_dir}: holds {', '.join(unexplained)}, which no test point of the run "
+                         f"explains (expected {expected[0].name} ... {expected[-1].name}); remove it or retrain the "
+                         f"run (`dvc repro {run.train_stage}`)")  # fmt: skip
+    if missing := [path.name for path in expected if not path.is_file()]:
+        raise FileNotFoundError(f"{run.checkpoint_dir}: lacks {', '.join(missing)}; retrain the run "
+                                f"(`dvc repro {run.train_stage}`)")  # fmt: skip
+    checkpoints = expected
     # Every checkpoint, before any environment exists: readable, its weights and normalizer statistics
     # finite (read again when it is evaluated), the variant's, the task's.
     for path in checkpoints:

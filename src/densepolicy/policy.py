@@ -149,5 +149,16 @@ def saved_tensors(path: str | os.PathLike) -> dict[str, torch.Tensor]:
 def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu", kernels: str = "exact") -> Policy:
     """Rebuild any saved policy from its file, in eval mode, computing with `kernels` (`Policy.use_kernels`)."""
     policy = Policy(saved_config(path), kernels)
-    policy.load_state_dict(saved_tensors(path))
+    tensors, expected = saved_tensors(path), policy.state_dict()
+    # A header that disagrees with the tensors (an edited file, another version's): one line naming the first
+    # tensor, not load_state_dict's list of every one. The normalizer makes its statistics as it loads them.
+    for name in sorted(key for key in expected.keys() | tensors.keys() if not key.startswith("normalizer.")):
+        if name not in tensors:
+            raise ValueError(f"{path}: its config makes the tensor {name}, which the file does not hold")
+        if name not in expected:
+            raise ValueError(f"{path}: holds the tensor {name}, which its config does not make")
+        if tensors[name].shape != expected[name].shape:
+            raise ValueError(f"{path}: the tensor {name} is {tuple(tensors[name].shape)}, its config makes "
+                             f"{tuple(expected[name].shape)}")  # fmt: skip
+    policy.load_state_dict(tensors)
     return policy.to(device).eval()

@@ -94,6 +94,10 @@ class Run:
     def checkpoint_dir(self) -> Path:
         return self.layout.runs / self.name / "checkpoints"
 
+    def checkpoint(self, epoch: int, folder: Path | None = None) -> Path:
+        """The policy saved at test point `epoch`, in `folder` (default: the run's checkpoint folder)."""
+        return (folder or self.checkpoint_dir) / f"epoch_{epoch:05d}.safetensors"
+
     @property
     def video(self) -> Path:
         return self.layout.runs / self.name / "rollout.mp4"

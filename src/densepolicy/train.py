@@ -179,7 +179,7 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
         timings.append({"epoch": epoch + 1, "seconds": round(time.perf_counter() - started, 3)})
         bar.set_postfix(loss=f"{record['loss']:.4f}")
         if epoch + 1 in test_points:
-            _save_policy(policy, ema, scratch / "checkpoints" / f"epoch_{epoch + 1:05d}.safetensors")
+            _save_policy(policy, ema, run.checkpoint(epoch + 1, scratch / "checkpoints"))
         # The full state (at DP3's size about 4 GB with AdamW's moments and EMA) at every test point and
         # every save_every_min minutes; a kill loses at most that much training, never its reproducibility.
         if epoch + 1 in test_points or time.monotonic() - last_save >= 60 * schedule.save_every_min:
@@ -208,7 +208,20 @@ def _resume(
     """Load an interrupted run's state into `trainable` in place; (epochs done, log and timings so far)."""
     if not state_path.is_file():
         return 0, [], []
-    state = torch.load(state_path, weights_only=True)
+    parts = [name for name, part in trainable.items() if part is not None]
+    try:
+        state = torch.load(state_path, weights_only=True)
+        missing = [key for key in ("fingerprint", "epoch", "log", "timings", "torch_rng", *parts) if key not in state]
+    except Exception as error:  # torch raises its own types for a truncated or damaged file
+        missing, reason = None, f"{type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}"
+    else:
+        reason = f"it lacks {', '.join(missing)}" if missing else None
+    if reason is not None:
+        # The state is a cache of the training so far; nothing was loaded from it yet, so starting over
+        # gives the bytes an uninterrupted run gives.
+        print(f"{run.name}: {state_path} is damaged ({reason}); starting over")
+        shutil.rmtree(state_path.parent)
+        return 0, [], []
     if state["fingerprint"] != fingerprint:
         print(f"{run.name}: settings changed since the interrupted run; starting over")
         shutil.rmtree(state_path.parent)
