@@ -444,6 +444,9 @@ CASES = [
          fast=True),
     Case("an episode shorter than a training window", TRAIN, setup=store_edit(short_first_episode), expect="episode",
          fast=True),
+    Case("a store made with another crop box", TRAIN, set_key("demos.crop_box", [[-0.5, 0.2, 0.01], [0.6, 1.0, 0.6]]),
+         expect="made with demos.crop_box"),
+    Case("a store made with fewer demos", TRAIN, set_key("demos.n_demos", 9), expect="made with demos.n_demos"),
     # Checkpoints: bytes that load, values that cannot act.
     Case("a NaN weight in the run's checkpoint", EVALUATE_RUN, setup=checkpoint_edit("weight", np.nan),
          expect="non-finite", fast=True),

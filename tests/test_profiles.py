@@ -79,7 +79,9 @@ train: {epochs: 100, seeds: [0, 1, 2], note: null}
 
 def test_an_anchor_changed_where_it_is_defined_changes_every_alias_and_merge(tmp_path):
     write(tmp_path, "base.yaml", BASE)
-    top = write(tmp_path, "top.yaml", "extends: base.yaml\nscale: top\nheads: {dense: {n_layers: 2}}\ntrain: {seeds: [0]}\n")
+    top = write(
+        tmp_path, "top.yaml", "extends: base.yaml\nscale: top\nheads: {dense: {n_layers: 2}}\ntrain: {seeds: [0]}\n"
+    )
     params, _ = read_params(top)
     assert params["variants"]["a"]["head"] == {"n_layers": 2, "dropout": 0.1}
     assert params["variants"]["b"]["head"] == {"n_layers": 2, "dropout": 0.2}

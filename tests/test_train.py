@@ -17,9 +17,10 @@ from densepolicy import Policy, runtime
 from densepolicy.config import KERNELS
 from densepolicy.runs import Layout, Run, run_of
 from densepolicy.settings import Budget, parse_settings
+from densepolicy.store import recorded_settings, write_store
 from densepolicy.train import _save_policy, train, warmup_cosine
 
-from conftest import TASK, project_with_demos, tiny_config, tiny_params, tiny_settings
+from conftest import TASK, project_with_demos, synthetic_episode, tiny_config, tiny_params, tiny_settings
 
 
 def checkpoint_tensors(run: Run) -> dict[str, dict]:
@@ -91,6 +92,29 @@ def test_a_damaged_training_state_is_named_and_the_run_starts_over_to_the_bytes_
     train(fresh, settings, progress=False)
     assert f"{state} is damaged (" in capsys.readouterr().out
     assert (fresh.checkpoint(2).read_bytes(), fresh.train_log.read_text()) == expected
+
+
+@pytest.mark.parametrize(
+    "key, value",
+    [("crop_box", [[-0.5, 0.2, 0.01], [0.6, 1.0, 0.6]]), ("camera_pos", [0.6, 0.295, 0.8]), ("n_points", 256),
+     ("n_demos", 3), ("stop_at_success", False)],
+)  # fmt: skip
+def test_a_store_made_with_other_demo_settings_is_refused_naming_the_key(tmp_path, key, value):
+    params = tiny_params(epochs=1)
+    made_with = parse_settings(params).demo_settings(TASK)
+    layout = Layout(tmp_path)
+    rng = np.random.default_rng(0)
+    episodes = [synthetic_episode(rng, 20) for _ in range(made_with.n_demos)]
+    attrs = {"task": TASK, **recorded_settings(made_with), "episodes": list(range(made_with.n_demos))}
+    write_store(layout.demo_store(TASK), episodes, attrs)
+    params["demos"][key] = value
+    run = Run("dense-state", TASK, 0, layout)
+    train(run, parse_settings(params | {"demos": {**params["demos"], key: made_with.__dict__[key]}}), progress=False)
+    with pytest.raises(
+        ValueError, match=rf"reach-v3\.zarr: made with demos\.{key} .*, but the profile gives "
+    ) as error:
+        train(run, parse_settings(params), progress=False)
+    assert "\n" not in str(error.value)
 
 
 def test_same_seed_same_results_and_another_seed_differs(workdir):

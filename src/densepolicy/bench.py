@@ -376,7 +376,9 @@ def bench_evaluate(settings, variant: str, task: str, episodes: int, workers: in
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("what", choices=["obs", "train", "cloud", "evaluate", "step", "step-child", "render", "render-child"])
+    parser.add_argument(
+        "what", choices=["obs", "train", "cloud", "evaluate", "step", "step-child", "render", "render-child"]
+    )
     parser.add_argument("--variant", default="dense-pointcloud")
     parser.add_argument("--variants", nargs="+", default=["dense-pointcloud", "diffusion-pointcloud"],
                         help="step: the variants to time")  # fmt: skip
@@ -467,16 +469,20 @@ def run_bench(args: argparse.Namespace) -> None:
 
 
 def print_render_table(rows: list[dict], args: argparse.Namespace) -> None:
-    print(f"point-cloud observation, {args.params}, {args.task}: median ms over {args.repeats} rounds of "
-          f"{args.steps} observations of expert rollouts, each setting in a fresh process, on {os.cpu_count()} cores")
+    print(
+        f"point-cloud observation, {args.params}, {args.task}: median ms over {args.repeats} rounds of "
+        f"{args.steps} observations of expert rollouts, each setting in a fresh process, on {os.cpu_count()} cores"
+    )
     print(f"  {'setting':<34} {'observation ms':>14} {'depth frame ms':>14}")
     for row in rows:
         print(f"  {row['setting']:<34} {row['observe_ms']:14.2f} {row['depth_ms']:14.2f}")
     base, new = rows
     digests = {digest for row in rows for digest in row["sha256"]}
-    print(f"  {new['setting']} against {base['setting']}: observation {base['observe_ms'] / new['observe_ms']:.2f}x, "
-          f"depth frame {base['depth_ms'] / new['depth_ms']:.2f}x; observations' bytes "
-          + ("the same in every process" if len(digests) == 1 else f"DIFFER ({len(digests)} digests)"))
+    print(
+        f"  {new['setting']} against {base['setting']}: observation {base['observe_ms'] / new['observe_ms']:.2f}x, "
+        f"depth frame {base['depth_ms'] / new['depth_ms']:.2f}x; observations' bytes "
+        + ("the same in every process" if len(digests) == 1 else f"DIFFER ({len(digests)} digests)")
+    )
 
 
 def print_step_table(rows: list[dict], args: argparse.Namespace) -> None:

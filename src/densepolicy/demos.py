@@ -31,7 +31,7 @@ from .envs import make_env, suite_of
 from .lock import demos_lock, exclusive
 from .runs import Layout
 from .settings import DemoSettings, load_settings
-from .store import read_arrays, write_store
+from .store import read_arrays, recorded_settings, write_store
 
 
 def rollout(env, expert, k: int, settings: DemoSettings) -> tuple[dict[str, np.ndarray], bool]:
@@ -153,11 +153,9 @@ def generate(task: str, settings: DemoSettings, layout: Layout = Layout(), progr
     if task in suite_of(task).start_difficulty:
         summary["start_stats"] = start_stats(task, kept, settings)
     packages = ("metaworld", "gymnasium-robotics", "mujoco", "fpsample", "numpy", "zarr")
-    env_settings = {**settings.env_settings(), "crop_box": [list(corner) for corner in settings.crop_box]}
     attrs = {
         "task": task,
-        **env_settings,
-        "expert": settings.expert,
+        **recorded_settings(settings),
         "split": "demo",
         "episodes": kept,
         "versions": {name: version(name) for name in packages},

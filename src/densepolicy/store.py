@@ -19,7 +19,9 @@ the CPU profile's Hammer store (4.4 MB of floats, 18.9 MB in all; images are int
 from __future__ import annotations
 
 import hashlib
+import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import zarr
@@ -27,6 +29,9 @@ from zarr.storage import MemoryStore
 
 from .atomic import replacing
 from .schema import fail
+
+if TYPE_CHECKING:
+    from .settings import DemoSettings, Settings
 
 
 def _digest(values: np.ndarray) -> str:
@@ -124,6 +129,12 @@ def synthetic_store(path: str | Path, shapes: dict[str, tuple[int, ...]], task: 
 
 
 def _stage_hint(path: Path) -> str:
+    return f"run `dvc checkout {path}` or `dvc repro {_stage(path)}`"
+
+
+def _stage(path: Path) -> str:
+    """The stage that makes the store at `path`, data/<scale>/demos/<task>.zarr: the profile's matrix key
+    comes first in its name."""
     from .envs import suite_of
 
     task = path.stem
@@ -131,9 +142,8 @@ def _stage_hint(path: Path) -> str:
         stage = suite_of(task).demos_stage
     except ValueError:
         stage = "demos"
-    # data/<scale>/demos/<task>.zarr: the profile's matrix key comes first in the stage's name.
     scale = path.parent.parent.name if path.parent.name == "demos" and path.parent.parent.name != "data" else ""
-    return f"run `dvc checkout {path}` or `dvc repro {stage}@{f'{scale}-' if scale else ''}{task}`"
+    return f"{stage}@{f'{scale}-' if scale else ''}{task}"
 
 
 def manifest(path: str | Path) -> dict:
@@ -145,6 +155,12 @@ def manifest(path: str | Path) -> dict:
     if "manifest" not in attrs:
         fail(str(path), f"the store has no manifest (written by an earlier version); {_stage_hint(path)}")
     return attrs["manifest"]
+
+
+def store_attrs(path: str | Path) -> dict:
+    """The store's attributes (its provenance and the settings it was made with), without the manifest."""
+    manifest(path)  # the store exists and is one of ours
+    return {key: value for key, value in zarr.open_group(Path(path), mode="r").attrs.items() if key != "manifest"}
 
 
 def array_shapes(path: str | Path) -> dict[str, tuple[int, ...]]:
@@ -189,3 +205,29 @@ def check_shapes(path: str | Path, expected: dict[str, tuple[int, ...]], what: s
                 f"data/{key} holds steps of shape {shapes[key][1:]}, but {what} gives {tuple(step_shape)}; "
                 f"{_stage_hint(Path(path))}",
             )
+
+
+# The episode rule of every store made before `demos.stop_at_success` existed. A store records the rule only
+# where it departs from this one, so that those stores, and the ones made like them, keep their bytes.
+FIRST_SUCCESS = {"stop_at_success": True, "success_steps": 1}
+
+
+def recorded_settings(settings: DemoSettings) -> dict:
+    """The settings that shape a store's data, as its attrs record them (JSON's lists for tuples)."""
+    recorded = {**settings.env_settings(), "expert": settings.expert}
+    rule = {key: getattr(settings, key) for key in FIRST_SUCCESS}
+    return json.loads(json.dumps(recorded | (rule if rule != FIRST_SUCCESS else {})))
+
+
+def check_store_made_with(path: Path, task: str, settings: Settings) -> None:
+    """The task's demo store was made with the settings the profile gives it now, every key that shapes its
+    data: else one line naming the first key that differs. A key an older store does not record is taken
+    as it is (nothing to compare it with), except the episode rule, which such stores all share."""
+    attrs, demo = store_attrs(path), settings.demo_settings(task)
+    made = {**FIRST_SUCCESS, **attrs, "n_demos": len(attrs.get("episodes", []))}
+    for key, value in (recorded_settings(demo) | {"n_demos": demo.n_demos} | {
+        key: getattr(demo, key) for key in FIRST_SUCCESS
+    }).items():  # fmt: skip
+        if key in made and made[key] != value:
+            fail(str(path), f"made with {settings.demo_key(task, key)} {made[key]!r}, but the profile gives "
+                 f"{value!r}; remake it (`dvc repro {_stage(path)}`)")  # fmt: skip

@@ -39,7 +39,7 @@ from .lock import exclusive, run_lock
 from .policy import Policy
 from .runs import Run, check_run, run_of
 from .settings import Budget, OptimizerSettings, Settings, TrainSettings, load_settings
-from .store import array_shapes, check_shapes, manifest
+from .store import array_shapes, check_shapes, check_store_made_with, manifest
 
 if TYPE_CHECKING:
     from diffusers.training_utils import EMAModel
@@ -102,6 +102,7 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
     check_run(settings, run)
     schedule, budget, optim = settings.train, settings.budget(run.extra), settings.variant(run.variant).optim
     check_shapes(run.demo_store, settings.task_shapes(run.task), f"the {run.task} environment")
+    check_store_made_with(run.demo_store, run.task, settings)
     config = settings.policy_config(run.variant, array_shapes(run.demo_store))
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
