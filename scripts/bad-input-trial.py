@@ -69,6 +69,7 @@ class Clone:
         images = [name for name, variant in params["variants"].items() if variant["modality"] == "image"]
         names = {
             "variant": variant, "task": task, "seed": str(seed), "scale": scale,
+            "run": run,
             "checkpoint": f"runs/{scale}/{run}/checkpoints/epoch_{train['epochs']:05d}.safetensors",
             "store": f"data/{scale}/demos/{task}.zarr",
             "run_lock": f".scratch/locks/runs/{scale}/{run}.lock",
@@ -279,6 +280,41 @@ def checkpoint_without(which: str) -> Callable[[Clone], contextmanager]:
     return setup
 
 
+def file_in_place_of(folder: str) -> Callable[[Clone], contextmanager]:
+    """The folder `folder` (names filled in) replaced by a file, restored afterwards."""
+
+    @contextmanager
+    def setup(clone: Clone) -> Iterator[dict]:
+        path = clone.root / clone.fill(folder)
+        path.mkdir(parents=True, exist_ok=True)
+        with restored(path):
+            shutil.rmtree(path)
+            path.write_text("a file where a folder goes\n")
+            yield {}
+
+    return setup
+
+
+def dangling_link(target: str) -> Callable[[Clone], contextmanager]:
+    """`target` (names filled in) replaced by a symbolic link to nothing, restored afterwards."""
+
+    @contextmanager
+    def setup(clone: Clone) -> Iterator[dict]:
+        path = clone.root / clone.fill(target)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        existed = path.exists()
+        if not existed:
+            path.mkdir()
+        with restored(path):
+            shutil.rmtree(path) if path.is_dir() else path.unlink()
+            path.symlink_to(clone.root / ".dvc" / "cache" / "gone")
+            yield {}
+        if not existed:
+            shutil.rmtree(path)
+
+    return setup
+
+
 def stray_checkpoint_file(name: str) -> Callable[[Clone], contextmanager]:
     """A file `name` among the run's checkpoints, removed afterwards."""
 
@@ -472,6 +508,10 @@ CASES = [
     # Resources: writes that fail where the training state is saved (the first test point comes at once).
     Case("a full disk under .scratch (ENOSPC)", TRAIN, set_key("train.eval_every", 1), wrap=on_full_scratch,
          expect="space", fast=True),
+    Case("the run's results folder is a file", TRAIN, setup=file_in_place_of("results/{scale}/runs/{run}"),
+         expect="a file stands where a folder", fast=True),
+    Case("a dangling symbolic link at the demo store", DEMOS, setup=dangling_link("{store}"), expect="symbolic link",
+         fast=True),
     Case("a file-size limit (EFBIG, ulimit -f 16 kB)", TRAIN, set_key("train.eval_every", 1),
          file_size_limit=16 * 1024, expect="large", fast=True),
     # Good inputs, which must go on working.

@@ -69,3 +69,18 @@ def test_a_rendering_stage_rasterises_in_its_own_thread_unless_the_user_chose_ot
     env = {key: value for key, value in os.environ.items() if key != "LP_NUM_THREADS"}
     assert run_python(code, env).stdout.split() == ["0"]
     assert run_python(code, {**env, "LP_NUM_THREADS": "3"}).stdout.split() == ["3"]
+
+
+def test_a_chosen_gl_backend_without_its_library_is_one_line_naming_the_package(monkeypatch):
+    import ctypes.util
+
+    import pytest
+
+    from densepolicy import runtime
+
+    monkeypatch.setenv("MUJOCO_GL", "egl")
+    monkeypatch.setattr(ctypes.util, "find_library", lambda name: None)
+    with pytest.raises(
+        SystemExit, match=r"^error: MUJOCO_GL=egl: this machine has no libEGL \(Debian: apt install libegl1\)"
+    ):
+        runtime.select_gl_backend()

@@ -117,6 +117,19 @@ def test_a_store_made_with_other_demo_settings_is_refused_naming_the_key(tmp_pat
     assert "\n" not in str(error.value)
 
 
+def test_a_run_whose_results_cannot_be_written_stops_before_training_and_keeps_the_previous_run(workdir):
+    run = Run("dense-state", TASK, 0, workdir)
+    train(run, tiny_settings(epochs=1), progress=False)
+    before = {path.name: path.read_bytes() for path in run.checkpoint_dir.iterdir()}
+    shutil.rmtree(run.train_log.parent)
+    run.train_log.parent.write_text("a file where the run's results folder goes\n")
+    with pytest.raises(ValueError, match=r"train_log\.jsonl: a file stands where a folder of the path should be while "
+                       r"writing the train log$"):  # fmt: skip
+        train(run, tiny_settings(epochs=2), progress=False)
+    assert {path.name: path.read_bytes() for path in run.checkpoint_dir.iterdir()} == before
+    assert not run.scratch_dir.exists()
+
+
 def test_same_seed_same_results_and_another_seed_differs(workdir):
     params = tiny_settings(epochs=2)
     a, b = Run("dense-state", TASK, 0, workdir), Run("dense-state", TASK, 1, workdir)

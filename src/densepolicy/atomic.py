@@ -29,6 +29,7 @@ _REFUSALS = {
     errno.EACCES: "permission denied",
     errno.EROFS: "read-only file system",
     errno.EFBIG: "file too large for this process's limit (ulimit -f) or the file system",
+    errno.ENOTDIR: "a file stands where a folder of the path should be",
 }
 # What a failed writer's folder is asked to take, to learn the system's reason (`_refusal`): more than a
 # page or block, the most a full disk can have left after a writer filled it.
@@ -96,6 +97,7 @@ def replacing(path: str | Path, what: str = "it") -> Iterator[Path]:
     removed when the block fails. A refused write (`refused_writes`) names `what` is written."""
     path = Path(path)
     tmp, old = _siblings(path)
+    _check_not_dangling(path, what)
     with refused_writes(path, what):
         path.parent.mkdir(parents=True, exist_ok=True)
         recover(path)
@@ -121,6 +123,28 @@ def replacing(path: str | Path, what: str = "it") -> Iterator[Path]:
         except BaseException:
             _remove(tmp)
             raise
+
+
+def _check_not_dangling(path: Path, what: str) -> None:
+    if path.is_symlink() and not path.exists():  # os.replace would fail on it with a traceback of its own
+        raise WriteRefused(f"{path}: a symbolic link to {os.readlink(path)}, which does not exist; remove the link or "
+                           f"restore its target, then write {what} again")  # fmt: skip
+
+
+def check_writable(outputs: dict[str | Path, str]) -> None:
+    """Before any compute, or before the first of several outputs is replaced: each output (path -> what it
+    is) can be written where it goes, asked by writing a probe file in its nearest existing folder, so that
+    a refused write stops in one line with every old output in place. No folder is made."""
+    for path, what in outputs.items():
+        path = Path(path)
+        _check_not_dangling(path, what)
+        folder = next(parent for parent in path.parents if parent.exists())
+        probe = folder / f".{path.name}.probe"
+        with refused_writes(path, what):
+            if not folder.is_dir():
+                raise NotADirectoryError(errno.ENOTDIR, os.strerror(errno.ENOTDIR), str(folder))
+            probe.write_bytes(bytes(1))
+            probe.unlink()
 
 
 def write_text(path: str | Path, text: str, what: str = "it") -> Path:

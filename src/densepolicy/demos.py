@@ -26,7 +26,7 @@ import numpy as np
 from tqdm import tqdm
 
 from . import runtime
-from .atomic import write_text
+from .atomic import check_writable, write_text
 from .envs import make_env, suite_of
 from .lock import demos_lock, exclusive
 from .runs import Layout
@@ -149,6 +149,8 @@ def start_stats(task: str, kept: list[int], settings: DemoSettings, eval_episode
 
 def generate(task: str, settings: DemoSettings, layout: Layout = Layout(), progress: bool = True) -> dict:
     """settings: `Settings.demo_settings(task)`."""
+    check_writable({layout.demo_store(task): "the demo store", layout.demo_summary(task): "the demo summary",
+                    layout.demo_timing(task): "the demo timings"})  # fmt: skip
     episodes, kept, summary, seconds = collect(task, settings, progress)
     if task in suite_of(task).start_difficulty:
         summary["start_stats"] = start_stats(task, kept, settings)

@@ -30,7 +30,7 @@ import torch
 from tqdm import tqdm
 
 from . import runtime
-from .atomic import replacing, write_text
+from .atomic import check_writable, replacing, write_text
 from .config import PolicyConfig
 from .encoders import policy_layout
 from .envs import make_env
@@ -250,6 +250,9 @@ def evaluate_run(run: Run, settings: Settings, progress: bool = True) -> dict:
             raise ValueError(f"{error}; retrain the run (`dvc repro {run.train_stage}`)") from None
         check_is_variant(config, run, settings, str(path))
         check_fits_task(config, run.task, settings, str(path))
+    check_writable(
+        {run.evaluation: "the evaluation", run.eval_timing: "the evaluation timings", run.video: "the video"}
+    )
     env_settings, frames, workers = settings.env_settings(run.task), [], settings.evaluate.workers
     batch, kernels = settings.evaluate.batch_episodes, settings.train.kernels
     started = time.perf_counter()

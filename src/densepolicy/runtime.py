@@ -12,6 +12,7 @@ environment variables, GL backend, plotting backend and thread count.
 from __future__ import annotations
 
 import ctypes
+import ctypes.util
 import importlib.util
 import os
 import platform
@@ -20,6 +21,8 @@ import sys
 from pathlib import Path
 
 GL_BACKENDS = ("egl", "osmesa", "glfw")
+# The library each headless backend loads, and the Debian package that gives it (scripts/test-deps.sh).
+GL_LIBRARIES = {"egl": ("EGL", "libegl1"), "osmesa": ("OSMesa", "libosmesa6")}
 
 
 def setup(*, gl: bool = False, threads: int | None = None, plots: bool = False) -> None:
@@ -143,6 +146,13 @@ def select_gl_backend() -> str:
             raise SystemExit(
                 f"error: MUJOCO_GL: unknown value {chosen!r}; expected egl or osmesa (headless), "
                 "or glfw (with a display)"
+            )
+        # Without its library, MuJoCo's import fails deep in PyOpenGL, with a traceback of 50-odd lines.
+        library = GL_LIBRARIES.get(chosen)
+        if library and ctypes.util.find_library(library[0]) is None:
+            raise SystemExit(
+                f"error: MUJOCO_GL={chosen}: this machine has no lib{library[0]} (Debian: apt install {library[1]}); "
+                "install it, or unset MUJOCO_GL to take the backend that works"
             )
         return chosen
     probe = "from mujoco.egl import GLContext; GLContext(1, 1).free()"

@@ -224,7 +224,9 @@ def check_store_made_with(path: Path, task: str, settings: Settings) -> None:
     data: else one line naming the first key that differs. A key an older store does not record is taken
     as it is (nothing to compare it with), except the episode rule, which such stores all share."""
     attrs, demo = store_attrs(path), settings.demo_settings(task)
-    made = {**FIRST_SUCCESS, **attrs, "n_demos": len(attrs.get("episodes", []))}
+    made = {**FIRST_SUCCESS, **attrs}
+    if "episodes" in attrs:  # the demo episodes it kept, by index
+        made["n_demos"] = len(attrs["episodes"])
     for key, value in (recorded_settings(demo) | {"n_demos": demo.n_demos} | {
         key: getattr(demo, key) for key in FIRST_SUCCESS
     }).items():  # fmt: skip

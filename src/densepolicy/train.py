@@ -33,7 +33,7 @@ import torch
 from tqdm import tqdm
 
 from . import runtime
-from .atomic import refused_writes, replacing, write_text
+from .atomic import check_writable, refused_writes, replacing, write_text
 from .data import SequenceDataset
 from .lock import exclusive, run_lock
 from .policy import Policy
@@ -103,6 +103,7 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
     schedule, budget, optim = settings.train, settings.budget(run.extra), settings.variant(run.variant).optim
     check_shapes(run.demo_store, settings.task_shapes(run.task), f"the {run.task} environment")
     check_store_made_with(run.demo_store, run.task, settings)
+    check_writable(_outputs(run))
     config = settings.policy_config(run.variant, array_shapes(run.demo_store))
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
@@ -262,19 +263,28 @@ def _save_policy(policy: Policy, ema: EMAModel | None, path: Path) -> None:
     ema.restore(policy.parameters())
 
 
+def _outputs(run: Run) -> dict[Path, str]:
+    """What a run's training writes, each with its name in words."""
+    return {run.checkpoint_dir: "the checkpoints", run.train_log: "the train log", run.train_timing: "the training "
+            "timings", run.machine_record: "the run's machine record"}  # fmt: skip
+
+
 def _publish(run: Run, scratch: Path, log: list[dict], timings: list[dict], machine: dict) -> Path:
-    """Swap the finished checkpoints into place and write the log; only now are old outputs replaced.
+    """Swap the finished checkpoints into place and write the log; only now are old outputs replaced, and only
+    once every one of them has been found writable, so a refused write leaves the previous run whole.
 
     Two outputs cannot change in one step: a kill between them leaves the scratch state of the
     finished run without its checkpoints, and the next start (resuming at the last epoch) writes
     the log and clears the scratch directory."""
     finished = scratch / "checkpoints"
+    check_writable(_outputs(run))
     if finished.exists():
         with replacing(run.checkpoint_dir, "the checkpoints") as staged:
             os.replace(finished, staged)
-    write_text(run.train_log, "".join(json.dumps(record) + "\n" for record in log), "the train log")
-    write_text(run.train_timing, "".join(json.dumps(record) + "\n" for record in timings), "the training timings")
-    write_text(run.machine_record, json.dumps(machine, indent=1) + "\n", "the run's machine record")
+    outputs = _outputs(run)
+    write_text(run.train_log, "".join(json.dumps(record) + "\n" for record in log), outputs[run.train_log])
+    write_text(run.train_timing, "".join(json.dumps(r) + "\n" for r in timings), outputs[run.train_timing])
+    write_text(run.machine_record, json.dumps(machine, indent=1) + "\n", outputs[run.machine_record])
     shutil.rmtree(scratch)
     return run.checkpoint_dir
 
