@@ -98,9 +98,11 @@ def test_recover_puts_back_an_old_directory_whose_swap_stopped_between_the_renam
 def test_an_output_at_a_dangling_symbolic_link_is_one_line_and_leaves_the_link(tmp_path):
     link = tmp_path / "store.zarr"
     link.symlink_to(tmp_path / "cache" / "gone")
-    with pytest.raises(
-        ValueError, match=r"store\.zarr: a symbolic link to .*gone, which does not exist; remove"
-    ) as error:
-        with replacing(link, "the demo store") as tmp:
-            tmp.mkdir()
+    with (
+        pytest.raises(
+            ValueError, match=r"store\.zarr: a symbolic link to .*gone, which does not exist; remove"
+        ) as error,
+        replacing(link, "the demo store") as tmp,
+    ):
+        tmp.mkdir()
     assert "\n" not in str(error.value) and link.is_symlink()

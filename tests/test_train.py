@@ -325,3 +325,13 @@ def test_fast_kernels_train_within_rounding_of_exact_ones_and_the_run_records_th
         runs[kernels] = run
     assert losses(runs["fast"]) == pytest.approx(losses(runs["exact"]), rel=1e-4)
     assert json.loads(runs["fast"].machine_record.read_text())["kernels"] == "fast"
+
+
+def test_a_run_that_would_take_months_says_so_with_its_estimate_after_its_first_epoch():
+    from densepolicy.train import long_run_warning
+
+    assert long_run_warning(399, 4.3) is None
+    assert long_run_warning(999_999_999, 4.3) == (
+        "warning: train.epochs leaves 999,999,999 epochs at 4.3 s each here, about 1,194,444 hours; lower "
+        "train.epochs, or stop it (Ctrl-C: the state is kept every train.save_every_min)"
+    )

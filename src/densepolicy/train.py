@@ -24,6 +24,7 @@ import math
 import os
 import random
 import shutil
+import sys
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -180,6 +181,8 @@ def train(run: Run, settings: Settings, *, progress: bool = True, stop_after_epo
         log.append(record)
         timings.append({"epoch": epoch + 1, "seconds": round(time.perf_counter() - started, 3)})
         bar.set_postfix(loss=f"{record['loss']:.4f}")
+        if epoch == start_epoch and (warning := long_run_warning(budget.epochs - epoch - 1, timings[-1]["seconds"])):
+            print(f"{run.name}: {warning}", file=sys.stderr, flush=True)
         if epoch + 1 in test_points:
             _save_policy(policy, ema, run.checkpoint(epoch + 1, scratch / "checkpoints"))
         # The full state (at DP3's size about 4 GB with AdamW's moments and EMA) at every test point and
@@ -236,6 +239,21 @@ def _resume(
         torch.cuda.set_rng_state_all(state["cuda_rng"])
     print(f"{run.name}: resuming after epoch {state['epoch']}")
     return state["epoch"], state["log"], state["timings"]
+
+
+# A run longer than this is more likely a typo in train.epochs than a plan: said once, after the first epoch.
+LONG_RUN_HOURS = 24 * 30
+
+
+def long_run_warning(epochs_left: int, epoch_seconds: float) -> str | None:
+    """What the rest of a run will take at this epoch's pace, where that is more than LONG_RUN_HOURS."""
+    hours = epochs_left * epoch_seconds / 3600
+    if hours <= LONG_RUN_HOURS:
+        return None
+    return (
+        f"warning: train.epochs leaves {epochs_left:,} epochs at {epoch_seconds:.1f} s each here, about "
+        f"{hours:,.0f} hours; lower train.epochs, or stop it (Ctrl-C: the state is kept every train.save_every_min)"
+    )
 
 
 def _first_non_finite(losses: list[torch.Tensor], grad_norms: list[torch.Tensor]) -> tuple[str, int] | None:
