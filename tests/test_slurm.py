@@ -51,11 +51,17 @@ def cluster():
         # Only root installs and starts it (its daemons and jobs run as root); another user can use one that is up.
         if not node_idle():
             missing_system("no local Slurm up, and only root can install and start one", f"{SCRIPT} up")
-        return {"SLURM_CONF": str(SLURM_CONF)}
+        yield {"SLURM_CONF": str(SLURM_CONF)}
+        return
+    # A cluster that was up before (.ci/run starts one for the whole suite) stays up; one started here is stopped
+    # when the module's tests end, with its daemons (slurmctld, slurmd, slurmdbd, munged, mariadbd).
+    started_here = not node_idle()
     up = subprocess.run(["bash", str(SCRIPT), "up"], capture_output=True, text=True, timeout=600)
     if up.returncode:
         pytest.fail(f"the local Slurm did not start ({SCRIPT} up):\n{up.stderr[-3000:]}")
-    return {"SLURM_CONF": str(SLURM_CONF)}
+    yield {"SLURM_CONF": str(SLURM_CONF)}
+    if started_here:
+        subprocess.run(["bash", str(SCRIPT), "down"], capture_output=True, text=True, timeout=300)
 
 
 @pytest.fixture

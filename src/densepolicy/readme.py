@@ -151,6 +151,39 @@ def _scorings(params: str) -> Callable[[], str]:
     return block
 
 
+def _headline(params: str) -> Callable[[], str]:
+    """The README's first answer: one profile's Dense-against-baseline Avg over the tasks both sides finished,
+    its interval and reading by both intervals, the paper's Avg beside it, and how much of Table 1 it covers."""
+
+    def block() -> str:
+        from . import paper
+        from .aggregate import names
+        from .comparison import claim, table
+        from .plots import difference_text, interval_text
+        from .runs import Layout
+        from .settings import load_settings
+
+        settings = load_settings(params)
+        frame = table(settings, Layout.of(settings))
+        baseline = frame[frame.kind == "baseline"]
+        avg = baseline[baseline.task == paper.AVG].iloc[0]
+        tasks = baseline[baseline.task != paper.AVG]
+        done = tasks[tasks.reading != "not yet"]
+        shown = names(settings)
+        budget = settings.budget(extra=False)
+        return (
+            f"**The answer so far** (profile `{settings.scale}`, {len(done)} of its {len(tasks)} MetaWorld columns "
+            f"finished, {avg.seeds} seeds per head, {budget.epochs} of the paper's 3000 epochs): "
+            f"{shown[avg.variant]} {avg.top5:.0f}% against {shown[avg.reference]} {avg.reference_top5:.0f}% on "
+            f"the Avg of those {avg.tasks} tasks, {difference_text(avg.difference, avg.low, avg.high)}, t "
+            f"{interval_text(avg.t_low, avg.t_high)}: {claim(avg)}. The paper has "
+            f"{avg.paper_top5 - avg.paper_reference_top5:+.0f} on the same tasks ({avg.paper_top5:.0f} against "
+            f"{avg.paper_reference_top5:.0f})."
+        )
+
+    return block
+
+
 def _markdown(comparisons, kind: str) -> str:
     """The comparisons of one kind as the notebooks show them (`plots.comparison_table`), in markdown."""
     from .plots import comparison_table
@@ -235,6 +268,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "results-evidence": _of_profile("markdown", "params-evidence.yaml"),
     "curve-evidence": _of_profile("curve_markdown", "params-evidence.yaml"),
     "comparison-evidence": _comparison("params-evidence.yaml", "baseline"),
+    "headline-evidence": _headline("params-evidence.yaml"),
     "comparison-evidence-ablation": _comparison("params-evidence.yaml", "ablation"),
     "comparison-evidence-across": _against_evidence("across profiles"),
     "comparison-evidence-interaction": _against_evidence("interaction"),
