@@ -8,7 +8,7 @@ network under another recipe takes that one's figures), plus its test points tim
 its episodes times the env steps per episode and CPU seconds per env step (wall time x workers) of
 those runs. Where the measured profile has no run of the variant on the task, the variant's cost on
 another task is scaled by the 3D Dense cost ratio of the two tasks, and on a task that no measured run
-has, the variant's mean over its measured tasks is taken. The measured runs learned little,
+has, the variant's mean over its measured tasks of the same suite (else over all of them) is taken. The measured runs learned little,
 so their episodes ran long: the evaluation part is an upper bound for heads that succeed and stop early.
 """
 
@@ -18,6 +18,7 @@ import argparse
 import json
 from statistics import mean
 
+from .envs import suite_of
 from .evaluations import read_evaluation
 from .runs import Layout, Run, grid
 from .settings import Settings, load_settings
@@ -62,10 +63,12 @@ def _cost_of(run: Run, settings: Settings, measured: dict, measured_variants: di
             base = measured[run.variant, other]
             cell = {**base, "epoch_s": base["epoch_s"] * ratio}
             source = f"{other} x {REFERENCE}'s {run.task}/{other} ratio {ratio:.2f}"
-        else:  # a task no measured run has: the variant's mean over the tasks it was measured on
-            cells = [value for (variant, _), value in measured.items() if variant == run.variant]
+        else:  # a task no measured run has: the variant's mean over its measured tasks of the task's suite, if any
+            tasks = [task for variant, task in measured if variant == run.variant]
+            suite = [task for task in tasks if suite_of(task) is suite_of(run.task)]
+            cells = [measured[run.variant, task] for task in suite or tasks]
             cell = {key: mean(value[key] for value in cells) for key in cells[0]}
-            source = f"the mean of its {len(cells)} measured tasks"
+            source = f"the mean of its {len(cells)} measured {suite_of(run.task).name + ' ' if suite else ''}tasks"
     budget = settings.budget(run.extra)
     train = budget.epochs * cell["epoch_s"] / 3600
     steps = len(budget.test_points) * budget.episodes * cell["steps_per_episode"]
