@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=params.schema.json
 # The observation ablation of the first CPU profile (`make repro PROFILE=cpu-ourobs`): params-cpu.yaml with our
 # observation pipeline instead of DP3's (world-frame crop above the table, 4-d hand + gripper agent_pos), for
 # 3D Dense on Hammer; compare with params-cpu.yaml's Hammer cell.

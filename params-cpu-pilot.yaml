@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=params.schema.json
 # The budget pilot (`make repro PROFILE=cpu-pilot`, issue 29): 3D Dense and DP3-small on Hammer, seed 0, under the
 # evidence profile's one recipe (DP3's workspace: AdamW 1e-4, 500 warm-up steps, cosine, EMA weights evaluated,
 # no proprio mask), 600 epochs with a test point every 25, to find where both stop rising before the evidence

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=params.schema.json
 # Where success plateaus on the first CPU profile's recipes (`make repro PROFILE=cpu-plateau`): params-cpu.yaml
 # trained three times longer, 3D Dense and DP3-small on Hammer, seed 0, a test point every 25 epochs.
 extends: params-cpu.yaml

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=params.schema.json
 # The first CPU profile (`make repro PROFILE=cpu`), kept with its 48 committed runs: the evidence profile's
 # CPU budget (params-evidence.yaml) at 100 epochs and 4 test points, with the Dense family on the authors'
 # real-robot recipe (lr 3e-4, no EMA, the proprio mask in training) and 40 warm-up steps for every head.

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=params.schema.json
 # The Adroit pilot (issue 43 item 4, `make repro PROFILE=evidence-adroit`): Door and Pen, 3D Dense against
 # DP3-small, seed 0, at the evidence budget and recipe. The 100-epoch cpu profile put both heads near 0 on Door;
 # this says whether either learns in 400 epochs before 3 seeds are spent on them.

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=params.schema.json
 # The DP3 capacity check of the evidence profile (`make repro PROFILE=evidence-dp3`, issue 43): is DP3-small a
 # fair stand-in for DP3? On Hammer, at the evidence budget and recipe (DP3's workspace, 400 epochs, top-5 of 10
 # test points), DP3's own lighter configuration and DP3 at full width, set against evidence's DP3-small seeds:

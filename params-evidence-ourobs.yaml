@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=params.schema.json
 # The observation ablation of the evidence profile (`make repro PROFILE=evidence-ourobs`, issue 29): both heads on
 # Hammer, 3 seeds, with our observation pipeline instead of DP3's (world-frame crop above the table, 4-d hand +
 # gripper agent_pos); whether DP3-small gains with it too tells whether the pipeline favours one head.

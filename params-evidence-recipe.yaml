@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=params.schema.json
 # The recipe ablation of the evidence profile (`make repro PROFILE=evidence-recipe`, issue 29): 3D Dense on Hammer,
 # 3 seeds, trained with the authors' real-robot recipe (lr 3e-4, no EMA, the paper's proprio mask in training)
 # instead of DP3's workspace; compare with params-evidence.yaml's Hammer cell.

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=params.schema.json
 # The CPU evidence profile (`make repro PROFILE=evidence`, issue 29): the paper profile, params-paper.yaml,
 # with one training recipe for both heads (DP3's workspace, as the authors ran Dense in simulation), DP3's
 # top-5 protocol over 10 test points, and a budget where the budget pilot (params-cpu-pilot.yaml) found that

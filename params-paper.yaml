@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=params.schema.json
 demos:
   # The paper's seven MetaWorld tasks (MetaWorld v3; the paper used v2).
   tasks: [bin-picking-v3, box-close-v3, hammer-v3, peg-insert-side-v3, disassemble-v3, shelf-place-v3, reach-v3]

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=params.schema.json
 # The quick profile (the default `make repro`, minutes on 2 cores): one comparison that learns, Dense
 # against Diffusion Policy on Hammer's low-dimensional state for 100 epochs, and every other variant (3-D,
 # 2-D, ACT, the ablation) as a 2-epoch smoke run beside it. params-cpu.yaml is the CPU evidence.

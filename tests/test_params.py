@@ -1,11 +1,15 @@
 """Every profile is complete and consistent; the paper profile holds the paper's protocol."""
 
+import json
 import subprocess
 from pathlib import Path
 
+import jsonschema
 import pytest
+import yaml
 
 from densepolicy.authors import SETTINGS, lookup
+from densepolicy.editorschema import SCHEMA_FILE, params_schema
 from densepolicy.paramsfile import read_params
 from densepolicy.settings import load_settings
 
@@ -88,3 +92,60 @@ def test_an_unknown_profile_stops_make_before_params_yaml_is_touched():
     assert done.returncode != 0 and (REPO / "params.yaml").read_bytes() == before
     assert done.stderr.splitlines()[0].startswith("error: PROFILE=nope: no params-nope.yaml; expected one of: ")
     assert {"cpu", "paper"} <= set(done.stderr.splitlines()[0].split(": ")[-1].split())
+
+
+# ------------------------------------------------------------------------------------ the editors' schema
+
+PARAMS_FILES = sorted(path.name for path in REPO.glob("params*.yaml"))
+_UNSET = object()
+
+
+class _UnsetLoader(yaml.SafeLoader):
+    """YAML as an editor's server reads it: `!unset` a value of its own, removed before validating."""
+
+
+_UnsetLoader.add_constructor("!unset", lambda loader, node: _UNSET)
+
+
+def _as_edited(text: str):
+    def strip(value):
+        if isinstance(value, dict):
+            return {key: strip(item) for key, item in value.items() if item is not _UNSET}
+        return [strip(item) for item in value] if isinstance(value, list) else value
+
+    return strip(yaml.load(text, Loader=_UnsetLoader))
+
+
+def validator() -> jsonschema.Draft7Validator:
+    schema = json.loads((REPO / SCHEMA_FILE).read_text())
+    jsonschema.Draft7Validator.check_schema(schema)
+    return jsonschema.Draft7Validator(schema)
+
+
+def test_the_committed_schema_is_the_one_the_settings_make():
+    assert json.loads((REPO / SCHEMA_FILE).read_text()) == params_schema(), (
+        f"stale: python -m densepolicy.editorschema > {SCHEMA_FILE}"
+    )
+
+
+@pytest.mark.parametrize("name", PARAMS_FILES)
+def test_every_params_file_names_the_schema_and_validates_against_it(name):
+    text = (REPO / name).read_text()
+    assert text.splitlines()[0] == f"# yaml-language-server: $schema={SCHEMA_FILE}"
+    assert [error.message for error in validator().iter_errors(_as_edited(text))] == []
+
+
+@pytest.mark.parametrize(
+    "edit, flagged",
+    [
+        ("train:\n  epoch: 3\n", "Additional properties are not allowed ('epoch' was unexpected)"),
+        ("train:\n  epochs: 0\n", "0 is less than the minimum of 1"),
+        ("train:\n  kernels: gemm\n", "'gemm' is not one of ['exact', 'fast']"),
+        ("demos:\n  crop_box: [[0, 0], [1, 1, 1]]\n", "[0, 0] is too short"),
+        ("variants:\n  a/b: {method: dense}\n", "'a/b' does not match"),
+        ("scale: Big Profile\n", "'Big Profile' does not match"),
+    ],
+)
+def test_the_schema_flags_what_the_loader_refuses(edit, flagged):
+    messages = [error.message for error in validator().iter_errors(_as_edited(f"extends: params.yaml\n{edit}"))]
+    assert any(message.startswith(flagged) for message in messages), messages

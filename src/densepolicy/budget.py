@@ -8,8 +8,9 @@ network under another recipe takes that one's figures), plus its test points tim
 its episodes times the env steps per episode and CPU seconds per env step (wall time x workers) of
 those runs. Where the measured profile has no run of the variant on the task, the variant's cost on
 another task is scaled by the 3D Dense cost ratio of the two tasks, and on a task that no measured run
-has, the variant's mean over its measured tasks of the same suite (else over all of them) is taken. The measured runs learned little,
-so their episodes ran long: the evaluation part is an upper bound for heads that succeed and stop early.
+has, the variant's mean over its measured tasks of the same suite (else over all of them) is taken. The
+measured runs learned little, so their episodes ran long: the evaluation part is an upper bound for heads
+that succeed and stop early.
 """
 
 from __future__ import annotations
