@@ -1,5 +1,5 @@
-"""The README's recipes for extending the package, each done here with a toy: a head, a modality, a suite
-and a figure. Each toy is registered exactly as the README says and then runs through the real pipeline
+"""docs/extending.md's recipes for extending the package, each done here with a toy: a head, a modality, a suite
+and a figure. Each toy is registered exactly as docs/extending.md says and then runs through the real pipeline
 code (settings, demos, training, evaluation, profiling)."""
 
 from __future__ import annotations
