@@ -6,6 +6,9 @@
 extends: params-evidence.yaml
 scale: cpu
 
+demos:
+  # The four MetaWorld tasks it ran (the evidence profile has since added Table 1's other three).
+  tasks: [hammer-v3, shelf-place-v3, box-close-v3, disassemble-v3]
 adroit:
   # Adroit Door in DP3's setting, its demos from the planning expert.
   tasks: [adroit-door]
