@@ -237,9 +237,9 @@ def short_first_episode(arrays: dict[str, np.ndarray]) -> None:
     arrays["meta/episode_ends"][0] = 1  # episode 0 one step long, the next one the longer
 
 
-def checkpoint_edit(which: str, value: float) -> Callable[[Clone], contextmanager]:
-    """The run's last checkpoint with one value of its first tensor whose name holds `which` set to
-    `value`, its metadata (the policy's config) kept."""
+def edited_checkpoint(change: Callable[[dict[str, np.ndarray]], None]) -> Callable[[Clone], contextmanager]:
+    """The run's last checkpoint with its tensors changed in place by `change`, its metadata (the policy's
+    config) kept, restored afterwards."""
 
     @contextmanager
     def setup(clone: Clone) -> Iterator[dict]:
@@ -251,33 +251,27 @@ def checkpoint_edit(which: str, value: float) -> Callable[[Clone], contextmanage
             with safe_open(path, "np") as saved:
                 metadata = saved.metadata()
             tensors = load_file(path)
-            name = next(name for name in sorted(tensors) if which in name and tensors[name].dtype.kind == "f")
-            tensors[name] = tensors[name].copy()
-            tensors[name].reshape(-1)[0] = value
+            change(tensors)
             save_file(tensors, path, metadata)
             yield {}
 
     return setup
+
+
+def checkpoint_edit(which: str, value: float) -> Callable[[Clone], contextmanager]:
+    """One value of the first float tensor whose name holds `which` set to `value`."""
+
+    def change(tensors: dict[str, np.ndarray]) -> None:
+        name = next(name for name in sorted(tensors) if which in name and tensors[name].dtype.kind == "f")
+        tensors[name] = tensors[name].copy()
+        tensors[name].reshape(-1)[0] = value
+
+    return edited_checkpoint(change)
 
 
 def checkpoint_without(which: str) -> Callable[[Clone], contextmanager]:
-    """The run's last checkpoint without its first tensor whose name holds `which`, its metadata kept."""
-
-    @contextmanager
-    def setup(clone: Clone) -> Iterator[dict]:
-        from safetensors import safe_open
-        from safetensors.numpy import load_file, save_file
-
-        path = clone.root / clone.fill("{checkpoint}")
-        with restored(path):
-            with safe_open(path, "np") as saved:
-                metadata = saved.metadata()
-            tensors = load_file(path)
-            del tensors[next(name for name in sorted(tensors) if which in name)]
-            save_file(tensors, path, metadata)
-            yield {}
-
-    return setup
+    """The first tensor whose name holds `which` left out."""
+    return edited_checkpoint(lambda tensors: tensors.pop(next(name for name in sorted(tensors) if which in name)))
 
 
 def file_in_place_of(folder: str) -> Callable[[Clone], contextmanager]:

@@ -180,9 +180,9 @@ def test_the_expert_is_deterministic_and_its_demo_replays_open_loop(task):
     def demo():
         with make_env(task, **settings(task, episode_length=12, obs_keys=("agent_pos",))) as env:
             demo_settings = SETTINGS.demo_settings(task)
-            episode, success = rollout(env, make_expert(env, expert_settings(task)), 0, demo_settings)
+            episode, success = rollout(env, make_expert(env, expert_settings(task)), 0, demo_settings, SUITES["adroit"])
             final = env.data.qpos.copy()
-            replayed = replay(env, 0, episode["action"], demo_settings)
+            replayed = replay(env, 0, episode["action"], demo_settings, SUITES["adroit"])
             return episode, success, final, replayed, env.data.qpos.copy()
 
     episode, success, final, replayed, replay_final = demo()

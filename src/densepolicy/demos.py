@@ -27,14 +27,14 @@ from tqdm import tqdm
 
 from . import runtime
 from .atomic import check_writable, write_text
-from .envs import make_env, suite_of
+from .envs import Suite, make_env, suite_of
 from .lock import demos_lock, exclusive
 from .runs import Layout
 from .settings import DemoSettings, load_settings
 from .store import read_arrays, recorded_settings, write_store
 
 
-def rollout(env, expert, k: int, settings: DemoSettings) -> tuple[dict[str, np.ndarray], bool]:
+def rollout(env, expert, k: int, settings: DemoSettings, suite: Suite) -> tuple[dict[str, np.ndarray], bool]:
     """Demo episode k: (arrays over steps, whether it is a demo: `kept`)."""
     obs, _ = env.reset(k, split="demo")
     expert.reset()
@@ -46,10 +46,10 @@ def rollout(env, expert, k: int, settings: DemoSettings) -> tuple[dict[str, np.n
         outcomes.append(bool(info["success"]))
         if _episode_over(terminated, truncated, outcomes[-1], settings):
             break
-    return {key: np.stack([step[key] for step in steps]) for key in steps[0]}, kept(env, outcomes, settings)
+    return {key: np.stack([step[key] for step in steps]) for key in steps[0]}, kept(suite, outcomes, settings)
 
 
-def replay(env, k: int, actions: np.ndarray, settings: DemoSettings) -> bool:
+def replay(env, k: int, actions: np.ndarray, settings: DemoSettings, suite: Suite) -> bool:
     """Demo episode k's actions executed open-loop from its start: whether it counts as a success again."""
     env.reset(k, split="demo")
     outcomes = []
@@ -58,7 +58,7 @@ def replay(env, k: int, actions: np.ndarray, settings: DemoSettings) -> bool:
         outcomes.append(bool(info["success"]))
         if _episode_over(terminated, truncated, outcomes[-1], settings):
             break
-    return kept(env, outcomes, settings)
+    return kept(suite, outcomes, settings)
 
 
 def _episode_over(terminated: bool, truncated: bool, success: bool, settings: DemoSettings) -> bool:
@@ -66,10 +66,10 @@ def _episode_over(terminated: bool, truncated: bool, success: bool, settings: De
     return truncated or (terminated and (settings.stop_at_success or not success))
 
 
-def kept(env, outcomes: list[bool], settings: DemoSettings) -> bool:
+def kept(suite: Suite, outcomes: list[bool], settings: DemoSettings) -> bool:
     """Whether an episode with these per-step successes is a demo: its last step's success where the suite
     scores episodes there (Adroit), else at least `success_steps` steps in success (MetaWorld)."""
-    if suite_of(env.task).scored_at_last_step:
+    if suite.scored_at_last_step:
         return outcomes[-1]
     return sum(outcomes) >= settings.success_steps
 
@@ -82,12 +82,12 @@ def collect(task: str, settings: DemoSettings, progress: bool = True) -> tuple[l
     with make_env(task, **settings.env_settings()) as env, tqdm(total=n_demos, desc=task, disable=not progress) as bar:
         demonstrator = suite.make_expert(env, settings.expert)
         for k in range(max_attempts):
-            episode, success = rollout(env, demonstrator, k, settings)
+            episode, success = rollout(env, demonstrator, k, settings, suite)
             bar.set_postfix(attempts=k + 1)
             if success:
                 episodes.append(episode)
                 kept.append(k)
-                replayed += replay(env, k, episode["action"], settings)
+                replayed += replay(env, k, episode["action"], settings, suite)
                 bar.update()
                 if len(episodes) == n_demos:
                     break
