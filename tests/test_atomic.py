@@ -2,7 +2,7 @@
 
 import pytest
 
-from densepolicy.atomic import recover, replacing, write_text
+from densepolicy.atomic import recover, replace_together, replacing, write_text
 
 
 def test_a_file_is_replaced_only_when_the_write_succeeds(tmp_path):
@@ -23,6 +23,25 @@ def test_a_directory_is_swapped_whole_and_the_suffix_is_kept(tmp_path):
         assert tmp.suffix == ".zarr" and not tmp.exists()
         (tmp / "new").mkdir(parents=True)
     assert [p.name for p in store.iterdir()] == ["new"] and [p.name for p in tmp_path.iterdir()] == ["task.zarr"]
+
+
+def test_outputs_replaced_together_change_all_or_none_and_a_refusal_names_its_own(tmp_path):
+    folder, log = tmp_path / "checkpoints", tmp_path / "log" / "train_log.jsonl"
+    (folder / "epoch_1").mkdir(parents=True)
+    write_text(log, "old")
+
+    def refused(tmp):
+        raise OSError(28, "No space left on device")
+
+    def new_folder(tmp):
+        (tmp / "epoch_2").mkdir(parents=True)
+
+    with pytest.raises(ValueError, match=f"^{log}: no space left on device while writing the log$"):
+        replace_together({folder: ("the checkpoints", new_folder), log: ("the log", refused)})
+    assert [p.name for p in folder.iterdir()] == ["epoch_1"] and log.read_text() == "old"
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["checkpoints", "epoch_1", "log", "train_log.jsonl"]
+    replace_together({folder: ("the checkpoints", new_folder), log: ("the log", lambda tmp: tmp.write_text("new"))})
+    assert [p.name for p in folder.iterdir()] == ["epoch_2"] and log.read_text() == "new"
 
 
 def test_a_stale_temporary_from_a_killed_run_is_cleared(tmp_path):

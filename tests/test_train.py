@@ -1,11 +1,14 @@
 """Training runs: resume after a kill equals an uninterrupted run, seeds are reproducible, bad input stops early."""
 
+import errno
 import json
 import math
 import os
+import re
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -55,25 +58,50 @@ def test_resuming_a_killed_run_gives_the_same_weights_as_an_uninterrupted_one(wo
     assert not killed.scratch_dir.exists()
 
 
-def test_a_kill_between_publishing_the_checkpoints_and_the_log_is_finished_by_the_next_start(workdir, monkeypatch):
+def test_a_kill_among_the_final_renames_is_finished_by_the_next_start(workdir, monkeypatch):
     params = tiny_settings(epochs=2)
     run = Run("dense-state", TASK, 0, workdir)
     train(run, params, progress=False)
     reference = ({p.name: p.read_bytes() for p in run.checkpoint_dir.iterdir()}, losses(run))
     run.train_log.unlink()
-    from densepolicy import train as stage
+    from densepolicy import atomic
 
-    def killed(*args):
-        raise KeyboardInterrupt("killed after the checkpoints were swapped in")
+    rename = os.replace
+
+    def killed_at_the_log(source, destination):
+        if Path(destination) == run.train_log:
+            raise KeyboardInterrupt("killed after the timings were renamed in")
+        rename(source, destination)
 
     with monkeypatch.context() as patch:
-        patch.setattr(stage, "write_text", killed)
+        patch.setattr(atomic.os, "replace", killed_at_the_log)
         with pytest.raises(KeyboardInterrupt):
             train(run, params, progress=False)
     assert not run.train_log.exists() and run.scratch_dir.exists()
     train(run, params, progress=False)
     assert ({p.name: p.read_bytes() for p in run.checkpoint_dir.iterdir()}, losses(run)) == reference
     assert not run.scratch_dir.exists()
+
+
+def test_a_write_refused_while_publishing_leaves_the_previous_run_whole(workdir, monkeypatch):
+    run = Run("dense-state", TASK, 0, workdir)
+    train(run, tiny_settings(epochs=2), progress=False)
+    previous = {path: path.read_bytes() for path in (run.train_log, run.train_timing, *run.checkpoint_dir.iterdir())}
+    write = Path.write_text
+    from densepolicy import atomic
+
+    def disk_full_at_the_timings(path, text, *args, **kwargs):
+        if path == atomic._siblings(run.train_timing)[0]:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return write(path, text, *args, **kwargs)
+
+    with monkeypatch.context() as patch:
+        patch.setattr(Path, "write_text", disk_full_at_the_timings)
+        with pytest.raises(ValueError, match=f"^{re.escape(str(run.train_timing))}: no space left on device while "
+                                             "writing the training timings$"):  # fmt: skip
+            train(run, tiny_settings(epochs=3), progress=False)
+    assert {path: path.read_bytes() for path in previous} == previous
+    assert sorted(run.checkpoint_dir.iterdir()) == sorted(p for p in previous if p.parent == run.checkpoint_dir)
 
 
 @pytest.mark.parametrize("damage", ["truncated", "not a state"])

@@ -18,8 +18,8 @@ from __future__ import annotations
 import errno
 import os
 import shutil
-from collections.abc import Iterator
-from contextlib import contextmanager
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 # The errors of a write that the system refuses for want of a resource, in words.
@@ -123,6 +123,17 @@ def replacing(path: str | Path, what: str = "it") -> Iterator[Path]:
         except BaseException:
             _remove(tmp)
             raise
+
+
+def replace_together(writers: dict[Path, tuple[str, Callable[[Path], None]]]) -> None:
+    """`replacing` for several outputs that belong together, such as a run's checkpoints and its log: each
+    path -> (what it is, a function that writes its new content to the temporary path it is given). Only once
+    every one has been written are they renamed into place, one after the other. A write that fails or is
+    refused (named by its own output) leaves every old output as it was; what is left to go wrong after it
+    is a rename within the folder the output already has."""
+    with ExitStack() as stack:
+        for path, (what, write) in writers.items():
+            write(stack.enter_context(replacing(path, what)))
 
 
 def _check_not_dangling(path: Path, what: str) -> None:

@@ -34,7 +34,7 @@ import torch
 from tqdm import tqdm
 
 from . import runtime
-from .atomic import check_writable, refused_writes, replacing, write_text
+from .atomic import check_writable, refused_writes, replace_together, replacing
 from .data import SequenceDataset
 from .lock import exclusive, run_lock
 from .policy import Policy
@@ -288,21 +288,23 @@ def _outputs(run: Run) -> dict[Path, str]:
 
 
 def _publish(run: Run, scratch: Path, log: list[dict], timings: list[dict], machine: dict) -> Path:
-    """Swap the finished checkpoints into place and write the log; only now are old outputs replaced, and only
-    once every one of them has been found writable, so a refused write leaves the previous run whole.
+    """Replace the run's outputs with the finished ones in one step (`replace_together`): every new file is
+    written before any old one is replaced, and only once every destination has been found writable, so a
+    refused write leaves the previous run whole.
 
-    Two outputs cannot change in one step: a kill between them leaves the scratch state of the
-    finished run without its checkpoints, and the next start (resuming at the last epoch) writes
-    the log and clears the scratch directory."""
-    finished = scratch / "checkpoints"
-    check_writable(_outputs(run))
-    if finished.exists():
-        with replacing(run.checkpoint_dir, "the checkpoints") as staged:
-            os.replace(finished, staged)
-    outputs = _outputs(run)
-    write_text(run.train_log, "".join(json.dumps(record) + "\n" for record in log), outputs[run.train_log])
-    write_text(run.train_timing, "".join(json.dumps(r) + "\n" for r in timings), outputs[run.train_timing])
-    write_text(run.machine_record, json.dumps(machine, indent=1) + "\n", outputs[run.machine_record])
+    A kill among the final renames leaves the scratch state of the finished run, and the next start
+    (resuming at the last epoch) publishes it again and only then clears the scratch directory."""
+    finished, outputs = scratch / "checkpoints", _outputs(run)
+    check_writable(outputs)
+    texts = {
+        run.train_log: "".join(json.dumps(record) + "\n" for record in log),
+        run.train_timing: "".join(json.dumps(record) + "\n" for record in timings),
+        run.machine_record: json.dumps(machine, indent=1) + "\n",
+    }
+    writers = {path: (outputs[path], lambda tmp, text=text: tmp.write_text(text)) for path, text in texts.items()}
+    if finished.exists():  # else published before a kill: the checkpoints are in place already
+        writers = {run.checkpoint_dir: (outputs[run.checkpoint_dir], lambda tmp: os.replace(finished, tmp))} | writers
+    replace_together(writers)
     shutil.rmtree(scratch)
     return run.checkpoint_dir
 
