@@ -156,6 +156,7 @@ stages:
     deps:
       - runs/${item.scale}/${item.variant}/${item.task}/seed${item.seed}/checkpoints
       - src/densepolicy/evaluate.py
+      - src/densepolicy/recorded.py
       - src/densepolicy/metrics.py
       - src/densepolicy/atomic.py
       - src/densepolicy/runs.py
@@ -249,6 +250,7 @@ stages:
       - src/densepolicy/aggregate.py
       - src/densepolicy/comparison.py
       - src/densepolicy/evaluations.py
+      - src/densepolicy/recorded.py
       - src/densepolicy/paper.py
       - src/densepolicy/config.py
       - src/densepolicy/metrics.py

@@ -324,6 +324,25 @@ def stray_checkpoint_file(name: str) -> Callable[[Clone], contextmanager]:
     return setup
 
 
+def edited_file(relative: str, change: Callable[[str], str]) -> Callable[[Clone], contextmanager]:
+    """The text file `relative` (names filled in) changed by `change`, or moved away where `change` is None;
+    restored afterwards."""
+
+    @contextmanager
+    def setup(clone: Clone) -> Iterator[dict]:
+        path = clone.root / clone.fill(relative)
+        with restored(path):
+            path.unlink() if change is None else path.write_text(change(path.read_text()))
+            yield {}
+
+    return setup
+
+
+def another_training(log: str) -> str:
+    """A training log as another training of the run writes it: its first loss otherwise."""
+    return log.replace('"loss": ', '"loss": 1', 1)
+
+
 def namespaces_work() -> bool:
     try:
         return subprocess.run(["unshare", "-Urm", "true"], capture_output=True).returncode == 0
@@ -352,6 +371,7 @@ def evaluate(checkpoint: str = "{checkpoint}", task: str = "{task}", *flags: str
 TRAIN = train()
 EVALUATE_RUN = ["-m", "densepolicy.evaluate", "--variant", "{variant}", "--task", "{task}", "--seed", "{seed}"]
 DEMOS = ["-m", "densepolicy.demos", "--task", "{task}"]
+AGGREGATE = ["-m", "densepolicy.aggregate"]
 
 
 @dataclass(frozen=True)
@@ -488,6 +508,17 @@ CASES = [
          expect="notes.txt", fast=True),
     Case("evaluate --checkpoint with a NaN weight", evaluate("{checkpoint}", "{task}", "--episodes", "1"),
          setup=checkpoint_edit("weight", np.nan), expect="non-finite"),
+    Case("a checkpoint changed in place to other finite values", EVALUATE_RUN, setup=checkpoint_edit("weight", 0.5),
+         expect="not the file dvc.lock records"),
+    # Evaluations and notebook inputs: what a later stage reads.
+    Case("the evaluation dvc.lock records, beside the log of a later training", AGGREGATE,
+         setup=edited_file("results/{scale}/runs/{run}/train_log.jsonl", another_training),
+         expect="trained again since"),
+    Case("a table without a column its notebook reads", ["-m", "densepolicy.render", "table_sim"],
+         setup=edited_file("results/{scale}/table_sim.csv", lambda text: text.replace("top5_std", "top5_sd", 1)),
+         expect="lacks the column top5_std"),
+    Case("a notebook that is missing", ["-m", "densepolicy.render", "fig_ablation"],
+         setup=edited_file("notebooks/fig_ablation.ipynb", None), expect="fig_ablation.ipynb: missing"),
     # Two writers of one output.
     Case("train while another process trains the run", TRAIN, setup=holder_of("{run_lock}"), expect="pid {holder}",
          fast=True),

@@ -11,6 +11,7 @@ import pandas as pd
 import papermill
 import pytest
 import torch
+import yaml
 
 from densepolicy import comparison, paper, plots, render
 from densepolicy.aggregate import curves, table, wallclock_curves, write_csv
@@ -382,6 +383,37 @@ def test_the_render_stage_swaps_in_a_whole_folder_reproducibly_and_refuses_missi
     ):
         render.render("table_sim", layout)
     assert {p.name: p.read_bytes() for p in written.iterdir()} == before, "the committed figures stay"
+
+
+def test_a_table_without_a_column_its_notebook_reads_or_a_missing_notebook_is_one_line_before_any_render(
+    fixture_results, tmp_path
+):
+    root = tmp_path / "project"
+    shutil.copytree(fixture_results, root)
+    shutil.copytree(NOTEBOOKS, root / "notebooks")
+    layout = Layout(root)
+    before = sorted(layout.figures.rglob("*")) if layout.figures.exists() else []
+    table = pd.read_csv(layout.table_sim)
+    table.drop(columns=["top5_std"]).to_csv(layout.table_sim, index=False)
+    with pytest.raises(ValueError, match=r"table_sim\.csv: lacks the column top5_std, which notebook table_sim reads: "
+                                         r"written by an older aggregate\? run `dvc repro aggregate`$"):  # fmt: skip
+        render.render("table_sim", layout)
+    (root / "notebooks/fig_ablation.ipynb").unlink()
+    with pytest.raises(ValueError, match=r"notebooks/fig_ablation\.ipynb: missing; restore it with `git checkout"):
+        render.render("fig_ablation", layout)
+    assert (sorted(layout.figures.rglob("*")) if layout.figures.exists() else []) == before, "nothing rendered"
+
+
+def test_every_notebook_input_is_a_dep_of_the_notebooks_stage_and_its_columns_are_what_aggregate_writes():
+    stage = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]["notebooks"]
+    assert stage["matrix"]["notebook"] == list(render.NOTEBOOK_INPUTS)
+    deps = set(stage["deps"])
+    for inputs in render.NOTEBOOK_INPUTS.values():
+        for wanted in inputs:
+            assert f"results/${{item.scale}}/{wanted.relative}" in deps
+            if wanted.columns:
+                header = (REPO / "results/quick" / wanted.relative).read_text().splitlines()[0].split(",")
+                assert tuple(header) == wanted.columns, wanted.relative
 
 
 def test_table_1_names_a_narrower_unet_than_dp3s_and_its_avg_carries_the_stratified_difference():

@@ -37,6 +37,7 @@ from .envs import make_env
 from .lock import exclusive, run_lock
 from .metrics import top_k_mean
 from .policy import Policy, load_policy, saved_config, saved_tensors
+from .recorded import Lock
 from .runs import Run, check_run, run_of
 from .settings import Settings, load_settings
 
@@ -250,6 +251,7 @@ def evaluate_run(run: Run, settings: Settings, progress: bool = True) -> dict:
             raise ValueError(f"{error}; retrain the run (`dvc repro {run.train_stage}`)") from None
         check_is_variant(config, run, settings, str(path))
         check_fits_task(config, run.task, settings, str(path))
+    Lock.of(run.layout.root).check_checkpoints(run)  # damaged bytes that still read as finite weights
     check_writable(
         {run.evaluation: "the evaluation", run.eval_timing: "the evaluation timings", run.video: "the video"}
     )

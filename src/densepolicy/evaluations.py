@@ -14,6 +14,7 @@ import json
 import math
 
 from .metrics import top_k_mean
+from .recorded import Lock
 from .runs import Run
 
 TOLERANCE = 1e-9  # a rate or mean written by evaluate, read back: JSON keeps a float's repr exactly
@@ -22,8 +23,9 @@ TOLERANCE = 1e-9  # a rate or mean written by evaluate, read back: JSON keeps a 
 def read_evaluation(run: Run) -> dict:
     """`run`'s eval.json, checked: its identity is the run's, every test point's successes are true/false, as
     many as its episodes, and its rate and the file's top-5 and final rates are theirs; where the run's training
-    log is here, its last test point is the log's last epoch (not an evaluation of an earlier training). A
-    ValueError in one line otherwise."""
+    log is here, its last test point is the log's last epoch, and where dvc.lock records this evaluation, it
+    scored the checkpoints of the training on disk (`Lock.check_evaluation_current`). A ValueError in one line
+    otherwise."""
     path = run.evaluation
     redo = f"rerun `dvc repro {run.evaluate_stage}`"
     try:
@@ -58,6 +60,7 @@ def read_evaluation(run: Run) -> dict:
     if trained is not None and epochs[-1] != trained:
         raise bad(f"its last test point is epoch {epochs[-1]}, but {run.train_log.name} ends at epoch {trained}: an "
                   "evaluation of another training")  # fmt: skip
+    Lock.of(run.layout.root).check_evaluation_current(run)
     rates = [point["success_rate"] for point in points]
     for key, expected in (("top5_success", top_k_mean(rates)), ("final_success", rates[-1])):
         if not _rate(data.get(key)) or abs(data[key] - expected) > TOLERANCE:

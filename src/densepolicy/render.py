@@ -11,8 +11,10 @@ written as a temporary sibling and swapped in whole at the end.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 from . import runtime
@@ -21,24 +23,62 @@ from .runs import Layout
 from .schema import fail
 from .settings import load_settings
 
-# Each notebook -> the results it reads (relative to the profile's results/<scale>/) and the stage that writes them.
-NOTEBOOK_INPUTS: dict[str, tuple[tuple[str, str], ...]] = {
-    "table_sim": (("table_sim.csv", "aggregate"),),
-    "fig_ablation": (("curves.csv", "aggregate"),),
-    "fig_inference": (("profile", "profile"),),
-    "fig_training_efficiency": (("curves.csv", "aggregate"),),
+TABLE_SIM = ("variant", "method", "modality", "name", "task", "seeds", "top5_mean", "top5_std", "final_mean",
+             "final_std", "scale", "episodes", "epochs")  # fmt: skip
+CURVES = ("variant", "method", "modality", "name", "task", "seed", "test_point", "epoch", "success", "running_top5")
+COMPARISON = ("kind", "task", "tasks", "variant", "reference", "seeds", "reference_seeds", "top5", "reference_top5",
+              "paper_top5", "paper_reference_top5", "difference", "low", "high", "reading", "t_low", "t_high",
+              "t_reading")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Input:
+    """A result a notebook reads: its path under results/<scale>/ (among the notebooks stage's deps in dvc.yaml),
+    the stage that writes it, and for a table the columns the page reads (the ones `aggregate` writes)."""
+
+    relative: str
+    stage: str
+    columns: tuple[str, ...] = ()
+
+
+NOTEBOOK_INPUTS: dict[str, tuple[Input, ...]] = {
+    "table_sim": (Input("table_sim.csv", "aggregate", TABLE_SIM), Input("comparison.csv", "aggregate", COMPARISON)),
+    "fig_ablation": (
+        Input("curves.csv", "aggregate", CURVES),
+        Input("table_sim.csv", "aggregate", TABLE_SIM),
+        Input("comparison.csv", "aggregate", COMPARISON),
+    ),
+    "fig_inference": (Input("profile", "profile"),),
+    "fig_training_efficiency": (
+        Input("curves.csv", "aggregate", CURVES),
+        Input("table_sim.csv", "aggregate", TABLE_SIM),
+    ),
     "table_real": (),
-    "demos": (("demos", "demos"),),
+    "demos": (Input("demos", "demos"),),
 }
 
 
 def check_inputs(name: str, layout: Layout) -> None:
+    """Before anything runs or is rendered: the notebook exists, and so does every result it reads, each table
+    with its header's columns; one line naming the file, what is missing, and the stage that makes it."""
     if name not in NOTEBOOK_INPUTS:
         fail("notebook", f"unknown notebook {name!r}; expected one of {', '.join(NOTEBOOK_INPUTS)}")
-    for relative, stage in NOTEBOOK_INPUTS[name]:
-        path = layout.results / relative
+    notebook = layout.root / "notebooks" / f"{name}.ipynb"
+    if not notebook.is_file():
+        fail(str(notebook), "missing; restore it with `git checkout -- notebooks/`")
+    for wanted in NOTEBOOK_INPUTS[name]:
+        path, redo = layout.results / wanted.relative, f"run `dvc repro {wanted.stage}`"
         if not path.exists() or (path.is_dir() and not any(path.glob("*.json"))):
-            fail(str(path), f"missing, and notebook {name} reads it; run `dvc repro {stage}` first")
+            fail(str(path), f"missing, and notebook {name} reads it; {redo} first")
+        if wanted.columns:
+            try:
+                with open(path, newline="") as file:
+                    header = next(csv.reader(file), [])
+            except (OSError, UnicodeDecodeError, csv.Error) as error:
+                fail(str(path), f"not a readable table ({error}); {redo}")
+            if missing := [column for column in wanted.columns if column not in header]:
+                fail(str(path), f"lacks the column{'s' * (len(missing) > 1)} {', '.join(missing)}, which notebook "
+                                f"{name} reads: written by an older aggregate? {redo}")  # fmt: skip
 
 
 def render(name: str, layout: Layout) -> Path:
