@@ -509,7 +509,7 @@ CASES = [
     Case("evaluate --checkpoint with a NaN weight", evaluate("{checkpoint}", "{task}", "--episodes", "1"),
          setup=checkpoint_edit("weight", np.nan), expect="non-finite"),
     Case("a checkpoint changed in place to other finite values", EVALUATE_RUN, setup=checkpoint_edit("weight", 0.5),
-         expect="not the file dvc.lock records"),
+         expect="dvc.lock records for train@"),
     # Evaluations and notebook inputs: what a later stage reads.
     Case("the evaluation dvc.lock records, beside the log of a later training", AGGREGATE,
          setup=edited_file("results/{scale}/runs/{run}/train_log.jsonl", another_training),
