@@ -36,7 +36,7 @@ from .encoders import policy_layout
 from .envs import make_env
 from .lock import exclusive, run_lock
 from .metrics import top_k_mean
-from .policy import Policy, load_policy, saved_config, saved_tensors
+from .policy import Policy, check_saved, load_policy, saved_config
 from .recorded import Lock
 from .runs import Run, check_run, run_of
 from .settings import Settings, load_settings
@@ -242,11 +242,10 @@ def evaluate_run(run: Run, settings: Settings, progress: bool = True) -> dict:
                                 f"(`dvc repro {run.train_stage}`)")  # fmt: skip
     checkpoints = expected
     # Every checkpoint, before any environment exists: readable, its weights and normalizer statistics
-    # finite (read again when it is evaluated), the variant's, the task's.
+    # finite and the ones its header makes (read again when it is evaluated), the variant's, the task's.
     for path in checkpoints:
         try:
-            config = saved_config(path)
-            saved_tensors(path)
+            config = check_saved(path)
         except ValueError as error:
             raise ValueError(f"{error}; retrain the run (`dvc repro {run.train_stage}`)") from None
         check_is_variant(config, run, settings, str(path))
