@@ -14,7 +14,7 @@ PROFILE  ?=
 # Prefer the venv's pinned uv so the lock does not depend on what is on PATH.
 UV       ?= $(firstword $(wildcard $(VENV)/bin/uv) $(shell command -v uv 2>/dev/null) uv)
 
-.PHONY: venv repro repro-serial check-reproduced profile-check profile-params machine test test-deps lint format lock clean-venv gpu-check
+.PHONY: venv repro experiment repro-serial check-reproduced profile-check profile-params machine test test-deps lint format lock clean-venv gpu-check
 
 venv: $(STAMP)
 
@@ -43,6 +43,14 @@ SWEEP    ?= --backend local -j $(JOBS)
 # absent) are not recomputed; demos are remade only where a pending run needs them.
 repro: venv profile-check machine
 	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/python -m densepolicy.sweep --allow-missing $(PROFILE_FLAG) $(SWEEP)
+
+# Your own experiment (docs/experiments.md): params-$(NAME).yaml, an overlay of FROM (default params.yaml) with
+# scale $(NAME) and SET's overrides (Hydra's grammar), run on JOBS cores into results/$(NAME)/ and compared with
+# FROM. No committed result, params.yaml or dvc.lock changes.
+#   make experiment NAME=try SET='train.epochs=3 train.eval_every=1 train.tasks=[hammer-v3]'
+experiment: venv
+	@test -n "$(NAME)" || { echo "error: NAME=<name> is required, e.g. make experiment NAME=try SET='train.epochs=3 train.eval_every=1'" >&2; exit 2; }
+	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/python -m densepolicy.experiment $(NAME) $(if $(FROM),--from $(FROM)) --jobs $(JOBS) --set $(SET)
 
 repro-serial: venv profile-params machine
 	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/dvc repro
