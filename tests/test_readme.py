@@ -49,6 +49,14 @@ def test_a_generated_block_is_current(name, monkeypatch):
 
 
 @pytest.mark.parametrize("page", PAGES, ids=lambda page: str(page.relative_to(REPO)))
+def test_no_generated_block_shows_a_missing_number_as_nan(page):
+    """A statistic that cannot be computed (a t interval with one seed a side) is said in words, not as nan."""
+    for name in readme.names_in(page.read_text()):
+        block = readme.pattern(name).search(page.read_text()).group(0)
+        assert not re.search(r"\bnan\b", block, re.I), f"{page.relative_to(REPO)}: the {name} block shows nan"
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda page: str(page.relative_to(REPO)))
 def test_every_block_in_a_page_has_a_generator(page):
     unknown = [name for name in readme.names_in(page.read_text()) if name not in readme.BLOCKS]
     assert not unknown, f"{page.relative_to(REPO)}: no generator for {unknown}; readme.BLOCKS has them all"

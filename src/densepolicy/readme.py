@@ -156,6 +156,8 @@ def _headline(params: str) -> Callable[[], str]:
     its interval and reading by both intervals, the paper's Avg beside it, and how much of Table 1 it covers."""
 
     def block() -> str:
+        import pandas as pd
+
         from . import paper
         from .aggregate import names
         from .comparison import claim, table
@@ -171,12 +173,21 @@ def _headline(params: str) -> Callable[[], str]:
         done = tasks[tasks.reading != "not yet"]
         shown = names(settings)
         budget = settings.budget(extra=False)
+        seeds = (
+            f"{avg.seeds} seeds per head"
+            if avg.seeds == avg.reference_seeds
+            else (
+                f"at least {avg.seeds} seeds per task of {shown[avg.variant]}, "
+                f"{avg.reference_seeds} of {shown[avg.reference]}"
+            )
+        )
+        t = f"t {interval_text(avg.t_low, avg.t_high)}" if pd.notna(avg.t_low) else f"the t interval {avg.t_reading}"
         return (
             f"**The answer so far** (profile `{settings.scale}`, {len(done)} of its {len(tasks)} MetaWorld columns "
-            f"finished, {avg.seeds} seeds per head, {budget.epochs} of the paper's 3000 epochs): "
+            f"finished, {seeds}, {budget.epochs} of the paper's 3000 epochs): "
             f"{shown[avg.variant]} {avg.top5:.0f}% against {shown[avg.reference]} {avg.reference_top5:.0f}% on "
-            f"the Avg of those {avg.tasks} tasks, {difference_text(avg.difference, avg.low, avg.high)}, t "
-            f"{interval_text(avg.t_low, avg.t_high)}: {claim(avg)}. The paper has "
+            f"the Avg of those {avg.tasks} tasks, {difference_text(avg.difference, avg.low, avg.high)}, "
+            f"{t}: {claim(avg)}. The paper has "
             f"{avg.paper_top5 - avg.paper_reference_top5:+.0f} on the same tasks ({avg.paper_top5:.0f} against "
             f"{avg.paper_reference_top5:.0f})."
         )
