@@ -167,8 +167,9 @@ def test_a_sweep_writes_its_profile_over_params_yaml_only_under_the_checkouts_lo
     finally:
         kill_9(first)
     assert sweep.main(["--profile", "params-longer.yaml", "--dry-run"]) == 0
-    assert yaml.safe_load((pipeline / "params.yaml").read_text())["train"]["epochs"] == 7
-    assert "pending stages" in capsys.readouterr().out
+    assert (pipeline / "params.yaml").read_text() == committed, "a dry run leaves params.yaml as it was"
+    out = capsys.readouterr().out
+    assert "pending stages" in out and "params.yaml is as it was: a dry run of params-longer.yaml" in out
     with pytest.raises(
         SystemExit, match=r"^error: --profile .*params-nope\.yaml: no such file; expected one of params-longer\.yaml$"
     ):

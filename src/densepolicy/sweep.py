@@ -560,6 +560,24 @@ def _flag(key: str) -> str:
     return f"--{key.replace('_', '-')}"
 
 
+@contextlib.contextmanager
+def profile_in_place(profile: Path, keep: bool) -> Iterator[None]:
+    """`profile` written over params.yaml (`write_profile`) for the block; unless `keep`, params.yaml is put
+    back as it was when the block ends, whatever happened in it."""
+    params = Path("params.yaml")
+    before = params.read_bytes() if params.is_file() else None
+    write_profile(profile)
+    try:
+        yield
+    finally:
+        if not keep:
+            if before is None:
+                params.unlink(missing_ok=True)
+            else:
+                with replacing(params, "params.yaml") as tmp:
+                    tmp.write_bytes(before)
+
+
 def write_profile(profile: Path) -> None:
     """`profile` materialised (the files it extends laid under it) over params.yaml, whole or not at all."""
     if not profile.is_file():
@@ -620,7 +638,8 @@ def main(argv=None) -> int:
             held.enter_context(exclusive(sweep_lock(root), "this checkout's sweep"))
         if profile:
             # Under the lock: a second sweep stops before it rewrites the params.yaml this one's stages read.
-            write_profile(profile)
+            # A dry run puts params.yaml back as it was when it ends (the lock's exit comes after).
+            held.enter_context(profile_in_place(profile, keep=not args.dry_run))
         # Bad settings stop the sweep here, in one line, before any stage starts. DVC's stages read
         # params.yaml and no other file, so neither does the sweep (`make repro PROFILE=<profile>` copies
         # params-<profile>.yaml over it).
@@ -670,6 +689,8 @@ def main(argv=None) -> int:
                     print(f"wave {index + 1} ({size}): {' '.join(stage.name for stage in wave)}")
                 if plan.after:
                     print(f"then dvc repro: {' '.join(plan.after)}")
+                if profile:
+                    print(f"params.yaml is as it was: a dry run of {profile.name} wrote it only while it planned")
                 return 0
             if plan.upstream:
                 print(f"sweep: `dvc repro` first for what the runs read: {' '.join(plan.upstream)}", flush=True)
@@ -683,6 +704,9 @@ def main(argv=None) -> int:
         missing = ["--allow-missing"] if args.allow_missing else []
         code = 1 if failures else _repro(plan.after if args.force else [], args.force, *missing)
         print(status.summary(failures, plan.up_to_date, Layout.of(settings).results), flush=True)
+        if profile:
+            print(f"params.yaml now holds {profile.name}, materialised; `git checkout params.yaml` puts the "
+                  "committed one back")  # fmt: skip
         if failures:
             print(f"sweep: {len(failures)} stages did not finish; rerun to retry only these:", file=sys.stderr)
             for name, reason in failures.items():
