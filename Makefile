@@ -14,7 +14,7 @@ PROFILE  ?=
 # Prefer the venv's pinned uv so the lock does not depend on what is on PATH.
 UV       ?= $(firstword $(wildcard $(VENV)/bin/uv) $(shell command -v uv 2>/dev/null) uv)
 
-.PHONY: venv repro experiment repro-serial check-reproduced profile-check profile-params machine test test-deps lint format lock clean-venv gpu-check
+.PHONY: venv repro experiment repro-serial check-reproduced profile-check profile-params machine test test-fast test-deps lint format lock clean-venv gpu-check
 
 venv: $(STAMP)
 
@@ -99,6 +99,11 @@ test-deps:
 TEST_JOBS ?= $(shell nproc)
 test: venv test-deps
 	MUJOCO_GL=$(MUJOCO_GL) $(VENV)/bin/python -m pytest -q -n $(TEST_JOBS) --dist loadgroup --no-loadscope-reorder
+
+# The inner loop for a change to one module: every test but those marked slow and the Slurm ones (pytest -m),
+# on TEST_JOBS workers. `make test` before a commit.
+test-fast: venv
+	MUJOCO_GL=$(MUJOCO_GL) $(VENV)/bin/python -m pytest -q -n $(TEST_JOBS) --dist loadgroup --no-loadscope-reorder -m "not slow and not slurm"
 
 # The device check (densepolicy/gpucheck.py): the profile stage on CUDA, training and evaluation speed of
 # every Table 1 variant at the paper settings, and the GPU-hours they imply; 8 minutes at most on one H100.

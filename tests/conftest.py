@@ -73,19 +73,10 @@ def missing_system(what: str, install: str) -> NoReturn:
 
 
 # Under pytest-xdist (`make test`), the tests that take longest start first, so that none starts last and
-# leaves the other workers idle (from `--durations`; a test not named here keeps its place). A module's group
-# (below) runs where its first test is placed.
-FIRST = (
-    "tests/test_slurm.py",  # minutes, mostly waiting on the local Slurm (and, on a fresh machine, its install)
-    "tests/test_profiles.py::test_no_committed_stage_of_a_profile_is_pending_in_a_fresh_clone",  # minutes
-    "tests/test_bad_input_trial.py",
-    "tests/test_pipeline.py",
-    "tests/test_overfit.py::test_training_loss_falls_100x_on_a_tiny_dataset[dense-image]",
-    "tests/test_notebooks.py",
-    "tests/test_policy.py::test_the_same_policy_saved_by_separate_processes_is_byte_identical",
-    "tests/test_profile.py::test_the_device_check_runs_in_smoke_mode_and_writes_its_budget",
-    "tests/test_train.py::test_runs_in_separate_processes_under_different_thread_environments_are_byte_identical",
-)
+# leaves the other workers idle: the local Slurm's (minutes, mostly waiting on it), then those marked slow
+# (`@pytest.mark.slow`, the ones `make test-fast` leaves out; `slow(seconds=...)` the longest first), then the
+# rest, each group in file order. A module's xdist_group (below) runs where its first test is placed.
+FIRST_MARKERS = ("slurm", "slow")
 
 
 def pytest_collection_modifyitems(config, items):
@@ -93,7 +84,7 @@ def pytest_collection_modifyitems(config, items):
     xdist_group, so that one worker builds the fixture once and runs them in the serial order (a test with
     an xdist_group of its own keeps it). Shared out among workers, such tests also rebuild the fixture each
     time a worker comes back to the module from another one (measured: test_profiles' and
-    test_bad_input_trial's, 2 minutes more CPU). Under xdist, FIRST comes first."""
+    test_bad_input_trial's, 2 minutes more CPU). Under xdist, the slowest start first (FIRST_MARKERS)."""
     for item in items:
         fixtures = getattr(item, "_fixtureinfo", None)
         if fixtures is None or item.get_closest_marker("xdist_group"):
@@ -104,8 +95,11 @@ def pytest_collection_modifyitems(config, items):
         items.sort(key=first_rank)
 
 
-def first_rank(item) -> int:
-    return next((rank for rank, name in enumerate(FIRST) if item.nodeid.startswith(name)), len(FIRST))
+def first_rank(item) -> tuple[int, float]:
+    """(the first of FIRST_MARKERS it carries, minus the seconds a slow marker states it takes): the longest first."""
+    rank = next((rank for rank, name in enumerate(FIRST_MARKERS) if item.get_closest_marker(name)), len(FIRST_MARKERS))
+    slow = item.get_closest_marker("slow")
+    return rank, -(slow.kwargs.get("seconds", 0) if slow else 0)
 
 
 @pytest.fixture(autouse=True)

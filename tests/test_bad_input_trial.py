@@ -25,6 +25,9 @@ from densepolicy.train import train
 from conftest import REPO, TASK, TINY_ENCODERS, TINY_HEADS, synthetic_episode, tiny_params
 from test_sweep import pipeline  # noqa: F401 (a fixture)
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: minutes of CPU or many processes
+
+
 spec = importlib.util.spec_from_file_location("bad_input_trial", REPO / "scripts" / "bad-input-trial.py")
 trial = importlib.util.module_from_spec(spec)
 sys.modules[spec.name] = trial  # its dataclasses look their module up

@@ -10,6 +10,8 @@ from densepolicy.runs import Layout, Run
 
 from conftest import TASK, tiny_params, tiny_settings
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: minutes of CPU or many processes
+
 
 def test_the_evaluation_bench_times_serial_and_parallel_episodes_of_one_policy(tmp_path):
     settings = tiny_settings(variants=["dense-state"], seeds=[0])

@@ -21,6 +21,9 @@ import pytest
 
 from conftest import missing_system
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: minutes of CPU or many processes
+
+
 REPO = Path(__file__).resolve().parents[1]
 CHROMIUM, CHROMEDRIVER = Path("/usr/bin/chromium"), Path("/usr/bin/chromedriver")
 

@@ -17,6 +17,9 @@ from densepolicy.train import train
 
 from conftest import REPO, TASK, project_with_demos, tiny_params
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: minutes of CPU or many processes
+
+
 SCRIPT = REPO / "scripts" / "cross-cpu-check.py"
 
 

@@ -28,6 +28,7 @@ def test_every_entry_point_refuses_an_unknown_camera_before_it_starts(entry_poin
     assert sorted(path.name for path in tmp_path.iterdir()) == ["params.yaml"]
 
 
+@pytest.mark.slow
 def test_the_static_camera_lists_are_the_simulators_models():
     """`Suite.cameras` lets the settings check a camera name without importing a simulator; it must be the
     cameras each task's model has, as the environment builds it (Door's added `top` included)."""

@@ -86,6 +86,7 @@ def test_generation_stops_after_max_attempts():
         collect("reach-v3", dataclasses.replace(SETTINGS, n_demos=2, max_attempts=3, episode_length=3), progress=False)
 
 
+@pytest.mark.slow
 def test_dp3_style_demos_run_their_full_length_and_begin_as_the_first_success_demos_do():
     first_success = dataclasses.replace(SETTINGS, n_demos=1, max_attempts=2)
     dp3_style = dataclasses.replace(first_success, stop_at_success=False, success_steps=5)
@@ -110,6 +111,7 @@ def test_a_demo_needs_its_success_steps_and_one_that_stops_at_success_cannot_nee
         load_settings(params)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "modality, keys", [("pointcloud", ("point_cloud", "agent_pos")), ("image", ("image", "agent_pos"))]
 )

@@ -141,6 +141,7 @@ def test_unknown_camera_lists_the_model_cameras():
         MetaWorldEnv("reach-v3", obs_keys=("image",), camera="corner9")
 
 
+@pytest.mark.slow
 def test_torch_compiler_stack_can_load_after_the_first_rendered_frame():
     """torchvision and diffusers import torch._dynamo -> triton lazily; after a GL context that used to segfault."""
     script = (

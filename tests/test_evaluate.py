@@ -283,6 +283,7 @@ def test_a_sampling_policy_evaluates_the_same_on_every_rerun():
     assert not torch.equal(first, actions_of_episode(1))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("batch", [1, 2])
 def test_episodes_in_worker_processes_give_the_serial_successes(trained, batch):
     import dataclasses

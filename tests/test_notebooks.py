@@ -22,6 +22,9 @@ from densepolicy.runs import Layout, Run
 from densepolicy.schema import build
 from densepolicy.settings import ProfileSettings, load_settings
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: minutes of CPU or many processes
+
+
 REPO = Path(__file__).resolve().parents[1]
 NOTEBOOKS = REPO / "notebooks"
 # Each notebook -> the figures it must write when its results are there.

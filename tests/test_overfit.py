@@ -7,6 +7,9 @@ from densepolicy import METHODS, MODALITIES
 
 from conftest import fitted_policy, tiny_batch, tiny_config
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: minutes of CPU or many processes
+
+
 # (steps, peak learning rate). Dense applies its shared encoder once per level, a deeper post-LN
 # network than the one-pass heads, whose BERT-scale (0.02) position embeddings must grow before
 # copies of a keyframe can be told apart; ACT's decoder must first learn to ignore the sampled

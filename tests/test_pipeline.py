@@ -15,6 +15,8 @@ from densepolicy.render import NOTEBOOK_INPUTS
 
 from conftest import REPO, TASK, tiny_params
 
+pytestmark = pytest.mark.slow(seconds=220)  # the longest test: measured 223 s on 2 cores (`make test`)
+
 
 def tiny_profile() -> dict:
     params = tiny_params(seeds=[0], epochs=2, variants=["dense-state"])

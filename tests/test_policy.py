@@ -65,6 +65,7 @@ fitted_policy(config, tiny_batch(config)).save({path!r})
 """
 
 
+@pytest.mark.slow
 def test_the_same_policy_saved_by_separate_processes_is_byte_identical(tmp_path):
     paths = [tmp_path / f"{i}.safetensors" for i in range(4)]
     for path in paths:

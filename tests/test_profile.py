@@ -126,6 +126,7 @@ def test_latency_is_the_median_and_90th_percentile_of_the_timed_calls(monkeypatc
     assert latency["repeats"] == 10 and latency["passes_counted"] == 4
 
 
+@pytest.mark.slow
 def test_the_device_check_runs_in_smoke_mode_and_writes_its_budget(tmp_path):
     import subprocess
     import sys

@@ -200,6 +200,7 @@ def fresh_clone(tmp_path_factory) -> Path:
 STALE: dict[str, set[str]] = {}
 
 
+@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore::DeprecationWarning")  # DVC's own, hundreds per stage graph
 @pytest.mark.parametrize("name", PROFILES)
 def test_no_committed_stage_of_a_profile_is_pending_in_a_fresh_clone(fresh_clone, name, monkeypatch):

@@ -188,6 +188,7 @@ plots.rgb_and_point_cloud(rng.integers(0, 255, (8, 8, 3), dtype=np.uint8), rng.n
 """
 
 
+@pytest.mark.slow
 def test_videos_stores_and_figures_are_byte_identical_across_processes(tmp_path):
     import subprocess
     import sys

@@ -5,6 +5,11 @@ import os
 import subprocess
 import sys
 
+import pytest
+
+pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: minutes of CPU or many processes
+
+
 PIPELINE = """\
 stages:
   make:

@@ -206,6 +206,7 @@ def test_runs_are_committed_and_the_downstream_stage_reproduced(pipeline, capsys
 
 
 # With submitit, the rerun is also the run of two stages through its executor, checked by `dvc status`.
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_a_failed_run_is_reported_the_others_finish_and_a_rerun_retries_only_it(pipeline, backend, capsys):
     (pipeline / "fail-b").touch()

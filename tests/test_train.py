@@ -316,6 +316,7 @@ def test_a_run_resumed_with_changed_settings_starts_over_and_equals_a_fresh_run(
     assert same_tensors(checkpoint_tensors(run), checkpoint_tensors(fresh))
 
 
+@pytest.mark.slow
 def test_runs_in_separate_processes_under_different_thread_and_allocator_environments_are_byte_identical(tmp_path):
     # train.threads (1 here) sets torch's threads whatever OMP_NUM_THREADS says, so the environment of
     # the shell does not leak into the result. (Two different train.threads values do change the last

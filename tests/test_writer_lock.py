@@ -91,6 +91,7 @@ def outputs(root: Path, timings: bool = True) -> dict[str, str]:
     }
 
 
+@pytest.mark.slow
 def test_a_second_train_or_evaluate_of_a_run_stops_and_after_kill_9_a_new_one_runs(project):
     """The holder is a real training (a long one, never let finish); the other writers of its run stop
     in one line before any compute, and the run's outputs keep their bytes."""
