@@ -41,6 +41,7 @@ def store(tmp_path_factory):
     return root, summary
 
 
+@pytest.mark.slow
 def test_same_seed_gives_byte_identical_demos_and_another_seed_does_not():
     one = dataclasses.replace(SETTINGS, n_demos=1, max_attempts=2)
     first, *_ = collect("reach-v3", one, progress=False)
@@ -99,6 +100,7 @@ def test_dp3_style_demos_run_their_full_length_and_begin_as_the_first_success_de
         np.testing.assert_array_equal(full[key][:length], short[key])
 
 
+@pytest.mark.slow
 def test_a_demo_needs_its_success_steps_and_one_that_stops_at_success_cannot_need_more(tmp_path):
     needs_too_many = dataclasses.replace(SETTINGS, stop_at_success=False, success_steps=10_000, max_attempts=1)
     with pytest.raises(ValueError, match=r"^demos.max_attempts: the reach-v3 expert succeeded in 0 of 1 episodes"):

@@ -64,6 +64,7 @@ def test_a_run_is_evaluated_at_every_test_point_with_a_video(trained):
     assert frames.shape[-1] == 3 and frames.std() > 0
 
 
+@pytest.mark.slow
 def test_any_saved_policy_can_be_evaluated_from_the_command_line(trained, tmp_path):
     run, _ = trained
     (tmp_path / "params.yaml").write_text(json.dumps(tiny_params(epochs=2)))  # JSON is YAML
@@ -345,6 +346,7 @@ def test_the_curve_table_has_every_test_point_of_every_finished_run(workdir):
     )
 
 
+@pytest.mark.slow
 def test_the_extra_grid_trains_and_is_evaluated_for_its_own_budget(workdir):
     params = tiny_params(variants=["dense-state"], seeds=[0], epochs=3, eval_every=1)
     params["train"] |= {"extra_variants": ["diffusion-state"], "extra_tasks": [TASK], "extra_epochs": 2}

@@ -112,6 +112,7 @@ def toy_variant_params(method: str, modality: str) -> dict:
     return params
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method, modality", [("mlp", "state"), ("dense", "state_last"), ("mlp", "state_last")])
 def test_a_registered_head_or_modality_trains_evaluates_and_profiles(toy_registry, workdir, method, modality):
     settings = parse_settings(toy_variant_params(method, modality))

@@ -353,6 +353,7 @@ RESOURCE_CASES = {
 }  # fmt: skip
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", RESOURCE_CASES)
 def test_a_refused_write_stops_in_one_line_naming_the_file_and_leaves_no_temporary(project, case):
     condition, args, message = RESOURCE_CASES[case]

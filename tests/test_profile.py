@@ -39,6 +39,7 @@ def written(tmp_path_factory):
     return out, path, json.loads(path.read_text())
 
 
+@pytest.mark.slow
 def test_schema(written):
     _, path, result = written
     assert path.name.endswith("-smoke.json") and result["smoke"] and result["device"] == "cpu"

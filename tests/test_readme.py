@@ -36,6 +36,7 @@ def relative_links(page: Path) -> list[str]:
     return [target for target in LINK.findall(prose) if not SCHEME.match(target)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", readme.BLOCKS)
 def test_a_generated_block_is_current(name, monkeypatch):
     monkeypatch.chdir(REPO)

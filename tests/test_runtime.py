@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from densepolicy.runs import Layout
 from densepolicy.store import write_store
@@ -34,6 +35,7 @@ def run_python(code: str, env: dict | None = None, cwd: Path = REPO) -> subproce
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=cwd, env=env, timeout=300)
 
 
+@pytest.mark.slow
 def test_importing_every_module_and_parsing_settings_changes_nothing_and_loads_no_simulator():
     env = {key: value for key, value in os.environ.items() if key not in ("MUJOCO_GL", "OMP_WAIT_POLICY")}
     done = run_python(IMPORT_EVERYTHING % (SIMULATORS,), env)
@@ -42,6 +44,7 @@ def test_importing_every_module_and_parsing_settings_changes_nothing_and_loads_n
     assert result == {"same": True, "loaded": []}
 
 
+@pytest.mark.slow
 def test_a_bad_gl_backend_is_one_line_from_a_rendering_stage_and_training_needs_none(tmp_path):
     env = {**os.environ, "MUJOCO_GL": "nonsense"}
     done = subprocess.run([sys.executable, "-m", "densepolicy.demos", "--task", TASK], capture_output=True, text=True,

@@ -19,6 +19,8 @@ from densepolicy import sweep
 
 from conftest import tiny_params
 
+pytestmark = pytest.mark.slow  # real DVC projects, one per test: minutes of CPU together
+
 # Each run appends its name to calls.txt (not an output), so a test can tell which stages ran.
 STEP = """\
 import os, pathlib, sys, time

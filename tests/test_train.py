@@ -122,6 +122,7 @@ def test_a_damaged_training_state_is_named_and_the_run_starts_over_to_the_bytes_
     assert (fresh.checkpoint(2).read_bytes(), fresh.train_log.read_text()) == expected
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "key, value",
     [("crop_box", [[-0.5, 0.2, 0.01], [0.6, 1.0, 0.6]]), ("camera_pos", [0.6, 0.295, 0.8]), ("n_points", 256),
