@@ -31,6 +31,8 @@ from .schema import field_types
 from .settings import (
     ANCHOR_SECTIONS,
     POLICY_KEYS,
+    SCALE_NAME,
+    VARIANT_NAME,
     DemoSettings,
     EvaluateSettings,
     ProfileSettings,
@@ -149,7 +151,7 @@ def params_schema() -> dict:
                       "type": "string"},
             "scale": {
                 "description": "The profile's name: it names the folders its runs write (data/, runs/, results/).",
-                "type": "string", "pattern": "^[a-z0-9][a-z0-9_-]*$",
+                "type": "string", "pattern": f"^{SCALE_NAME}$",
             },
             "demos": demos_schema("The demo and observation settings (MetaWorld's; a suite's section overrides).",
                                   metaworld.tasks),
@@ -157,7 +159,7 @@ def params_schema() -> dict:
             "policy": object_schema(PolicyConfig, POLICY_KEYS, "The policy settings every variant shares."),
             "variants": {
                 "description": "Variant name -> its method, modality, head, encoder and optimizer.",
-                "type": "object", "propertyNames": {"pattern": "^[A-Za-z0-9][A-Za-z0-9_.-]*$"},
+                "type": "object", "propertyNames": {"pattern": f"^{VARIANT_NAME}$"},
                 "additionalProperties": variant,
             },
             "train": object_schema(TrainSettings),

@@ -30,7 +30,7 @@ import yaml
 
 from . import runtime
 from .paramsfile import UNSET, read_params
-from .settings import load_settings
+from .settings import SCALE_NAME, load_settings
 
 HEADER = "# yaml-language-server: $schema=params.schema.json\n"
 MADE = "# An experiment: `make experiment"  # what marks a params file as an experiment's, which a rerun may reuse
@@ -96,7 +96,7 @@ def overlay(name: str, base_file: str, base: dict, overrides: list[tuple[str, ob
 
 def write_experiment(name: str, overrides: list[str], source: str, root: Path = Path(".")) -> Path:
     """Check and write params-<name>.yaml; a ValueError in one line, with nothing written, otherwise."""
-    if not re.fullmatch(r"[a-z0-9][a-z0-9_-]*", name):
+    if not re.fullmatch(SCALE_NAME, name):
         raise ValueError(f"NAME={name!r}: expected lower-case letters, digits, - and _ (it names folders)")
     base_file = source if source.endswith(".yaml") else f"params-{source}.yaml"
     if not (root / base_file).is_file():

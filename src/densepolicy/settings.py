@@ -46,6 +46,10 @@ PARAMS = Path("params.yaml")
 # numpy's seeds (np.random.seed, MetaWorld's MT1) are 32-bit unsigned.
 SEEDS_BELOW = 2**32
 
+# What a profile's and a variant's names may hold: both name folders (data/, runs/, results/) and DVC stages.
+SCALE_NAME = r"[a-z0-9][a-z0-9_-]*"
+VARIANT_NAME = r"[A-Za-z0-9][A-Za-z0-9_.-]*"
+
 
 def check_seed(seed: int, where: str) -> int:
     """`seed`, or one line naming `where` (a flag or a key) when numpy could not take it."""
@@ -523,7 +527,7 @@ def parse_settings(params, where: str = "params.yaml") -> Settings:
     if not isinstance(variants, dict) or not variants:
         fail("variants", "expected a non-empty mapping of variant name -> {method, modality, head, encoder, optim}")
     for name in variants:
-        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", str(name)):
+        if not re.fullmatch(VARIANT_NAME, str(name)):
             fail(f"variants.{name}", "expected a variant name of letters, digits, -, _ and . (it names folders and "
                  f"stages), got {str(name)!r}")  # fmt: skip
     variants = {str(name): build(VariantSettings, value, f"variants.{name}") for name, value in variants.items()}
@@ -533,7 +537,7 @@ def parse_settings(params, where: str = "params.yaml") -> Settings:
         build(MODALITY_SPECS[variant.modality].config, variant.encoder, f"variants.{name}.encoder")
 
     scale = convert(str, params["scale"], "scale")
-    if not re.fullmatch(r"[a-z0-9][a-z0-9_-]*", scale):
+    if not re.fullmatch(SCALE_NAME, scale):
         fail(
             "scale", f"expected a profile name of lower-case letters, digits, - and _ (it names folders), got {scale!r}"
         )
