@@ -173,13 +173,12 @@ def _headline(params: str) -> Callable[[], str]:
         done = tasks[tasks.reading != "not yet"]
         shown = names(settings)
         budget = settings.budget(extra=False)
+        # The Avg row's seeds are the fewest a task has (comparison.average).
         seeds = (
-            f"{avg.seeds} seeds per head"
+            f"at least {avg.seeds} seeds per task and head"
             if avg.seeds == avg.reference_seeds
-            else (
-                f"at least {avg.seeds} seeds per task of {shown[avg.variant]}, "
-                f"{avg.reference_seeds} of {shown[avg.reference]}"
-            )
+            else f"at least {avg.seeds} seeds per task of {shown[avg.variant]}, {avg.reference_seeds} of "
+            f"{shown[avg.reference]}"
         )
         t = f"t {interval_text(avg.t_low, avg.t_high)}" if pd.notna(avg.t_low) else f"the t interval {avg.t_reading}"
         return (
