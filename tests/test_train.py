@@ -64,6 +64,7 @@ def test_a_kill_among_the_final_renames_is_finished_by_the_next_start(workdir, m
     train(run, params, progress=False)
     reference = ({p.name: p.read_bytes() for p in run.checkpoint_dir.iterdir()}, losses(run))
     run.train_log.unlink()
+    shutil.rmtree(run.checkpoint_dir)  # so only the killed training's own checkpoints can be there after it
     from densepolicy import atomic
 
     rename = os.replace
@@ -102,6 +103,7 @@ def test_a_write_refused_while_publishing_leaves_the_previous_run_whole(workdir,
             train(run, tiny_settings(epochs=3), progress=False)
     assert {path: path.read_bytes() for path in previous} == previous
     assert sorted(run.checkpoint_dir.iterdir()) == sorted(p for p in previous if p.parent == run.checkpoint_dir)
+    assert any((run.scratch_dir / "checkpoints").iterdir()), "the finished checkpoints wait in the scratch folder"
 
 
 @pytest.mark.parametrize("damage", ["truncated", "not a state"])

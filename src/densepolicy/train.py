@@ -302,8 +302,10 @@ def _publish(run: Run, scratch: Path, log: list[dict], timings: list[dict], mach
         run.machine_record: json.dumps(machine, indent=1) + "\n",
     }
     writers = {path: (outputs[path], lambda tmp, text=text: tmp.write_text(text)) for path, text in texts.items()}
+    # The checkpoints come last: they leave the scratch folder only once every file is written, so a refused
+    # write keeps them there for the next start, and they are the first renamed in.
     if finished.exists():  # else published before a kill: the checkpoints are in place already
-        writers = {run.checkpoint_dir: (outputs[run.checkpoint_dir], lambda tmp: os.replace(finished, tmp))} | writers
+        writers[run.checkpoint_dir] = (outputs[run.checkpoint_dir], lambda tmp: os.replace(finished, tmp))
     replace_together(writers)
     shutil.rmtree(scratch)
     return run.checkpoint_dir
