@@ -94,11 +94,16 @@ def overlay(name: str, base_file: str, base: dict, overrides: list[tuple[str, ob
     return f"{HEADER}{MADE} NAME={name}` wrote this file.\nextends: {base_file}\nscale: {name}\n\n{body}"
 
 
+def profile_file(source: str) -> str:
+    """FROM as a params file: a file name as it is, a profile name as params-<name>.yaml."""
+    return source if source.endswith(".yaml") else f"params-{source}.yaml"
+
+
 def write_experiment(name: str, overrides: list[str], source: str, root: Path = Path(".")) -> Path:
     """Check and write params-<name>.yaml; a ValueError in one line, with nothing written, otherwise."""
     if not re.fullmatch(SCALE_NAME, name):
         raise ValueError(f"NAME={name!r}: expected lower-case letters, digits, - and _ (it names folders)")
-    base_file = source if source.endswith(".yaml") else f"params-{source}.yaml"
+    base_file = profile_file(source)
     if not (root / base_file).is_file():
         profiles = sorted(p.name for p in root.glob("params*.yaml"))
         raise ValueError(f"FROM={source}: no {base_file}; expected one of {', '.join(profiles)}")
@@ -142,7 +147,7 @@ def main(argv=None) -> None:
     if args.write_only:
         return
     runtime.setup()
-    python, base = sys.executable, args.source if args.source.endswith(".yaml") else f"params-{args.source}.yaml"
+    python, base = sys.executable, profile_file(args.source)
     steps = [
         [python, "scripts/background-runs.py", str(target), "-j", str(args.jobs)],
         [python, "-m", "densepolicy.aggregate", "--params", str(target)],
