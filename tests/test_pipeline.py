@@ -15,7 +15,7 @@ from densepolicy.render import NOTEBOOK_INPUTS
 
 from conftest import REPO, TASK, tiny_params
 
-pytestmark = pytest.mark.slow(seconds=220)  # the longest test: measured 223 s on 2 cores (`make test`)
+pytestmark = pytest.mark.slow(seconds=300)  # the longest module: 408 s on 2 cores beside two training runs
 
 
 def tiny_profile() -> dict:
@@ -86,3 +86,30 @@ def test_dvc_repro_runs_every_stage_through_its_command_and_leaves_nothing_to_do
     assert status.returncode == 0 and "up to date" in status.stdout, status.stdout
     again = dvc(project, "repro")
     assert again.returncode == 0 and "Running stage" not in again.stdout, again.stdout
+
+
+def test_dvc_experiments_rerun_the_stages_a_changed_key_touches_and_show_them(project):
+    """DVC's own experiment path (docs/experiments.md): `dvc exp run -S` on the profile in params.yaml reruns
+    the stages the key feeds, and `dvc exp show` gives the key and each run's metrics beside the baseline's."""
+    root, env = project
+    identity = ["-c", "user.name=test", "-c", "user.email=test@example.org"]
+    for command in (["git", "add", "-A"], ["git", *identity, "commit", "-qm", "baseline"]):
+        subprocess.run(command, cwd=root, check=True, env=env)
+    baseline_run = root / "results/quick/runs/dense-state" / TASK / "seed0/eval.json"
+    before = json.loads(baseline_run.read_text())
+    done = dvc(project, "exp", "run", "-S", "train.epochs=3")
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    ran = {line.split("'")[1] for line in done.stdout.splitlines() if line.startswith("Running stage '")}
+    assert f"train@quick-dense-state-{TASK}-0" in ran and f"demos@quick-{TASK}" not in ran
+    after = json.loads(baseline_run.read_text())
+    assert [point["epoch"] for point in after["test_points"]] == [1, 2, 3]
+
+    shown = json.loads(dvc(project, "exp", "show", "--json").stdout)
+    baseline = next(rev for rev in shown if rev["name"] == "master")
+    [experiment] = [rev for group in baseline["experiments"] for rev in group["revs"]]
+    metric = f"results/quick/runs/dense-state/{TASK}/seed0/eval.json"
+    for rev, run, epochs in ((baseline, before, 2), (experiment, after, 3)):
+        assert rev["data"]["params"]["params.yaml"]["data"]["train"]["epochs"] == epochs
+        assert rev["data"]["metrics"][metric]["data"]["top5_success"] == run["top5_success"]
+    table = dvc(project, "exp", "show", "--only-changed", "--md", "--no-pager").stdout
+    assert "train.epochs" in table.splitlines()[0] and experiment["name"] in table, table

@@ -63,6 +63,38 @@ def test_every_block_in_a_page_has_a_generator(page):
     assert not unknown, f"{page.relative_to(REPO)}: no generator for {unknown}; readme.BLOCKS has them all"
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("page", [page for page in PAGES if readme.QUOTE.search(page.read_text())], ids=str)
+def test_every_quote_in_prose_is_the_cell_it_names(page, monkeypatch):
+    monkeypatch.chdir(REPO)
+    text = page.read_text()
+    assert readme.requote(text) == text, (
+        f"{page.relative_to(REPO)}: a quote is stale: run `python -m densepolicy.readme`"
+    )
+
+
+def test_a_quote_names_a_cell_by_row_start_and_header(monkeypatch):
+    table = "| | seeds | difference |\n|---|---|---|\n| Hammer: a against b | 3 / 3 | +4 [-2, +9] |\n| Avg of 2 | 3 / 3 | +1 [-1, +3] |"
+    monkeypatch.setitem(readme.BLOCKS, "fixture", lambda: table)
+    readme.made.cache_clear()
+    assert readme.requote("gains <!-- quote:fixture|Avg|difference -->old<!-- /quote -->.") == (
+        "gains <!-- quote:fixture|Avg|difference -->+1 [-1, +3]<!-- /quote -->."
+    )
+    with pytest.raises(ValueError, match="no row of the fixture block starts with 'Reach'; expected one of Hammer"):
+        readme.requote("<!-- quote:fixture|Reach|difference --><!-- /quote -->")
+    with pytest.raises(ValueError, match="no column 'gain'; expected one of seeds, difference"):
+        readme.requote("<!-- quote:fixture|Hammer|gain --><!-- /quote -->")
+    readme.made.cache_clear()
+
+
+def test_typed_numbers_are_those_of_prose_alone():
+    page = (
+        "Dense reaches 41% at epoch 400, +5 [-2, +11].\n<!-- a:begin -->\n| 7 |\n<!-- a:end -->\n"
+        "`make test 3` and\n```\n12\n```\n<!-- quote:b|c|d -->9<!-- /quote --> [x](page-2.md#v3) v3 1.5"
+    )
+    assert readme.typed_numbers(page) == ["41%", "400", "+5", "-2", "+11", "1.5"]
+
+
 def test_a_missing_block_is_named():
     with pytest.raises(ValueError, match="no <!-- authors:begin -->"):
         readme.regenerate("no blocks here", ["authors"])

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Callable
 from statistics import mean
 
 from .envs import suite_of
@@ -114,6 +115,25 @@ def markdown(
             f"jobs counts its waits), against {estimate:.1f} CPU-hours estimated for those runs."
         )
     return "\n".join([*lines, "", *summary]) if tables else "\n\n".join(summary)
+
+
+def spent(
+    settings: Settings, measured_settings: Settings, keep: Callable[[Run], bool] = lambda run: True
+) -> dict[str, float | int | None]:
+    """Of a profile's planned runs that `keep` selects: how many, how many finished, their estimate in
+    CPU-hours (None where no measured run can stand for one), and the CPU-hours the finished ones took by their
+    own timings."""
+    runs = [run for run in grid(settings, Layout.of(settings)) if keep(run)]
+    done = _timed_runs(runs)
+    measured = _measured(measured_settings, Layout.of(measured_settings))
+    try:
+        estimate = sum(sum(_cost_of(run, settings, measured, measured_settings.variants)[:2]) for run in runs)
+    except ValueError:  # a variant that the measured profile never ran
+        estimate = None
+    return {
+        "runs": len(runs), "finished": len(done), "estimate": estimate,
+        "spent": sum(sum(_timed(run)) for run in done) / 3600,
+    }  # fmt: skip
 
 
 def _timed_runs(runs: list[Run]) -> list[Run]:

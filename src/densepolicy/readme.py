@@ -5,6 +5,14 @@
 Each block is the output of one function over committed files, so no number in them is typed by
 hand. A block may stand in any page (README.md or docs/**/*.md), and in more than one;
 `tests/test_readme.py` fails when one is stale.
+
+Prose quotes one cell of a table block inline, by the block, the start of the row's first cell and the
+column's header, and the same rewrite keeps it current:
+
+    On the Avg, <!-- quote:comparison-evidence|Avg|difference [95% interval] -->+5 [-2, +11]<!-- /quote -->
+
+`python -m densepolicy.readme --typed` counts the numbers left in prose that neither a block nor a quote
+makes (settings and measurements among them), page by page.
 """
 
 from __future__ import annotations
@@ -194,6 +202,89 @@ def _headline(params: str) -> Callable[[], str]:
     return block
 
 
+def _readings(params: str) -> Callable[[], str]:
+    """What one profile's Dense-against-baseline rows allow one to say, scored each way of `comparison.scorings`:
+    where a side is ahead (`comparison.claim`), where the last test point's difference has the other sign than
+    DP3's top-5, and where the paper's margin lies against both intervals of DP3's scoring."""
+
+    def names(tasks) -> str:
+        from .paper import TASK_COLUMNS
+
+        said = [TASK_COLUMNS.get(task, task) for task in tasks]
+        return "none" if not said else said[0] if len(said) == 1 else f"{', '.join(said[:-1])} and {said[-1]}"
+
+    def block() -> str:
+        import numpy as np
+
+        from .comparison import claim, rescored
+        from .runs import Layout
+        from .settings import load_settings
+
+        settings = load_settings(params)
+        frame = rescored(settings, Layout.of(settings), load_settings("params-cpu.yaml").train.epochs)
+        frame = frame[frame.reading != "not yet"]
+        lines = []
+        for kind, rows in frame.groupby("kind", sort=False):
+            leads = [f"{names([r.task])} ({claim(r)})" for r in rows.itertuples() if not claim(r).startswith("within")]
+            lines.append(f"- Scored as *{kind}*: {'; '.join(leads) if leads else 'no side is ahead'}.")
+        top5, last = (frame[frame.kind == kind].set_index("task").difference for kind in frame.kind.unique()[:2])
+        flipped = [task for task in top5.index if np.sign(top5[task]) * np.sign(last[task]) < 0]
+        lines.append(
+            f"- The last test point's difference has the sign of DP3's top-5 on every task"
+            f"{f' but {names(flipped)}' if flipped else ''}."
+        )
+        dp3 = frame[frame.kind == frame.kind.unique()[0]]
+        paper = dp3.paper_top5 - dp3.paper_reference_top5
+        inside = (dp3.low <= paper) & (paper <= dp3.high), (dp3.t_low <= paper) & (paper <= dp3.t_high)
+        places = {
+            "inside both our intervals": dp3.task[inside[0] & inside[1]],
+            "outside both": dp3.task[~inside[0] & ~inside[1]],
+            "inside one of them": dp3.task[inside[0] ^ inside[1]],
+        }
+        lines.append(
+            "- The paper's margin lies "
+            + "; ".join(f"{place} on {names(tasks)}" for place, tasks in places.items() if len(tasks))
+            + "."
+        )
+        return "\n".join(lines)
+
+    return block
+
+
+# Issue 43's items: each the profile whose runs it covers (None: no profile yet) and which of its runs.
+TABLE1_ITEMS = (
+    ("2. the DP3 baseline on Hammer: DP3-small under `fast` (seed 0), Simple DP3 (3 seeds), DP3 at full width "
+     "(seed 0)", "params-evidence-dp3.yaml", lambda run: run.variant == "simple_dp3-pointcloud" or run.seed == 0),
+    ("3. Bin Picking, Peg Insert Side, Reach, both 3-D heads", "params-evidence.yaml",
+     lambda run: run.task in ("bin-picking-v3", "peg-insert-side-v3", "reach-v3")),
+    ("4. Adroit Door and Pen, both 3-D heads: the pilot, seed 0", "params-evidence-adroit.yaml", lambda run: True),
+    ("5. the 2-D rows on Hammer, 2-D Dense and DP", None, None),
+    ("6. the ablation on Bin Picking, next-token and next-chunk", None, None),
+)  # fmt: skip
+
+
+def _table1_items() -> str:
+    """Per item of TABLE1_ITEMS: its runs finished of those planned, the CPU-hours that `budget` estimates for
+    them from the cpu profile's timings, and what the finished ones took by their own timings."""
+    from .budget import spent
+    from .settings import load_settings
+
+    measured = load_settings("params-cpu.yaml")
+    lines = [
+        "| item | runs finished | estimate (CPU-h, from the `cpu` profile's timings) "
+        "| spent (CPU-h, their own timings) |",
+        "|---|---:|---:|---:|",
+    ]
+    for item, params, keep in TABLE1_ITEMS:
+        if params is None:
+            lines.append(f"| {item} | no profile yet | | |")
+            continue
+        cost = spent(load_settings(params), measured, keep)
+        estimate = "no measured run of its variants" if cost["estimate"] is None else f"{cost['estimate']:.1f}"
+        lines.append(f"| {item} | {cost['finished']} of {cost['runs']} | {estimate} | {cost['spent']:.1f} |")
+    return "\n".join(lines)
+
+
 def _markdown(comparisons, kind: str) -> str:
     """The comparisons of one kind as the notebooks show them (`plots.comparison_table`), in markdown."""
     from .plots import comparison_table
@@ -287,6 +378,8 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "curve-evidence-ourobs": _of_profile("curve_markdown", "params-evidence-ourobs.yaml"),
     "comparison-evidence-ourobs": _comparison("params-evidence-ourobs.yaml", "baseline"),
     "comparison-evidence-scorings": _scorings("params-evidence.yaml"),
+    "readings-evidence": _readings("params-evidence.yaml"),
+    "table1-items": _table1_items,
     "budget-evidence": _budget("params-evidence.yaml"),
     "budget-evidence-totals": _budget("params-evidence.yaml", tables=False),
     "budget-evidence-ablations": _budget("params-evidence-recipe.yaml", "params-evidence-ourobs.yaml"),
@@ -331,14 +424,79 @@ def regenerate(text: str, names: Iterable[str] | None = None) -> str:
     return text
 
 
-def main() -> None:
+QUOTE = re.compile(r"<!-- quote:([\w-]+)\|([^|>]+)\|([^|>]+?) -->(.*?)<!-- /quote -->", re.S)
+
+
+def table_cells(block: str) -> dict[str, dict[str, str]]:
+    """A markdown table block as {first cell: {header: cell}}; text around the table is left out."""
+    rows = [
+        [cell.strip() for cell in line.strip().strip("|").split("|")]
+        for line in block.splitlines()
+        if line.startswith("|") and not set(line) <= set("|-: ")
+    ]
+    if not rows:
+        return {}
+    header, *body = rows
+    return {cells[0]: dict(zip(header[1:], cells[1:])) for cells in body}
+
+
+def quoted(name: str, row: str, column: str) -> str:
+    """The cell of block `name` in the one row whose first cell is or starts with `row`, under header `column`."""
+    where = f"<!-- quote:{name}|{row}|{column} -->"
+    cells = table_cells(made(name))
+    if not cells:
+        raise ValueError(f"{where}: the {name} block holds no table")
+    matches = [cells[row]] if row in cells else [cells[label] for label in cells if label.startswith(row)]
+    if len(matches) != 1:
+        found = "no row of the {} block starts" if not matches else f"{len(matches)} rows of the {{}} block start"
+        raise ValueError(f"{where}: {found.format(name)} with {row!r}; expected one of {', '.join(cells)}")
+    if column not in matches[0]:
+        raise ValueError(f"{where}: the {name} block has no column {column!r}; expected one of {', '.join(matches[0])}")
+    return matches[0][column]
+
+
+def requote(text: str) -> str:
+    """`text` with every quote of a block's cell made afresh."""
+    return QUOTE.sub(lambda m: f"<!-- quote:{m[1]}|{m[2]}|{m[3]} -->{quoted(m[1], m[2], m[3])}<!-- /quote -->", text)
+
+
+CODE = re.compile(r"```.*?```|`[^`\n]*`", re.S)
+NUMBER = re.compile(r"(?<![\w.#/-])[+-]?\d+(?:[.,]\d+)*%?(?![\w/])")
+
+
+def typed_numbers(text: str) -> list[str]:
+    """The numbers of a page's prose that no block or quote makes: outside blocks, quotes, code, comments and
+    link targets."""
+    for name in names_in(text):
+        text = pattern(name).sub("", text)
+    text = QUOTE.sub("", text)
+    text = re.sub(r"<!--.*?-->", "", CODE.sub("", text), flags=re.S)
+    return NUMBER.findall(re.sub(r"\]\([^)]*\)", "]", text))
+
+
+def main(argv=None) -> None:
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--typed", action="store_true", help="count the numbers in prose that nothing generates")
+    if parser.parse_args(argv).typed:
+        counts = {page: len(typed_numbers(page.read_text())) for page in pages()}
+        for page, count in counts.items():
+            print(f"{page}: {count}")
+        print(f"in all: {sum(counts.values())} numbers typed by hand in README.md and docs/")
+        return
     held = set()
     for page in pages():
         text = page.read_text()
-        if names := names_in(text):
-            if (current := regenerate(text, names)) != text:
+        names = names_in(text)
+        if names or QUOTE.search(text):
+            try:
+                current = requote(regenerate(text, names))
+            except ValueError as error:
+                raise SystemExit(f"error: {page}: {error}") from None
+            if current != text:
                 page.write_text(current)
-            print(f"{page}: {', '.join(names)}")
+            print(f"{page}: {', '.join(names) or 'quotes only'}")
             held.update(names)
     if missing := set(BLOCKS) - held:
         raise SystemExit(f"error: no page holds the block(s) {', '.join(sorted(missing))}")
