@@ -283,7 +283,9 @@ stages:
     cmd: python -m densepolicy.render ${item.notebook}
     deps:
       - notebooks/${item.notebook}.ipynb
+      - notebooks/page.css
       - src/densepolicy/render.py
+      - src/densepolicy/templates/page
       - src/densepolicy/atomic.py
       - src/densepolicy/plots.py
       - src/densepolicy/paper.py

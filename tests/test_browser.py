@@ -124,3 +124,13 @@ def test_table_sim_runs_in_jupyterlab_and_shows_ours_beside_the_paper(lab, brows
     assert shot.stat().st_size > 20_000
     # The figure the notebook wrote, in the copy's results, not the repository's.
     assert (root / "results" / "quick" / "figures" / "table_sim" / "table_sim.png").is_file()
+
+
+def test_a_committed_page_opens_with_its_linked_stylesheet(browser):
+    """A rendered page as a person opens it from a clone: its styles come from the linked notebooks/page.css."""
+    page = REPO / "results/quick/figures/table_sim/table_sim.html"
+    browser.get(page.as_uri())
+    theme = "return getComputedStyle(document.documentElement).getPropertyValue('--jp-layout-color0').trim()"
+    assert browser.execute_script(theme) == "white", "the lab theme's variables are not defined: no stylesheet"
+    assert browser.execute_script("return getComputedStyle(document.querySelector('.jp-Cell')).paddingLeft") == "5px"
+    assert "paper: 100" in browser.find_element("css selector", ".jp-OutputArea-output table").text

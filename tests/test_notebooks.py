@@ -374,7 +374,10 @@ def test_the_render_stage_swaps_in_a_whole_folder_reproducibly_and_refuses_missi
     layout = Layout(root)
     written = render.render("table_sim", layout)
     assert sorted(p.name for p in written.iterdir()) == ["table_sim.html", "table_sim.png"]
-    assert ".tmp" not in (written / "table_sim.html").read_text(), "the page names the final folder"
+    page = (written / "table_sim.html").read_text()
+    assert ".tmp" not in page, "the page names the final folder"
+    assert '<link href="../../../notebooks/page.css" rel="stylesheet"/>' in page and "<style" in page
+    assert len(page) < 150_000, "nbconvert's stylesheet is linked, not inlined"
     assert [p.name for p in layout.figures.iterdir() if p.name.startswith(".")] == []
     before = {p.name: p.read_bytes() for p in written.iterdir()}
     render.render("table_sim", layout)
@@ -386,6 +389,18 @@ def test_the_render_stage_swaps_in_a_whole_folder_reproducibly_and_refuses_missi
     ):
         render.render("table_sim", layout)
     assert {p.name: p.read_bytes() for p in written.iterdir()} == before, "the committed figures stay"
+
+
+def test_the_committed_stylesheet_is_what_nbconvert_inlines_and_every_committed_page_links_it():
+    assert (REPO / render.STYLESHEET).read_text() == render.stylesheet(), (
+        f"{render.STYLESHEET} is stale: run `python -m densepolicy.render --stylesheet`"
+    )
+    pages = sorted(REPO.glob("results/*/figures/*/*.html"))
+    assert pages
+    for page in pages:
+        [link] = [line for line in page.read_text().splitlines() if line.startswith("<link href=")]
+        target = (page.parent / link.split('"')[1]).resolve()
+        assert target == (REPO / render.STYLESHEET).resolve(), f"{page.relative_to(REPO)}: links {link}"
 
 
 def test_a_table_without_a_column_its_notebook_reads_or_a_missing_notebook_is_one_line_before_any_render(

@@ -126,3 +126,50 @@ def test_the_link_check_sees_links_and_images_but_not_code(tmp_path):
     )
     assert relative_links(page) == ["a.md#x", "../fig/b.png", "#y"]
     assert anchors(page) == ["the-sweep-section-a-labs", "the-sweep-section-a-labs-1"]
+
+
+def test_the_package_layout_of_docs_code_names_every_module_and_nothing_else():
+    """docs/code.md's map of src/densepolicy/: each top-level module and package an entry, each package's
+    modules named in its entry."""
+    layout = re.search(r"```\nsrc/densepolicy/\n(.*?)\n\S", (REPO / "docs/code.md").read_text(), re.S).group(1)
+    entries: dict[str, str] = {}
+    for line in layout.splitlines():
+        if re.match(r"  \S", line):
+            names = re.match(r"\s+((?:[\w.]+/?\s)+)", line + " ").group(1).split()
+            description = line[len(re.match(r"\s+(?:[\w.]+/?\s+)+", line + " ").group(0)) :]
+            entries |= dict.fromkeys(names, "")
+            last = names[-1]
+        entries[last] += " " + (description if re.match(r"  \S", line) else line)
+    package = REPO / "src/densepolicy"
+    tree = {p.name for p in package.glob("*.py") if p.name != "__init__.py"}
+    tree |= {f"{p.name}/" for p in package.iterdir() if p.is_dir() and p.name != "__pycache__"}
+    assert set(entries) == tree, (
+        f"docs/code.md lacks {sorted(tree - set(entries))}, names {sorted(set(entries) - tree)}"
+    )
+    for folder in (name for name in tree if name.endswith("/")):
+        modules = {p.name for p in (package / folder).glob("*.py") if p.name != "__init__.py"}
+        unnamed = sorted(module for module in modules if module not in entries[folder])
+        assert not unnamed, f"docs/code.md's {folder} entry does not name {unnamed}"
+
+
+def test_every_pointer_to_a_docs_page_from_code_resolves():
+    """A docs page or section that code, tests, scripts or the Makefile point a reader at exists."""
+    import subprocess
+
+    tracked = subprocess.run(
+        ["git", "ls-files", "src", "tests", "scripts", "notebooks", "Makefile", "dvc.yaml", ".ci"],
+        cwd=REPO, capture_output=True, text=True, check=True,
+    ).stdout.split()  # fmt: skip
+    broken, pointers = [], 0
+    for name in tracked:
+        if name == "tests/test_readme.py" or not (REPO / name).is_file():
+            continue
+        for page, fragment in re.findall(
+            r"\b(docs/[\w/-]+\.md)(?:#([\w-]+))?", (REPO / name).read_text(errors="ignore")
+        ):
+            pointers += 1
+            if not (REPO / page).is_file():
+                broken.append(f"{name}: {page}: no such page")
+            elif fragment and fragment not in anchors(REPO / page):
+                broken.append(f"{name}: {page}#{fragment}: no such heading")
+    assert pointers and not broken, "; ".join(broken)

@@ -6,6 +6,10 @@ Its inputs are checked first: a notebook whose results files are missing stops i
 the file and the stage that makes it, and the committed figures stay as they are (in JupyterLab the
 same notebook explains what is missing instead). The output folder, results/<scale>/figures/<name>/, is
 written as a temporary sibling and swapped in whole at the end.
+
+The page is nbconvert's lab page with its stylesheet linked rather than inlined: every page links the one
+committed notebooks/page.css, which `python -m densepolicy.render --stylesheet` writes from nbconvert's own
+(tests/test_notebooks.py fails when it is stale).
 """
 
 from __future__ import annotations
@@ -22,6 +26,9 @@ from .atomic import replacing
 from .runs import Layout
 from .schema import fail
 from .settings import load_settings
+
+TEMPLATES = Path(__file__).parent / "templates"  # templates/page: the lab page, its stylesheet linked
+STYLESHEET = Path("notebooks/page.css")  # relative to the project root
 
 TABLE_SIM = ("variant", "method", "modality", "name", "task", "seeds", "top5_mean", "top5_std", "final_mean",
              "final_std", "scale", "episodes", "epochs")  # fmt: skip
@@ -86,7 +93,6 @@ def render(name: str, layout: Layout) -> Path:
     results into results/<scale>/figures/<name>/: its PNGs and <name>.html."""
     import nbformat
     import papermill
-    from nbconvert import HTMLExporter
 
     check_inputs(name, layout)
     notebooks, target = layout.root / "notebooks", layout.figures / name
@@ -112,17 +118,46 @@ def render(name: str, layout: Layout) -> Path:
         for index, cell in enumerate(notebook.cells):
             cell.source = cell.source.replace(figures_dir, os.path.relpath(target, notebooks))
             cell.id = f"cell-{index}"
-        html, _ = HTMLExporter().from_notebook_node(notebook)
+        stylesheet = os.path.relpath(layout.root / STYLESHEET, target)
+        html, _ = page_exporter().from_notebook_node(notebook, resources={"stylesheet": stylesheet})
         (staging / f"{name}.html").write_text(html)
         executed.unlink()
     return target
 
 
+def page_exporter():
+    from nbconvert import HTMLExporter
+
+    return HTMLExporter(template_name="page", extra_template_basedirs=[str(TEMPLATES)])
+
+
+def stylesheet() -> str:
+    """The styles that nbconvert's lab page inlines and ours links: those of its page that ours leaves out."""
+    import re
+
+    import nbformat
+    from nbconvert import HTMLExporter
+
+    def styles(html: str) -> list[str]:
+        return re.findall(r"<style[^>]*>\n?(.*?)</style>", html, re.S)
+
+    empty = nbformat.v4.new_notebook()
+    kept = styles(page_exporter().from_notebook_node(empty, resources={"stylesheet": ""})[0])
+    return "\n".join(style for style in styles(HTMLExporter().from_notebook_node(empty)[0]) if style not in kept)
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("notebook", help=f"one of {', '.join(NOTEBOOK_INPUTS)}")
+    parser.add_argument("notebook", nargs="?", help=f"one of {', '.join(NOTEBOOK_INPUTS)}")
     parser.add_argument("--params", default="params.yaml")
+    parser.add_argument("--stylesheet", action="store_true", help=f"write {STYLESHEET} from nbconvert's lab page")
     args = parser.parse_args(argv)
+    if args.stylesheet:
+        STYLESHEET.write_text(stylesheet())
+        print(json.dumps({"written": str(STYLESHEET)}))
+        return
+    if args.notebook is None:
+        parser.error("a notebook is needed (or --stylesheet)")
     runtime.setup()
     try:
         layout = Layout.of(load_settings(args.params))
