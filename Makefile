@@ -66,7 +66,7 @@ check-reproduced: venv profile-check machine
 # The profile stage depends on the name of the device it would time, so its timings are redone on
 # another machine (and kept on this one); rewritten only when the name changes.
 machine: venv
-	$(VENV)/bin/python -m densepolicy.profile --which-device > .machine.new
+	$(VENV)/bin/python -m densepolicy.latency --which-device > .machine.new
 	cmp -s .machine.new .machine && rm .machine.new || mv .machine.new .machine
 
 # `PROFILE=cpu` first writes params-cpu.yaml over params.yaml, materialised: a profile holds only what it
@@ -107,7 +107,7 @@ test-fast: venv
 
 # The device check (densepolicy/gpucheck.py): the profile stage on CUDA, training and evaluation speed of
 # every Table 1 variant at the paper settings, and the GPU-hours they imply; 8 minutes at most on one H100.
-# It writes results/profile/<gpu>.json and <gpu>-check.json: commit both.
+# It writes results/latency/<gpu>.json and <gpu>-check.json: commit both.
 gpu-check: venv
 	MUJOCO_GL=$(MUJOCO_GL) timeout 480 $(VENV)/bin/python -m densepolicy.gpucheck
 

@@ -76,17 +76,17 @@ stages:
     metrics:
       - results/${item.scale}/demos/${item.task}.json:
           cache: false
-  profile:
+  latency:
     matrix:
       scale: ["${scale}"]
-    cmd: python -m densepolicy.profile
+    cmd: python -m densepolicy.latency
     # Timings belong to the machine that ran them: the stage depends on .machine, the name of the device
-    # it profiles (written by `make repro`), so it reruns on another machine and is up to date on this one;
+    # it times (written by `make repro`), so it reruns on another machine and is up to date on this one;
     # the output is never cached, so no machine's timings are restored on another.
     deps:
       - .machine
-      - src/densepolicy/profile.py
-      - src/densepolicy/profiled.py
+      - src/densepolicy/latency.py
+      - src/densepolicy/latency_heads.py
       - src/densepolicy/atomic.py
       - src/densepolicy/runs.py
       - src/densepolicy/runtime.py
@@ -100,10 +100,10 @@ stages:
       - src/densepolicy/heads
       - src/densepolicy/encoders
     params:
-      - profile
+      - latency
     outs:
       # One <device>.json per machine; persist keeps the other machines' files.
-      - results/${item.scale}/profile:
+      - results/${item.scale}/latency:
           cache: false
           persist: true
   train: &train
@@ -290,7 +290,7 @@ stages:
       - results/${item.scale}/table_sim.csv
       - results/${item.scale}/curves.csv
       - results/${item.scale}/comparison.csv
-      - results/${item.scale}/profile
+      - results/${item.scale}/latency
       - results/${item.scale}/demos
       # The demos notebook's rollout outcome (eval.json); the page leaves out the DVC-cached videos.
       - results/${item.scale}/runs

@@ -60,7 +60,7 @@ adroit:
     crop_box: [[-0.4, -0.6, 0.005], [0.4, 0.2, 0.6]]
     expert: {planner: {samples: 40, horizon: 30, knot_every: 6, noise: 0.3, temperature: 0.3, threads: 1}}
 
-profile:
+latency:
   # Heads to time: every head of the paper's figure and of Figure 2b.
   heads: [dense, dp_small_10, dp_small_20, dp3_10, act, next_token, next_chunk]
   # Inference latency: untimed warm-up calls, then timed repeats at T = 16 (median and p90).
@@ -86,7 +86,7 @@ scale: paper
 # PolicyConfig fields shared by every run (T = horizon, To = n_obs_steps, Ta = n_action_steps).
 # The authors' simulation settings (their answers in DensePolicy GitHub issues #1 and #2: DP3's config),
 # with DP3's dp3.yaml; src/densepolicy/authors.py lists each value with its source, and a test checks
-# this file against it. The `profile` section times the paper's *profiling* configuration instead
+# this file against it. The `latency` section times the paper's *profiling* configuration instead
 # (d_model 512, T = 16, one 512-d feature): a different setting, for the inference figure only.
 policy:
   horizon: 4            # DP3 horizon 4

@@ -62,7 +62,7 @@ adroit:
     crop_box: [[-0.4, -0.6, 0.005], [0.4, 0.2, 0.6]]
     expert: {planner: {samples: 40, horizon: 30, knot_every: 6, noise: 0.3, temperature: 0.3, threads: 1}}
 
-profile:
+latency:
   # Heads to time. The DP3-size UNet (266M parameters, about 4 s a call on 1 CPU thread) alone would take
   # 13 minutes of the CPU profile's budget, so only the paper profile times it.
   heads: [dense, dp_small_10, dp_small_20, act, next_token, next_chunk]

@@ -431,7 +431,7 @@ CASES = [
     Case("variants.<v>.head.n_heads: 3", TRAIN, set_key("variants.{variant}.head.n_heads", 3), expect="n_heads"),
     Case("variants.<v>.method: magic", TRAIN, set_key("variants.{variant}.method", "magic"), expect="method"),
     Case("sweep.mem_gb: -1", TRAIN, set_key("sweep.mem_gb", -1), expect="sweep.mem_gb"),
-    Case("profile.heads: an unknown head", TRAIN, set_key("profile.heads", ["nonexistent"]), expect="profile.heads"),
+    Case("latency.heads: an unknown head", TRAIN, set_key("latency.heads", ["nonexistent"]), expect="latency.heads"),
     Case("an unknown section", TRAIN, add_params(lambda params: params | {"traing": {"epochs": 3}}), expect="traing",
          fast=True),
     # Rules across sections: checked when the settings are parsed, whichever entry point comes first.

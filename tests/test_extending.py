@@ -21,7 +21,7 @@ from densepolicy.demos import generate
 from densepolicy.envs import SUITES, Suite, make_env
 from densepolicy.envs.base import OBS_KEYS, MujocoEnv, check_episode
 from densepolicy.evaluate import evaluate_run
-from densepolicy.profile import count_evaluations
+from densepolicy.latency import count_evaluations
 from densepolicy.runs import Layout, Run
 from densepolicy.schema import at_least, check_fields
 from densepolicy.settings import parse_settings

@@ -16,11 +16,11 @@ import yaml
 from densepolicy import comparison, paper, plots, render
 from densepolicy.aggregate import curves, table, wallclock_curves, write_csv
 from densepolicy.evaluate import write_video
-from densepolicy.profile import profile, write_json
-from densepolicy.profiled import HEADS
+from densepolicy.latency import report, write_json
+from densepolicy.latency_heads import HEADS
 from densepolicy.runs import Layout, Run
 from densepolicy.schema import build
-from densepolicy.settings import ProfileSettings, load_settings
+from densepolicy.settings import LatencySettings, load_settings
 
 pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: minutes of CPU or many processes
 
@@ -40,7 +40,7 @@ FIGURES = {
 MISSING = ("table_sim", "fig_inference", "demos")
 TASKS, SEEDS = ("reach-v3", "hammer-v3"), (0, 1)
 VIDEO_RUN = ("dense-pointcloud", "reach-v3", 0)
-PROFILE_SETTINGS = dict(
+LATENCY_SETTINGS = dict(
     heads=[spec.name for spec in HEADS],
     repeats=1,
     warmup=0,
@@ -88,8 +88,8 @@ def fixture_results(tmp_path_factory) -> Path:
     write_csv(pd.DataFrame(rows, columns=comparison.COLUMNS), results / "comparison.csv")
     torch.manual_seed(0)
     write_json(
-        results / "profile" / "fixture-smoke.json",
-        profile(build(ProfileSettings, PROFILE_SETTINGS), torch.device("cpu"), smoke=True),
+        results / "latency" / "fixture-smoke.json",
+        report(build(LatencySettings, LATENCY_SETTINGS), torch.device("cpu"), smoke=True),
     )
     for task in TASKS:
         summary = {
@@ -326,13 +326,13 @@ def test_the_profile_shown_is_the_newest_full_one_and_a_smoke_one_only_when_alon
     def measured(name: str, smoke: bool, at: str) -> None:
         (tmp_path / f"{name}.json").write_text(json.dumps({"name": name, "smoke": smoke, "measured_at": at}))
 
-    assert plots.load_profile(tmp_path) is None and "not found" in shown[0].data
+    assert plots.load_latency(tmp_path) is None and "not found" in shown[0].data
     measured("smoke-new", True, "2026-12-18T10:00:00")
-    assert plots.load_profile(tmp_path)["name"] == "smoke-new"
+    assert plots.load_latency(tmp_path)["name"] == "smoke-new"
     measured("full-old", False, "2026-12-01T10:00:00")
     measured("full-new", False, "2026-12-02T10:00:00")
     measured("smoke-newest", True, "2026-12-19T10:00:00")
-    assert plots.load_profile(tmp_path)["name"] == "full-new"
+    assert plots.load_latency(tmp_path)["name"] == "full-new"
 
 
 def test_start_bias_table_compares_kept_failed_and_evaluation_starts():

@@ -1,5 +1,5 @@
 """The repository's own dvc.yaml on a tiny profile: `dvc repro` runs every stage kind through its command line
-(demos, profile, train, evaluate, the extra grid, aggregate, every notebook), and what it leaves is up to date."""
+(demos, latency, train, evaluate, the extra grid, aggregate, every notebook), and what it leaves is up to date."""
 
 import json
 import os
@@ -30,7 +30,7 @@ def tiny_profile() -> dict:
     # The reach expert needs tens of steps to succeed; the evaluation stays 12 steps long.
     params["demos"] |= {"n_demos": 2, "episode_length": 100, "image_size": 16, "depth_size": 16, "n_points": 32}
     params["adroit"]["tasks"] = []
-    params["profile"] |= {
+    params["latency"] |= {
         "heads": ["dense", "dp_small_20", "act", "next_token"], "repeats": 2, "warmup": 1, "sweep_repeats": 1, "horizons": [4, 8],
         "train_batch": 4, "train_steps": 1,
     }  # fmt: skip
@@ -49,7 +49,7 @@ def project(tmp_path_factory):
         "DVC_NO_ANALYTICS": "1", "OMP_NUM_THREADS": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
     }  # fmt: skip
     machine = subprocess.run(
-        [sys.executable, "-m", "densepolicy.profile", "--which-device"], capture_output=True, text=True, env=env
+        [sys.executable, "-m", "densepolicy.latency", "--which-device"], capture_output=True, text=True, env=env
     )
     (root / ".machine").write_text(machine.stdout)
     for command in (["git", "init", "-q"], [sys.executable, "-m", "dvc", "init", "-q"]):
@@ -68,7 +68,7 @@ def test_dvc_repro_runs_every_stage_through_its_command_and_leaves_nothing_to_do
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     ran = {line.split("'")[1] for line in done.stdout.splitlines() if line.startswith("Running stage '")}
     assert ran == {
-        f"demos@quick-{TASK}", "profile@quick", f"train@quick-dense-state-{TASK}-0",
+        f"demos@quick-{TASK}", "latency@quick", f"train@quick-dense-state-{TASK}-0",
         f"evaluate@quick-dense-state-{TASK}-0", f"train_extra@quick-diffusion-state-{TASK}-0",
         f"evaluate_extra@quick-diffusion-state-{TASK}-0", "aggregate@quick",
         *(f"notebooks@quick-{name}" for name in NOTEBOOK_INPUTS),

@@ -14,11 +14,11 @@ from conftest import TASK, tiny_params
 def test_timings_may_change_and_results_may_not():
     files = [
         "results/quick/timings/runs/dense-state/hammer-v3/seed0/train.jsonl",
-        "results/quick/profile/amd-epyc.json",
+        "results/quick/latency/amd-epyc.json",
         "results/quick/figures/fig_inference/fig_inference.png",
         "results/quick/figures/fig_training_efficiency/fig_wallclock.png",
     ]
-    stages = ["profile@quick", "notebooks@quick-fig_inference", "notebooks@quick-fig_training_efficiency"]
+    stages = ["latency@quick", "notebooks@quick-fig_inference", "notebooks@quick-fig_training_efficiency"]
     assert reproduced.verdict(files, stages)[0] == []
     changed = reproduced.verdict(
         files + ["results/quick/runs/dense-state/hammer-v3/seed0/eval.json"], stages + ["train@quick-x"]

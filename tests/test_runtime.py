@@ -24,7 +24,7 @@ def state():
     return {"env": dict(os.environ), "backend": backend, "threads": torch.get_num_threads()}
 before = state()
 import densepolicy, densepolicy.settings, densepolicy.runs, densepolicy.envs, densepolicy.plots, densepolicy.policy
-import densepolicy.train, densepolicy.evaluate, densepolicy.demos, densepolicy.aggregate, densepolicy.profile
+import densepolicy.train, densepolicy.evaluate, densepolicy.demos, densepolicy.aggregate, densepolicy.latency
 import densepolicy.sweep
 densepolicy.settings.load_settings("params.yaml")
 print(json.dumps({"same": before == state(), "loaded": [m for m in %r if m in sys.modules]}))

@@ -67,7 +67,7 @@ CASES = {
     "rotation": (lambda p: p["demos"].update(cloud_rotation=[61.4, -7]), r"^demos\.cloud_rotation: expected a list of 3"),
     "proprio": (lambda p: p["demos"].update(proprio="fingers"), r"^demos\.proprio: unknown value 'fingers' for .*-v3; expected one of hand_gripper, hand_fingers$"),
     "proprio of another suite": (lambda p: p["adroit"].update(proprio="hand_fingers"), r"^adroit\.proprio: unknown value 'hand_fingers' for adroit-door; expected one of hand_joints$"),
-    "profile head": (lambda p: p["profile"].update(heads=["dense", "dp4"]), r"^profile\.heads: unknown head 'dp4'"),
+    "latency head": (lambda p: p["latency"].update(heads=["dense", "dp4"]), r"^latency\.heads: unknown head 'dp4'"),
     "sweep memory": (lambda p: p["sweep"].update(mem_gb=0), r"^sweep\.mem_gb: expected a number > 0 or null, got 0$"),
     "not a mapping": (lambda p: p.update(train=[1, 2]), r"^train: expected a mapping of variants, tasks, seeds, epochs, eval_every, batch_size, precision, kernels, save_every_min, threads, extra_variants, extra_tasks, extra_epochs, extra_eval_every, got \[1, 2\]$"),
     # Rules across sections.

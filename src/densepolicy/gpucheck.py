@@ -3,8 +3,8 @@
     python -m densepolicy.gpucheck                         on CUDA, the paper profile (at most ~8 minutes on an H100)
     python -m densepolicy.gpucheck --device cpu --smoke    seconds: tiny heads, a few steps (the tests)
 
-1. The `profile` stage's measurements on the device (batch-1 latency of every head, the horizon
-   sweep, parameter counts): results/<scale>/profile/<device>.json, which the inference notebook reads.
+1. The `latency` stage's measurements on the device (batch-1 latency of every head, the horizon
+   sweep, parameter counts): results/<scale>/latency/<device>.json, which the inference notebook reads.
 2. For every Table 1 variant at the paper settings, on one task's demos (made here if the store is
    missing; a synthetic store of the same sizes where the simulator cannot run): `--steps` training
    steps in fp32 and in bf16, giving steps per second and peak GPU memory; then the wall time of one
@@ -12,7 +12,7 @@
 3. GPU-hours for the whole paper profile (tasks x seeds x variants, all epochs and test points) and
    for one Table 1 column, extrapolated from those.
 
-Writes results/<scale>/profile/<device>-check.json and prints a summary.
+Writes results/<scale>/latency/<device>-check.json and prints a summary.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import profile, runtime
+from . import latency, runtime
 from .runs import Layout
 from .settings import Settings, load_settings
 from .store import array_shapes, synthetic_store
@@ -122,11 +122,11 @@ def budget(settings: Settings, variants: dict) -> dict:
 
 def check(settings: Settings, device: torch.device, smoke: bool, steps: int, episodes: int, out: Path) -> dict:
     layout, task = Layout.of(settings), settings.train.tasks[0]
-    print(f"gpucheck on {profile.device_name(device)}: profile stage", flush=True)
-    profile_settings = dataclasses.replace(settings.profile, **profile.SMOKE_SETTINGS) if smoke else settings.profile
-    result = profile.profile(profile_settings, device, smoke)
+    print(f"gpucheck on {latency.device_name(device)}: latency stage", flush=True)
+    latency_settings = dataclasses.replace(settings.latency, **latency.SMOKE_SETTINGS) if smoke else settings.latency
+    result = latency.report(latency_settings, device, smoke)
     slug = re.sub(r"[^a-z0-9]+", "-", result["device_name"].lower()).strip("-") + ("-smoke" if smoke else "")
-    profile.write_json(out / f"{slug}.json", result)
+    latency.write_json(out / f"{slug}.json", result)
     variants = {}
     with tempfile.TemporaryDirectory() as scratch:
         store, origin = demo_store(settings, task, layout, Path(scratch), smoke)
@@ -144,9 +144,9 @@ def check(settings: Settings, device: torch.device, smoke: bool, steps: int, epi
     check_result = {
         "device": device.type, "device_name": result["device_name"], "smoke": smoke, "task": task, "demos": origin,
         "torch_version": torch.__version__, "batch_size": settings.train.batch_size, "variants": variants,
-        "budget": budget(settings, variants), "profile_file": f"{slug}.json",
+        "budget": budget(settings, variants), "latency_file": f"{slug}.json",
     }  # fmt: skip
-    profile.write_json(out / f"{slug}-check.json", check_result)
+    latency.write_json(out / f"{slug}-check.json", check_result)
     return check_result
 
 
@@ -157,21 +157,21 @@ def main(argv=None) -> Path:
     parser.add_argument("--params", type=Path, default=Path("params-paper.yaml"))
     parser.add_argument("--steps", type=int, default=200, help="timed training steps per variant and precision")
     parser.add_argument("--episodes", type=int, default=4, help="evaluation episodes timed per variant")
-    parser.add_argument("--out", type=Path, help="default: the profile's results/<scale>/profile")
+    parser.add_argument("--out", type=Path, help="default: the profile's results/<scale>/latency")
     args = parser.parse_args(argv)
     runtime.setup()
     try:
         settings = load_settings(args.params)
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None
-    out = args.out or Layout.of(settings).profiles
+    out = args.out or Layout.of(settings).latency
     steps, episodes = (SMOKE["steps"], SMOKE["episodes"]) if args.smoke else (args.steps, args.episodes)
     if args.smoke:
         evaluate = dataclasses.replace(settings.evaluate, episode_length=SMOKE["episode_length"])
         settings = dataclasses.replace(settings, evaluate=evaluate)
     result = check(settings, torch.device(args.device), args.smoke, steps, episodes, out)
     print(json.dumps(result["budget"], indent=1))
-    return out / f"{result['profile_file'].removesuffix('.json')}-check.json"
+    return out / f"{result['latency_file'].removesuffix('.json')}-check.json"
 
 
 if __name__ == "__main__":

@@ -356,25 +356,25 @@ def comparison_table(comparisons: pd.DataFrame | None, kind: str) -> pd.DataFram
     return pd.DataFrame.from_dict(rows, orient="index", columns=columns)
 
 
-def load_profile(profile_dir: str | Path) -> dict | None:
-    """The newest full profile in `profile_dir` (a smoke one only if there is nothing else), or None after saying how
+def load_latency(latency_dir: str | Path) -> dict | None:
+    """The newest full report in `latency_dir` (a smoke one only if there is nothing else), or None after saying how
     to make one."""
     from IPython.display import display
 
-    paths = sorted(Path(profile_dir).glob("*.json"))
+    paths = sorted(Path(latency_dir).glob("*.json"))
     if not paths:
-        display(missing(Path(profile_dir) / "<device>.json", "dvc repro profile"))
+        display(missing(Path(latency_dir) / "<device>.json", "dvc repro latency"))
         return None
-    profiles = [json.loads(p.read_text()) for p in paths]
-    return max(profiles, key=lambda p: (not p["smoke"], p["measured_at"]))
+    reports = [json.loads(p.read_text()) for p in paths]
+    return max(reports, key=lambda p: (not p["smoke"], p["measured_at"]))
 
 
-def profile_note(profile: dict) -> str:
-    load = ", ".join(f"{x:.1f}" for x in profile["load_average_before"])
-    smoke = " **Smoke profile: tiny heads, not the paper's sizes.**" if profile["smoke"] else ""
-    device = f"{profile['device_name']} ({profile['device']}, {profile['torch_threads']} torch threads"
+def latency_note(report: dict) -> str:
+    load = ", ".join(f"{x:.1f}" for x in report["load_average_before"])
+    smoke = " **Smoke run: tiny heads, not the paper's sizes.**" if report["smoke"] else ""
+    device = f"{report['device_name']} ({report['device']}, {report['torch_threads']} torch threads"
     return (
-        f"Measured on {device}, load average {load}) at {profile['measured_at']}; the paper's hardware is not "
+        f"Measured on {device}, load average {load}) at {report['measured_at']}; the paper's hardware is not "
         f"stated (its robot workstation has an RTX 2080 Ti).{smoke}"
     )
 
@@ -395,11 +395,11 @@ def _bars_and_line(ax, labels: list[str], millions: list[float], ms: list[float]
         )
 
 
-def inference_figure(profile: dict | None, path: str | Path):
+def inference_figure(report: dict | None, path: str | Path):
     """The paper's figure "infcomp" (bars: head parameters, line: latency at T = 16), the paper's panel beside ours."""
-    if profile is None:
-        return missing(Path("results/profile/<device>.json"), "dvc repro profile")
-    heads = {label: profile["heads"][name] for name, label in PROFILE_HEADS.items() if name in profile["heads"]}
+    if report is None:
+        return missing(Path("results/latency/<device>.json"), "dvc repro latency")
+    heads = {label: report["heads"][name] for name, label in PROFILE_HEADS.items() if name in report["heads"]}
     fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.2), gridspec_kw={"width_ratios": [3, 7]})
     _bars_and_line(
         left,
@@ -417,23 +417,23 @@ def inference_figure(profile: dict | None, path: str | Path):
         paper_style=False,
     )
     right.set_title(
-        f"ours: median of {profile['settings']['repeats']} calls, {profile['device_name']}"
-        + (" (SMOKE: tiny heads)" if profile["smoke"] else "")
+        f"ours: median of {report['settings']['repeats']} calls, {report['device_name']}"
+        + (" (SMOKE: tiny heads)" if report["smoke"] else "")
     )
     fig.suptitle("Action head alone, batch 1, T = 16: parameters (bars) and inference latency (line)")
     fig.tight_layout()
     return _save(fig, path)
 
 
-def complexity_figure(profile: dict | None, path: str | Path):
+def complexity_figure(report: dict | None, path: str | Path):
     """The paper's Figure 2b, measured: latency and counted sequential evaluations against the horizon T, per head."""
-    if profile is None:
-        return missing(Path("results/profile/<device>.json"), "dvc repro profile")
+    if report is None:
+        return missing(Path("results/latency/<device>.json"), "dvc repro latency")
     fig, (latency, passes) = plt.subplots(1, 2, figsize=(12, 4.2))
     for i, (name, label) in enumerate(PROFILE_HEADS.items()):
-        if name not in profile["heads"]:
+        if name not in report["heads"]:
             continue
-        sweep = pd.DataFrame(profile["heads"][name]["sweep"])
+        sweep = pd.DataFrame(report["heads"][name]["sweep"])
         color = f"C{i}"
         latency.plot(sweep["horizon"], sweep["median_ms"], marker="o", color=color, label=label)
         passes.plot(sweep["horizon"], sweep["passes_counted"], marker="o", color=color, label=f"{label}, counted")
@@ -443,7 +443,7 @@ def complexity_figure(profile: dict | None, path: str | Path):
         ax.set_xscale("log", base=2)
         ax.set_xlabel("horizon T (actions)")
         ax.grid(alpha=0.3)
-    latency.set(yscale="log", ylabel="median latency (ms)", title=f"latency, {profile['device_name']}")
+    latency.set(yscale="log", ylabel="median latency (ms)", title=f"latency, {report['device_name']}")
     passes.set(
         yscale="log", ylabel="sequential network evaluations", title="counted with forward hooks vs the paper's formula"
     )

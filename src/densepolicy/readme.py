@@ -37,8 +37,8 @@ def _of_profile(table: str, params: str, **options) -> Callable[[], str]:
     return block
 
 
-def _profile_markdown(path: str) -> Callable[[], str]:
-    """A block of one committed profile measurement (`results/<scale>/profile/<device>.json`)."""
+def _latency_markdown(path: str) -> Callable[[], str]:
+    """A block of one committed latency report (`results/<scale>/latency/<device>.json`)."""
 
     def block() -> str:
         import json
@@ -360,7 +360,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "curve-cpu-plateau": _of_profile("curve_markdown", "params-cpu-plateau.yaml"),
     "results-cpu-ourobs": _of_profile("markdown", "params-cpu-ourobs.yaml"),
     "curve-cpu-ourobs": _of_profile("curve_markdown", "params-cpu-ourobs.yaml"),
-    "profile-quick": _profile_markdown("results/quick/profile/amd-epyc.json"),
+    "latency-quick": _latency_markdown("results/quick/latency/amd-epyc.json"),
     "comparison-cpu": _comparison("params-cpu.yaml", "baseline"),
     "comparison-cpu-ablation": _comparison("params-cpu.yaml", "ablation"),
     "comparison-cpu-plateau": _comparison("params-cpu-plateau.yaml", "baseline"),

@@ -48,7 +48,7 @@ NOTEBOOK_INPUTS: dict[str, tuple[Input, ...]] = {
         Input("table_sim.csv", "aggregate", TABLE_SIM),
         Input("comparison.csv", "aggregate", COMPARISON),
     ),
-    "fig_inference": (Input("profile", "profile"),),
+    "fig_inference": (Input("latency", "latency"),),
     "fig_training_efficiency": (
         Input("curves.csv", "aggregate", CURVES),
         Input("table_sim.csv", "aggregate", TABLE_SIM),

@@ -33,8 +33,8 @@ import yaml
 from .runs import Layout, Run, grid
 
 # Files that hold wall-clock figures, and the stages that write them: they change on every rerun.
-TIMING_FILES = re.compile(r"^results/[^/]+/(timings/|profile/|figures/fig_inference/|figures/fig_training_efficiency/)")
-TIMING_STAGES = re.compile(r"^(profile@.*|notebooks@.*-(fig_inference|fig_training_efficiency))$")
+TIMING_FILES = re.compile(r"^results/[^/]+/(timings/|latency/|figures/fig_inference/|figures/fig_training_efficiency/)")
+TIMING_STAGES = re.compile(r"^(latency@.*|notebooks@.*-(fig_inference|fig_training_efficiency))$")
 
 
 def changed_files(root: str = ".") -> list[str]:

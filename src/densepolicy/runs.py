@@ -73,8 +73,8 @@ class Layout:
         return self.results / "curves.csv"
 
     @property
-    def profiles(self) -> Path:
-        return self.results / "profile"
+    def latency(self) -> Path:
+        return self.results / "latency"
 
 
 @dataclass(frozen=True)

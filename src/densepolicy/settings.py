@@ -22,8 +22,8 @@ from pathlib import Path
 
 from .config import KERNELS, METHOD_SPECS, MODALITY_SPECS, ImageEncoderConfig, PolicyConfig
 from .envs import CLOUD_FRAMES, SUITES, Suite, suite_of
+from .latency_heads import selected_heads
 from .paramsfile import read_params
-from .profiled import selected_heads
 from .schema import (
     SettingsError,
     at_least,
@@ -314,11 +314,11 @@ class EvaluateSettings:
 
 
 @dataclass(frozen=True)
-class ProfileSettings:
-    """The `profile` stage: inference latency, the horizon sweep and training cost per head."""
+class LatencySettings:
+    """The `latency` stage: inference latency, the horizon sweep and training cost per head."""
 
     heads: tuple[str, ...] = field(metadata=nonempty())
-    """Profiled heads (`profile.HEADS` names)."""
+    """Timed heads (`latency_heads.HEADS` names)."""
     repeats: int = field(metadata=at_least(1))
     """Timed inference calls at T = 16."""
     warmup: int = field(metadata=at_least(0))
@@ -404,7 +404,7 @@ class Settings:
     variants: dict[str, VariantSettings]
     train: TrainSettings
     evaluate: EvaluateSettings
-    profile: ProfileSettings
+    latency: LatencySettings
     sweep: SweepSettings
 
     def budget(self, extra: bool) -> Budget:
@@ -492,8 +492,8 @@ class Settings:
 def parse_settings(params, where: str = "params.yaml") -> Settings:
     """Settings from a parsed params mapping; one SettingsError line for the first thing wrong."""
     if not isinstance(params, dict):
-        fail(where, "expected a mapping of sections (demos, policy, variants, train, evaluate, profile, ...)")
-    required = ("scale", "demos", "policy", "variants", "train", "evaluate", "profile")
+        fail(where, "expected a mapping of sections (demos, policy, variants, train, evaluate, latency, ...)")
+    required = ("scale", "demos", "policy", "variants", "train", "evaluate", "latency")
     optional = ("sweep", *ANCHOR_SECTIONS, *(suite.section for suite in SUITES.values() if suite.section != "demos"))
     unknown = sorted(set(params) - set(required) - set(optional), key=str)
     if unknown:
@@ -545,7 +545,7 @@ def parse_settings(params, where: str = "params.yaml") -> Settings:
         scale=scale, demos=demo_settings, demo_tasks=demo_tasks, suites=suites,
         policy=dict(policy), variants=variants, train=build(TrainSettings, params["train"], "train"),
         evaluate=build(EvaluateSettings, params["evaluate"], "evaluate"),
-        profile=build(ProfileSettings, params["profile"], "profile"),
+        latency=build(LatencySettings, params["latency"], "latency"),
         sweep=build(SweepSettings, params.get("sweep"), "sweep"),
     )  # fmt: skip
     _check_grid(settings)
@@ -568,7 +568,7 @@ _SECTION_CONTENT = {
     "variants": "expected variant name -> {method, modality, head, encoder, optim}",
     "train": "expected variants, tasks, seeds, epochs, eval_every and batch_size",
     "evaluate": "expected episodes and episode_length",
-    "profile": "expected heads, repeats, warmup, sweep_repeats, sweep_warmup, horizons, train_batch, train_steps, "
+    "latency": "expected heads, repeats, warmup, sweep_repeats, sweep_warmup, horizons, train_batch, train_steps, "
     "threads",
 }
 
@@ -693,7 +693,7 @@ _KEYS_BY_SECTION = {
         "variants",
         "train",
         "evaluate",
-        "profile",
+        "latency",
         "sweep",
         *ANCHOR_SECTIONS,
     ),
@@ -703,6 +703,6 @@ _KEYS_BY_SECTION = {
     "variants.<name>.optim": tuple(f.name for f in fields(OptimizerSettings)),
     "train": tuple(f.name for f in fields(TrainSettings)),
     "evaluate": tuple(f.name for f in fields(EvaluateSettings)),
-    "profile": tuple(f.name for f in fields(ProfileSettings)),
+    "latency": tuple(f.name for f in fields(LatencySettings)),
     "sweep": tuple(f.name for f in fields(SweepSettings)),
 }

@@ -1,4 +1,4 @@
-"""The profile at tiny sizes: its JSON schema, the sequential evaluations counted by hooks, the atomic write."""
+"""The latency stage at tiny sizes: its JSON schema, the sequential evaluations counted by hooks, the atomic write."""
 
 import json
 import os
@@ -9,9 +9,9 @@ import pytest
 import torch
 import yaml
 
+from densepolicy.latency import SMOKE_WIDTH, build, count_evaluations, main, measure_inference, write_json
+from densepolicy.latency_heads import HEADS, selected_heads
 from densepolicy.paramcount import n_params
-from densepolicy.profile import SMOKE_WIDTH, build, count_evaluations, main, measure_inference, write_json
-from densepolicy.profiled import HEADS, selected_heads
 
 from conftest import tiny_params
 
@@ -31,9 +31,9 @@ PASSES_AT_128 = {
 
 @pytest.fixture(scope="module")
 def written(tmp_path_factory):
-    out, settings = tmp_path_factory.mktemp("profile"), tmp_path_factory.mktemp("params") / "params.yaml"
+    out, settings = tmp_path_factory.mktemp("latency"), tmp_path_factory.mktemp("params") / "params.yaml"
     params = yaml.safe_load(PARAMS.read_text())
-    params["profile"]["heads"] = [spec.name for spec in HEADS]
+    params["latency"]["heads"] = [spec.name for spec in HEADS]
     settings.write_text(yaml.safe_dump(params))
     path = main(["--smoke", "--device", "cpu", "--params", str(settings), "--out", str(out)])
     return out, path, json.loads(path.read_text())
@@ -88,7 +88,7 @@ def test_shared_weights_count_once_per_pass():
 def test_writes_atomically(written, tmp_path):
     out, path, _ = written
     assert list(out.iterdir()) == [path]
-    target = tmp_path / "profile.json"
+    target = tmp_path / "latency.json"
     write_json(target, {"old": 1})
     with pytest.raises(TypeError):
         write_json(target, {"new": object()})
@@ -103,13 +103,13 @@ def test_head_selection_names_unknown_heads_and_keeps_the_ratios_heads():
         "act",
         "next_token",
     ]
-    with pytest.raises(ValueError, match=r"^profile\.heads: unknown head 'dp4'; expected some of dense, "):
+    with pytest.raises(ValueError, match=r"^latency\.heads: unknown head 'dp4'; expected some of dense, "):
         selected_heads(["dense", "dp4"])
-    with pytest.raises(ValueError, match=r"^profile\.heads: 'dp_small_20' is needed for the paper's ratios"):
+    with pytest.raises(ValueError, match=r"^latency\.heads: 'dp_small_20' is needed for the paper's ratios"):
         selected_heads(["dense", "act", "next_token"])
 
 
-def test_which_device_names_the_device_the_stage_would_profile(capsys):
+def test_which_device_names_the_device_the_stage_would_time(capsys):
     assert main(["--which-device", "--device", "cpu"]) is None
     # The CPU's model name as the kernel reports it (the first processor's), not another call of ours.
     cpuinfo = Path("/proc/cpuinfo").read_text().splitlines()
@@ -120,7 +120,7 @@ def test_which_device_names_the_device_the_stage_would_profile(capsys):
 def test_latency_is_the_median_and_90th_percentile_of_the_timed_calls(monkeypatch):
     # One call per repeat, 1 ms to 10 ms: the median 5.5 ms, the 90th percentile (linear) 9.1 ms.
     monkeypatch.setattr(
-        "densepolicy.profile.timed", lambda fns, warmup, repeats, device: np.arange(1, 11)[:, None] / 1e3
+        "densepolicy.latency.timed", lambda fns, warmup, repeats, device: np.arange(1, 11)[:, None] / 1e3
     )
     latency = measure_inference(build(HEADS[0], 16, smoke=True), repeats=10, warmup=0, device=torch.device("cpu"))
     assert latency["median_ms"] == pytest.approx(5.5) and latency["p90_ms"] == pytest.approx(9.1)
@@ -150,4 +150,4 @@ def test_the_device_check_runs_in_smoke_mode_and_writes_its_budget(tmp_path):
         assert measured["evaluation"]["test_point_s"] > 0
     budget = result["budget"]
     assert budget["test_points_per_run"] == 2 and budget["paper_profile_gpu_hours"] > 0
-    assert (tmp_path / "out" / result["profile_file"]).is_file()
+    assert (tmp_path / "out" / result["latency_file"]).is_file()

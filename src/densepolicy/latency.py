@@ -1,11 +1,11 @@
 """Latency, parameters and training cost of every action head, and how inference grows with the horizon.
 
-    python -m densepolicy.profile [--device cuda] [--smoke]
+    python -m densepolicy.latency [--device cuda] [--smoke]
 
 Reproduces the paper's Figure "Inference time & number of parameters of action heads" (the head
 alone on given observation features, batch 1, in the profiling configuration of `paramcount`)
 and measures its Figure 2b: the sequential network evaluations per inference, counted with
-forward hooks, for T = 4 ... 128. Writes results/<scale>/profile/<device>.json, one file per machine.
+forward hooks, for T = 4 ... 128. Writes results/<scale>/latency/<device>.json, one file per machine.
 `--smoke` shrinks every head and repeat count so that the tests run in seconds.
 """
 
@@ -26,11 +26,11 @@ import torch
 from . import paper, runtime
 from .atomic import write_text
 from .config import METHOD_SPECS
+from .latency_heads import TimedHead, selected_heads
 from .paramcount import bert_equivalent, head_parameters, profiling_config
 from .policy import Policy
-from .profiled import ProfiledHead, selected_heads
 from .runs import Layout
-from .settings import ProfileSettings, load_settings
+from .settings import LatencySettings, load_settings
 
 PAPER_HORIZON = 16
 
@@ -50,7 +50,7 @@ EXPLANATION = (
 )
 
 
-def build(spec: ProfiledHead, horizon: int, smoke: bool) -> Policy:
+def build(spec: TimedHead, horizon: int, smoke: bool) -> Policy:
     head = dict(spec.head)
     if smoke:
         down_dims = head.get("down_dims")
@@ -168,7 +168,7 @@ def device_name(device: torch.device) -> str:
     return models[0].strip() if models else os.uname().machine
 
 
-def profile(settings: ProfileSettings, device: torch.device, smoke: bool = False) -> dict:
+def report(settings: LatencySettings, device: torch.device, smoke: bool = False) -> dict:
     torch.manual_seed(0)
     load_before = os.getloadavg()
     heads = {}
@@ -251,7 +251,7 @@ def explanation(heads: dict) -> dict:
 
 
 def write_json(path: Path, data: dict) -> None:
-    """A reader never sees half a profile (atomic.replacing)."""
+    """A reader never sees half a report (atomic.replacing)."""
     write_text(path, json.dumps(data, indent=2) + "\n")
 
 
@@ -298,9 +298,9 @@ def main(argv=None) -> Path | None:
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--smoke", action="store_true", help="tiny heads and few repeats, for tests")
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
-    parser.add_argument("--out", type=Path, help="default: the profile's results/<scale>/profile")
+    parser.add_argument("--out", type=Path, help="default: the profile's results/<scale>/latency")
     parser.add_argument(
-        "--which-device", action="store_true", help="print the name of the device it would profile, and stop"
+        "--which-device", action="store_true", help="print the name of the device it would time, and stop"
     )
     args = parser.parse_args(argv)
     runtime.setup()
@@ -311,13 +311,13 @@ def main(argv=None) -> Path | None:
         all_settings = load_settings(args.params)
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None
-    settings, out = all_settings.profile, args.out or Layout.of(all_settings).profiles
+    settings, out = all_settings.latency, args.out or Layout.of(all_settings).latency
     if args.smoke:
         settings = dataclasses.replace(settings, **SMOKE_SETTINGS)
     if settings.threads:
         torch.set_num_threads(settings.threads)
     device = torch.device(args.device)
-    result = profile(settings, device, args.smoke)
+    result = report(settings, device, args.smoke)
     slug = re.sub(r"[^a-z0-9]+", "-", result["device_name"].lower()).strip("-")
     path = out / f"{slug}{'-smoke' if args.smoke else ''}.json"
     write_json(path, result)
