@@ -377,7 +377,7 @@ def test_the_render_stage_swaps_in_a_whole_folder_reproducibly_and_refuses_missi
     page = (written / "table_sim.html").read_text()
     assert ".tmp" not in page, "the page names the final folder"
     assert '<link href="../../../notebooks/page.css" rel="stylesheet"/>' in page and "<style" in page
-    assert len(page) < 150_000, "nbconvert's stylesheet is linked, not inlined"
+    assert "--jp-layout-color0:" not in page, "nbconvert's stylesheet (its theme's variables) is linked, not inlined"
     assert [p.name for p in layout.figures.iterdir() if p.name.startswith(".")] == []
     before = {p.name: p.read_bytes() for p in written.iterdir()}
     render.render("table_sim", layout)
