@@ -119,6 +119,50 @@ def _against_evidence(kind: str, profiles=AGAINST_EVIDENCE) -> Callable[[], str]
     return block
 
 
+def _dense_against_dp3() -> str:
+    """3D Dense of the evidence profile against DP3 at full width (evidence-dp3) on the tasks both ran."""
+    from .comparison import against
+    from .settings import load_settings
+
+    evidence, dp3 = load_settings("params-evidence.yaml"), load_settings("params-evidence-dp3.yaml")
+    rows = against(evidence, dp3, {"dense-pointcloud": "dp3-pointcloud"})
+    return _markdown(rows[rows.variant.str.endswith("/dense-pointcloud")], "across profiles")
+
+
+def _headline_dp3() -> str:
+    """The README's second answer: whether the evidence profile's DP3-small stands for DP3, from DP3 at full
+    width (evidence-dp3) against DP3-small and against 3D Dense on the tasks both ran."""
+    from . import paper
+    from .comparison import NO_SEED_SPREAD, against, claim
+    from .plots import difference_text
+    from .settings import load_settings
+
+    evidence, dp3 = load_settings("params-evidence.yaml"), load_settings("params-evidence-dp3.yaml")
+    widths = against(dp3, evidence, {"dp3-pointcloud": "diffusion-pointcloud"})
+    width = widths[widths.variant.str.endswith("/dp3-pointcloud") & (widths.reading != "not yet")]
+    dense = against(evidence, dp3, {"dense-pointcloud": "dp3-pointcloud"})
+    dense = dense[dense.variant.str.endswith("/dense-pointcloud") & (dense.reading != "not yet")]
+    if width.empty or dense.empty:
+        return "**Is DP3-small a DP3?** Not yet measured: DP3 at full width (`evidence-dp3`) has no finished run."
+    w, d = width.iloc[0], dense.iloc[0]
+    column = paper.TASK_COLUMNS[w.task]
+
+    def said(r, variant: str, reference: str) -> str:
+        reading = claim(r).replace(r.variant, variant).replace(r.reference, reference)
+        if r.t_reading == NO_SEED_SPREAD:
+            reading += " by the bootstrap over one seed's episodes (no t interval until 2 seeds a side)"
+        return reading
+
+    return (
+        f"**Is DP3-small a DP3?** Not at this budget, on the evidence so far: DP3 at full width (UNet 512-1024-2048, "
+        f"{w.seeds} seed{'s' if w.seeds > 1 else ''} on {column}) scored {w.top5:.0f}% against DP3-small's "
+        f"{w.reference_top5:.0f}% ({w.reference_seeds} seeds), {difference_text(w.difference, w.low, w.high)}: "
+        f"{said(w, 'DP3', 'DP3-small')}. 3D Dense's {d.top5:.0f}% ({d.seeds} seeds) against it is "
+        f"{difference_text(d.difference, d.low, d.high)}: {said(d, '3D Dense', 'DP3')}. The paper has DP3 at "
+        f"{paper.TABLE_SIM['DP3'][column][0]} on {column}."
+    )
+
+
 def _scorings(params: str) -> Callable[[], str]:
     """A block of one profile's Dense-against-baseline differences, its runs scored each way of
     `comparison.scorings` (the earlier test points up to the cpu profile's epochs): one row per task and pair
@@ -370,10 +414,12 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "curve-evidence": _of_profile("curve_markdown", "params-evidence.yaml"),
     "comparison-evidence": _comparison("params-evidence.yaml", "baseline"),
     "headline-evidence": _headline("params-evidence.yaml"),
+    "headline-dp3": _headline_dp3,
     "comparison-evidence-ablation": _comparison("params-evidence.yaml", "ablation"),
     "comparison-evidence-across": _against_evidence("across profiles"),
     "comparison-evidence-interaction": _against_evidence("interaction"),
     "comparison-evidence-dp3": _against_evidence("across profiles", DP3_WIDTHS),
+    "comparison-dense-dp3": _dense_against_dp3,
     "results-evidence-dp3": _of_profile("markdown", "params-evidence-dp3.yaml"),
     "curve-evidence-ourobs": _of_profile("curve_markdown", "params-evidence-ourobs.yaml"),
     "comparison-evidence-ourobs": _comparison("params-evidence-ourobs.yaml", "baseline"),
