@@ -119,29 +119,34 @@ def _against_evidence(kind: str, profiles=AGAINST_EVIDENCE) -> Callable[[], str]
     return block
 
 
-def _dense_against_dp3() -> str:
-    """3D Dense of the evidence profile against DP3 at full width (evidence-dp3) on the tasks both ran."""
+def _full_width_dp3():
+    """(DP3 at full width of evidence-dp3 against the evidence profile's DP3-small, the evidence profile's 3D
+    Dense against DP3 at full width): their `across profiles` rows on the tasks both profiles plan."""
     from .comparison import against
     from .settings import load_settings
 
     evidence, dp3 = load_settings("params-evidence.yaml"), load_settings("params-evidence-dp3.yaml")
-    rows = against(evidence, dp3, {"dense-pointcloud": "dp3-pointcloud"})
-    return _markdown(rows[rows.variant.str.endswith("/dense-pointcloud")], "across profiles")
+    widths = against(dp3, evidence, {"dp3-pointcloud": "diffusion-pointcloud"})
+    dense = against(evidence, dp3, {"dense-pointcloud": "dp3-pointcloud"})
+    return (
+        widths[widths.variant.str.endswith("/dp3-pointcloud")],
+        dense[dense.variant.str.endswith("/dense-pointcloud")],
+    )
+
+
+def _dense_against_dp3() -> str:
+    """3D Dense of the evidence profile against DP3 at full width (evidence-dp3)."""
+    return _markdown(_full_width_dp3()[1], "across profiles")
 
 
 def _headline_dp3() -> str:
     """The README's second answer: whether the evidence profile's DP3-small stands for DP3, from DP3 at full
     width (evidence-dp3) against DP3-small and against 3D Dense on the tasks both ran."""
     from . import paper
-    from .comparison import NO_SEED_SPREAD, against, claim
+    from .comparison import NO_SEED_SPREAD, claim
     from .plots import difference_text
-    from .settings import load_settings
 
-    evidence, dp3 = load_settings("params-evidence.yaml"), load_settings("params-evidence-dp3.yaml")
-    widths = against(dp3, evidence, {"dp3-pointcloud": "diffusion-pointcloud"})
-    width = widths[widths.variant.str.endswith("/dp3-pointcloud") & (widths.reading != "not yet")]
-    dense = against(evidence, dp3, {"dense-pointcloud": "dp3-pointcloud"})
-    dense = dense[dense.variant.str.endswith("/dense-pointcloud") & (dense.reading != "not yet")]
+    width, dense = (rows[rows.reading != "not yet"] for rows in _full_width_dp3())
     if width.empty or dense.empty:
         return "**Is DP3-small a DP3?** Not yet measured: DP3 at full width (`evidence-dp3`) has no finished run."
     w, d = width.iloc[0], dense.iloc[0]
@@ -298,7 +303,9 @@ def _readings(params: str) -> Callable[[], str]:
 # Issue 43's items: each the profile whose runs it covers (None: no profile yet) and which of its runs.
 TABLE1_ITEMS = (
     ("2. the DP3 baseline on Hammer: DP3-small under `fast` (seed 0), Simple DP3 (3 seeds), DP3 at full width "
-     "(seed 0)", "params-evidence-dp3.yaml", lambda run: run.variant == "simple_dp3-pointcloud" or run.seed == 0),
+     "(seeds 0 and 1)", "params-evidence-dp3.yaml",
+     lambda run: run.variant == "simple_dp3-pointcloud" or run.seed == 0 or run.name == "dp3-pointcloud/hammer-v3/seed1"
+     ),
     ("3. Bin Picking, Peg Insert Side, Reach, both 3-D heads", "params-evidence.yaml",
      lambda run: run.task in ("bin-picking-v3", "peg-insert-side-v3", "reach-v3")),
     ("4. Adroit Door and Pen, both 3-D heads: the pilot, seed 0", "params-evidence-adroit.yaml", lambda run: True),
