@@ -97,15 +97,17 @@ test-deps:
 # each xdist_group on one worker: the local Slurm's tests, and those sharing a module-scoped fixture (see
 # tests/conftest.py, which also starts the longest tests first: hence --no-loadscope-reorder).
 TEST_JOBS ?= $(shell nproc)
+PYTEST = MUJOCO_GL=$(MUJOCO_GL) $(VENV)/bin/python -m pytest -q -n $(TEST_JOBS) --dist loadgroup --no-loadscope-reorder
+
 test: venv test-deps
-	MUJOCO_GL=$(MUJOCO_GL) $(VENV)/bin/python -m pytest -q -n $(TEST_JOBS) --dist loadgroup --no-loadscope-reorder
+	$(PYTEST)
 
 # The inner loop for a change to one module: every test but those marked slow and the Slurm ones (pytest -m),
 # on TEST_JOBS workers. `make test` before a commit.
 test-fast: venv
-	MUJOCO_GL=$(MUJOCO_GL) $(VENV)/bin/python -m pytest -q -n $(TEST_JOBS) --dist loadgroup --no-loadscope-reorder -m "not slow and not slurm"
+	$(PYTEST) -m "not slow and not slurm"
 
-# The device check (densepolicy/gpucheck.py): the profile stage on CUDA, training and evaluation speed of
+# The device check (densepolicy/gpucheck.py): the latency stage on CUDA, training and evaluation speed of
 # every Table 1 variant at the paper settings, and the GPU-hours they imply; 8 minutes at most on one H100.
 # It writes results/latency/<gpu>.json and <gpu>-check.json: commit both.
 gpu-check: venv

@@ -107,7 +107,7 @@ def markdown(
         f"CPU-hours, {(train + evaluation) / 2:.1f} hours on 2 cores.",
     ]
     if done := _timed_runs(runs):
-        estimate = sum(sum(_cost_of(run, settings, measured, measured_settings.variants)[:2]) for run in done)
+        estimate = _estimate(done, settings, measured, measured_settings)
         train, evaluation = (sum(seconds) / 3600 for seconds in zip(*map(_timed, done)))
         summary.append(
             f"Spent so far: {len(done)} of {len(runs)} runs, {train:.1f} hours of training and {evaluation:.1f} of "
@@ -127,13 +127,18 @@ def spent(
     done = _timed_runs(runs)
     measured = _measured(measured_settings, Layout.of(measured_settings))
     try:
-        estimate = sum(sum(_cost_of(run, settings, measured, measured_settings.variants)[:2]) for run in runs)
+        estimate = _estimate(runs, settings, measured, measured_settings)
     except ValueError:  # a variant that the measured profile never ran
         estimate = None
     return {
         "runs": len(runs), "finished": len(done), "estimate": estimate,
         "spent": sum(sum(_timed(run)) for run in done) / 3600,
     }  # fmt: skip
+
+
+def _estimate(runs: list[Run], settings: Settings, measured: dict, measured_settings: Settings) -> float:
+    """Training plus evaluation CPU-hours estimated for `runs`."""
+    return sum(sum(_cost_of(run, settings, measured, measured_settings.variants)[:2]) for run in runs)
 
 
 def _timed_runs(runs: list[Run]) -> list[Run]:

@@ -265,24 +265,27 @@ def _readings(params: str) -> Callable[[], str]:
     def block() -> str:
         import numpy as np
 
-        from .comparison import claim, rescored
+        from .comparison import claim, rescored, scorings
         from .runs import Layout
         from .settings import load_settings
 
         settings = load_settings(params)
-        frame = rescored(settings, Layout.of(settings), load_settings("params-cpu.yaml").train.epochs)
+        budget = load_settings("params-cpu.yaml").train.epochs
+        frame = rescored(settings, Layout.of(settings), budget)
         frame = frame[frame.reading != "not yet"]
+        kinds = list(scorings(budget))  # DP3's top-5, the last test point, the test points up to `budget`
         lines = []
-        for kind, rows in frame.groupby("kind", sort=False):
+        for kind in kinds:
+            rows = frame[frame.kind == kind]
             leads = [f"{names([r.task])} ({claim(r)})" for r in rows.itertuples() if not claim(r).startswith("within")]
             lines.append(f"- Scored as *{kind}*: {'; '.join(leads) if leads else 'no side is ahead'}.")
-        top5, last = (frame[frame.kind == kind].set_index("task").difference for kind in frame.kind.unique()[:2])
+        top5, last = (frame[frame.kind == kind].set_index("task").difference for kind in kinds[:2])
         flipped = [task for task in top5.index if np.sign(top5[task]) * np.sign(last[task]) < 0]
         lines.append(
             f"- The last test point's difference has the sign of DP3's top-5 on every task"
             f"{f' but {names(flipped)}' if flipped else ''}."
         )
-        dp3 = frame[frame.kind == frame.kind.unique()[0]]
+        dp3 = frame[frame.kind == kinds[0]]
         paper = dp3.paper_top5 - dp3.paper_reference_top5
         inside = (dp3.low <= paper) & (paper <= dp3.high), (dp3.t_low <= paper) & (paper <= dp3.t_high)
         places = {
