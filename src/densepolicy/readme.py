@@ -273,6 +273,8 @@ def _readings(params: str) -> Callable[[], str]:
         budget = load_settings("params-cpu.yaml").train.epochs
         frame = rescored(settings, Layout.of(settings), budget)
         frame = frame[frame.reading != "not yet"]
+        if frame.empty:
+            return f"- No comparison of `{settings.scale}` has finished runs on both sides yet."
         kinds = list(scorings(budget))  # DP3's top-5, the last test point, the test points up to `budget`
         lines = []
         for kind in kinds:
