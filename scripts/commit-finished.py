@@ -1,5 +1,6 @@
-"""Record a profile's finished runs in dvc.lock, as the sweep does after each stage, for runs that
-scripts/background-runs.py made outside DVC; then regenerate the README's blocks.
+"""Record a profile's finished runs in dvc.lock, as the sweep does after each stage, for runs made outside
+this checkout's DVC (a grid in another clone, pinned at its code's commit, or `sweep --params`); then
+regenerate the README's blocks.
 
     .venv/bin/python scripts/commit-finished.py params-cpu.yaml
 

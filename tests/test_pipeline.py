@@ -113,3 +113,19 @@ def test_dvc_experiments_rerun_the_stages_a_changed_key_touches_and_show_them(pr
         assert rev["data"]["metrics"][metric]["data"]["top5_success"] == run["top5_success"]
     table = dvc(project, "exp", "show", "--only-changed", "--md", "--no-pager").stdout
     assert "train.epochs" in table.splitlines()[0] and experiment["name"] in table, table
+
+
+def test_an_experiment_runs_beside_the_profile_and_changes_nothing_committed(project):
+    """`make experiment`: its own params file and results, run by the sweep outside DVC, compared with the
+    profile it came from; params.yaml, dvc.lock and the profile's results stay as they were."""
+    root, env = project
+    kept = {path: path.read_bytes() for path in (root / "params.yaml", root / "dvc.lock")}
+    kept |= {path: path.read_bytes() for path in (root / "results" / "quick").rglob("*.json")}
+    done = subprocess.run([sys.executable, "-m", "densepolicy.experiment", "try", "--set", "train.epochs=1"],
+                          cwd=root, env=env, capture_output=True, text=True)  # fmt: skip
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    assert {path: path.read_bytes() for path in kept} == kept
+    evaluation = json.loads((root / "results/try/runs/dense-state" / TASK / "seed0/eval.json").read_text())
+    assert [point["epoch"] for point in evaluation["test_points"]] == [1]
+    assert (root / "results/try/runs/diffusion-state" / TASK / "seed0/eval.json").is_file()
+    assert f"done   train@try-dense-state-{TASK}-0" in done.stdout and "against" in done.stdout

@@ -58,7 +58,7 @@ def test_on_a_non_terminal_the_status_is_plain_lines_with_the_running_stages_and
     assert printed[0].startswith("  done   train@1 (0:00 into wave 1)") and "\r" not in out.getvalue()
     assert printed[1] == f"  FAILED train@0: it broke (log: {logs['train@0']})"
     summary = status.summary({"train@0": "it broke"}, up_to_date=3, results=tmp_path / "results")
-    assert "wave 1: 2 stages in 0:00, 1 failed" in summary and "3 run stages were up to date" in summary
+    assert "\n  2 stages in 0:00, 1 failed" in summary and "3 run stages were up to date" in summary
     assert "not finished: train@0: it broke" in summary
 
 

@@ -13,6 +13,8 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
+from dvc.exceptions import DvcException
 from dvc.repo import Repo
 
 from densepolicy import sweep
@@ -112,7 +114,7 @@ def pipeline(tmp_path, tmp_path_factory, monkeypatch):
     monkeypatch.setenv("HOME", str(tmp_path))
     monkeypatch.setenv("GIT_CONFIG_NOSYSTEM", "1")
     monkeypatch.setenv("DVC_NO_ANALYTICS", "1")
-    monkeypatch.setattr(sweep.os, "sched_getaffinity", lambda pid: set(range(CORES)))
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(CORES)))
     shutil.copytree(pipeline_template(tmp_path_factory), tmp_path, ignore=not_dvc_tmp, dirs_exist_ok=True)
     monkeypatch.chdir(tmp_path)
     # The children's `python` must be this interpreter, whatever PATH the tests run with: here, one without
@@ -188,7 +190,8 @@ def test_runs_are_committed_and_the_downstream_stage_reproduced(pipeline, capsys
     assert sweep.main(BACKENDS["local-pool"]) == 0
     out = capsys.readouterr().out
     # The summary at the end: the waves, and where to look.
-    assert "sweep summary (" in out and "wave 1: 2 stages in " in out and "wave 2: 2 stages in " in out
+    # One wave on the local pool: each evaluation starts when its own training ends.
+    assert "sweep summary (" in out and "\n  4 stages in " in out
     assert "open first: results/quick/figures/table_sim/table_sim.html" in out and "make lab" in out
     assert sweep.main(BACKENDS["local-pool"]) == 0
     assert "4 run stages were up to date (committed in dvc.lock) and did not run" in capsys.readouterr().out
@@ -205,6 +208,81 @@ def test_runs_are_committed_and_the_downstream_stage_reproduced(pipeline, capsys
         f"train threads={threads}",
         f"evaluate threads={threads}",
     ]
+
+
+def test_on_the_local_pool_a_runs_evaluation_starts_when_its_own_training_ends(pipeline):
+    (pipeline / "slow-b").touch()  # train@b sleeps 15 s
+    assert sweep.main(BACKENDS["local-pool"]) == 0
+    out = pipeline / "out"
+    assert (out / "evaluate-a.txt").stat().st_mtime < (out / "train-b.txt").stat().st_mtime - 5
+
+
+def sweep_process(root: Path, *flags: str) -> subprocess.Popen:
+    """The sweep as `make repro` starts it, a process of its own, its output in sweep.log."""
+    with (root / "sweep.log").open("w") as log:
+        command = [sys.executable, "-m", "densepolicy.sweep", "--backend", "local", *flags]
+        return subprocess.Popen(command, cwd=root, stdout=log, stderr=subprocess.STDOUT)
+
+
+def wait_for(condition, seconds: float = 90) -> None:
+    deadline = time.monotonic() + seconds
+    while not condition():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.1)
+
+
+def started(root: Path) -> list[str]:
+    path = root / "calls.txt"
+    return path.read_text().split() if path.exists() else []
+
+
+def locked(root: Path) -> set[str]:
+    path = root / "dvc.lock"
+    return set(yaml.safe_load(path.read_text()).get("stages", {})) if path.exists() else set()
+
+
+def running_steps(root: Path) -> list[str]:
+    """The command lines of this test's stages that run now."""
+    lines = []
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        with contextlib.suppress(OSError):
+            line = cmdline.read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            if "step.py" in line and (cmdline.parent / "cwd").resolve() == root.resolve():
+                lines.append(line)
+    return lines
+
+
+def test_a_sweep_killed_with_kill_9_resumes_with_no_finished_stage_redone(pipeline):
+    """Each stage is recorded in dvc.lock as it finishes, so a killed sweep loses only the stage in flight,
+    and that stage's command dies with the sweep instead of running on uncommitted, holding its run."""
+    (pipeline / "slow-b").touch()
+    first = sweep_process(pipeline, "-j", "1")
+    wait_for(lambda: "train@b" in started(pipeline))
+    first.send_signal(signal.SIGKILL)
+    first.wait()
+    wait_for(lambda: not running_steps(pipeline), seconds=10)
+    assert locked(pipeline) == {"train@a", "evaluate@a"} and started(pipeline) == ["train@a", "evaluate@a", "train@b"]
+    (pipeline / "slow-b").unlink()
+    assert sweep.main(["--backend", "local", "-j", "1"]) == 0
+    assert started(pipeline) == ["train@a", "evaluate@a", "train@b", "train@b", "evaluate@b"]
+    assert pending_status(pipeline) == set() and (pipeline / "total.txt").is_file()
+
+
+def test_two_sweeps_of_one_checkout_share_the_pending_stages(pipeline, capsys):
+    (pipeline / "slow-a").touch()  # train@a sleeps 15 s in the first sweep
+    first = sweep_process(pipeline, "-j", "1")
+    wait_for(lambda: "train@a" in started(pipeline))
+    assert sweep.main(["--backend", "local", "-j", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "  left   train@a: another sweep runs it (pid " in out
+    assert "  left   evaluate@a: reads train@a, left to another sweep" in out
+    assert "sweep: 2 run stages are still pending (another sweep runs 1 of them)" in out
+    assert first.wait(timeout=120) == 0, (pipeline / "sweep.log").read_text()
+    log = (pipeline / "sweep.log").read_text()
+    assert "  left   train@b: recorded by another sweep since this one planned" in log
+    # Every stage ran once, and the sweep that finished last reproduced what follows the runs.
+    assert sorted(started(pipeline)) == sorted(ALL_RUNS)
+    assert pending_status(pipeline) == set() and (pipeline / "total.txt").is_file()
 
 
 # With submitit, the rerun is also the run of two stages through its executor, checked by `dvc status`.
@@ -367,7 +445,7 @@ def test_a_stage_whose_commit_fails_is_reported_and_stops_what_reads_it(pipeline
 
     def failing_commit(self, target, *args, **kwargs):
         if target == "train@a":
-            raise sweep.DvcException("the lock file is read-only")
+            raise DvcException("the lock file is read-only")
         return commit(self, target, *args, **kwargs)
 
     monkeypatch.setattr(Repo, "commit", failing_commit)
@@ -387,7 +465,7 @@ def test_each_worker_slot_gets_its_own_gpu(tmp_path, monkeypatch):
     )
     pool = sweep.LocalPool(tmp_path, jobs=2)
     stages = [sweep.PendingStage(f"s{i}", f"{sys.executable} env.py gpu-{i}", tmp_path, frozenset()) for i in range(4)]
-    assert [error for _, error in pool.run(stages)] == [None] * 4
+    assert [error for _, error in pool.run_all(stages)] == [None] * 4
     seen = [(tmp_path / f"gpu-{i}").read_text() for i in range(4)]
     # Two slots, two GPUs: every stage ran on one of them, and both were used.
     assert set(seen) == {"3", "5"} and "GPUs 3,5 shared round-robin" in pool.describe()

@@ -28,17 +28,19 @@ from test_sweep import pipeline  # noqa: F401 (a fixture)
 HOLD = """\
 import sys, time
 from pathlib import Path
-from densepolicy.lock import exclusive
-with exclusive(Path(sys.argv[1]), "a test's holder"):
+from densepolicy import lock
+with getattr(lock, sys.argv[2])(Path(sys.argv[1]), "a test's holder"):
     print("held", flush=True)
     time.sleep(600)
 """
 RUN = ["--variant", "dense-state", "--task", TASK, "--seed", "0"]
 
 
-def holder(lock: Path, cwd: Path) -> subprocess.Popen:
-    """A process that holds `lock` until it is killed, started and holding when this returns."""
-    process = subprocess.Popen([sys.executable, "-c", HOLD, str(lock)], cwd=cwd, stdout=subprocess.PIPE, text=True)
+def holder(lock: Path, cwd: Path, how: str = "exclusive") -> subprocess.Popen:
+    """A process that holds `lock` (`how`: exclusive or shared) until it is killed, started and holding when
+    this returns."""
+    command = [sys.executable, "-c", HOLD, str(lock), how]
+    process = subprocess.Popen(command, cwd=cwd, stdout=subprocess.PIPE, text=True)
     assert process.stdout.readline() == "held\n"
     return process
 
@@ -125,7 +127,7 @@ def test_a_second_train_or_evaluate_of_a_run_stops_and_after_kill_9_a_new_one_ru
 
 
 def test_a_lone_evaluate_after_its_training_takes_the_lock(project):
-    """As scripts/background-runs.py runs them: train, then evaluate of the same run, each a process."""
+    """As the sweep runs them: train, then evaluate of the same run, each a process."""
     evaluate.main([*RUN, "--params", "params.yaml"])
     assert Run("dense-state", TASK, 0, Layout(project, "quick")).evaluation.is_file()
 
@@ -154,6 +156,25 @@ def test_a_second_sweep_of_a_checkout_stops_and_a_dry_run_does_not(pipeline, cap
         kill_9(first)
 
 
+def test_a_sweep_that_would_rewrite_params_yaml_stops_while_another_sweep_runs_and_one_of_the_same_joins_it(
+    pipeline,  # noqa: F811
+):
+    committed = (pipeline / "params.yaml").read_text()
+    (pipeline / "params-longer.yaml").write_text("extends: params.yaml\nscale: longer\ntrain: {epochs: 7}\n")
+    (pipeline / "params-same.yaml").write_text(committed)
+    running = holder(sweep_lock(pipeline), pipeline, "shared")  # a sweep of the committed params.yaml
+    try:
+        with pytest.raises(SystemExit, match=r"^error: this checkout's sweep: processes sharing it \(sweeps of the"):
+            sweep.main(["--profile", "params-longer.yaml"])
+        assert (pipeline / "params.yaml").read_text() == committed
+        # As the first sweep of `--profile params-same.yaml` wrote it.
+        (pipeline / "params.yaml").write_text(sweep.cli.profile_text(pipeline / "params-same.yaml"))
+        assert sweep.main(["--backend", "local", "-j", "2", "--profile", "params-same.yaml"]) == 0
+        assert (pipeline / "total.txt").is_file()
+    finally:
+        kill_9(running)
+
+
 def test_a_sweep_writes_its_profile_over_params_yaml_only_under_the_checkouts_lock(pipeline, capsys):  # noqa: F811
     """`make repro PROFILE=...` wrote params.yaml before the sweep took its lock, so a second one rewrote
     the params.yaml that the first one's stages were reading; now the sweep writes it, holding the lock."""
@@ -177,8 +198,8 @@ def test_a_sweep_writes_its_profile_over_params_yaml_only_under_the_checkouts_lo
         sweep.main(["--profile", "params-nope.yaml", "--dry-run"])
 
 
-# A stage that checks the lock interplay: the sweep holds the checkout's lock while its stages run, and a
-# stage takes its own run's lock beside it.
+# A stage that checks the lock interplay: the sweep holds the checkout's lock (shared) while its stages run,
+# and a stage takes its own run's lock beside it.
 LOCKING_STEP = textwrap.dedent("""\
     from pathlib import Path
     from densepolicy.lock import Held, exclusive, sweep_lock
@@ -199,5 +220,7 @@ def test_the_sweeps_stages_take_their_runs_locks_beside_the_sweeps(pipeline):  #
     assert sweep.main(["--backend", "local", "-j", "2"]) == 0
     for run in "ab":
         held = (pipeline / f"held-{run}.txt").read_text()
-        assert held.startswith(f"the checkout: pid {os.getpid()} (") and " holds .scratch/locks/sweep.lock; " in held
+        # Shared: a second sweep of the same params.yaml may run beside it (sweep/claims.py).
+        assert held.startswith("the checkout: processes sharing it (sweeps of the same params.yaml)")
+        assert " holds .scratch/locks/sweep.lock; " in held
     assert (pipeline / "total.txt").is_file()

@@ -8,9 +8,10 @@ It writes params-<NAME>.yaml, an overlay of FROM (default params.yaml, the curre
 and the overrides. Every run of the experiment goes to results/<NAME>/, runs/<NAME>/ and data/<NAME>/, so no
 committed result, params.yaml or dvc.lock changes. The overlay is checked as every params file is, before
 anything runs: a bad key or value stops in one line naming it, and the file is not left behind. Then the
-experiment's runs are trained and evaluated on every core (scripts/background-runs.py: a killed experiment
-resumes where it stopped), aggregated into results/<NAME>/, and compared with FROM's runs of the same
-variants and tasks, with their intervals (`comparison --against`).
+experiment's runs are trained and evaluated on every core by the sweep outside DVC (`sweep --params`: each
+run's evaluation right after its training, and a killed experiment resumes where it stopped), aggregated
+into results/<NAME>/, and compared with FROM's runs of the same variants and tasks, with their intervals
+(`comparison --against`).
 
 Overrides take Hydra's grammar for the common cases: `key.path=value`, the value read as YAML (`3`, `3e-4`,
 `[reach-v3,hammer-v3]`, `{lr: 3e-4}`), and `~key.path` to remove a key. A variant name may hold dots: each
@@ -149,7 +150,7 @@ def main(argv=None) -> None:
     runtime.setup()
     python, base = sys.executable, profile_file(args.source)
     steps = [
-        [python, "scripts/background-runs.py", str(target), "-j", str(args.jobs)],
+        [python, "-m", "densepolicy.sweep", "--params", str(target), "-j", str(args.jobs)],
         [python, "-m", "densepolicy.aggregate", "--params", str(target)],
         [python, "-m", "densepolicy.comparison", "--params", str(target), "--against", base],
     ]

@@ -14,11 +14,14 @@ Which outputs have a lock of their own:
 
     .scratch/locks/runs/<scale>/<variant>/<task>/seed<s>.lock   a run: its train and evaluate stages
     .scratch/locks/demos/<scale>/<task>.lock                    a task's demo store (the demos stage)
-    .scratch/locks/sweep.lock                                   the checkout's sweep (`make repro`)
+    .scratch/locks/sweep.lock                                   the checkout's params.yaml and dvc.lock
 
-The sweep's lock is a file of its own, so the stages it starts take their runs' locks beside it. Each
-lock file lies apart from the run's `.scratch/<scale>/<run>/` folder: training deletes that folder
-when it publishes, and scripts/background-runs.py reads its presence as an unfinished training.
+A sweep holds the checkout's lock shared (`shared`): two sweeps of the same params.yaml share its
+pending stages (sweep/claims.py). Writing params.yaml takes it exclusively: a sweep with another
+profile, or scripts/commit-finished.py, stops while a sweep runs. The lock is a file of its own, so the
+stages a sweep starts take their runs' locks beside it. Each lock file lies apart from the run's
+`.scratch/<scale>/<run>/` folder: training deletes that folder when it publishes, and the sweep reads
+its presence as an unfinished training (sweep/plan.py `trained`).
 """
 
 from __future__ import annotations
@@ -57,20 +60,33 @@ def sweep_lock(root: Path) -> Path:
     return root / LOCKS / "sweep.lock"
 
 
+class Holding:
+    """An exclusive lock held now (what `exclusive` gives its block)."""
+
+    def __init__(self, descriptor: int):
+        self.descriptor = descriptor
+
+    def share(self) -> None:
+        """Hold it shared from here on, as `shared` does: the sweep once it has written params.yaml, so that
+        a second sweep of the same params.yaml runs beside it and one that would rewrite it stops."""
+        os.ftruncate(self.descriptor, 0)
+        fcntl.flock(self.descriptor, fcntl.LOCK_SH)
+
+
 @contextmanager
-def exclusive(path: Path, what: str) -> Iterator[None]:
+def exclusive(path: Path, what: str) -> Iterator[Holding]:
     """Hold the lock at `path` for the block, or raise `Held` at once if another process holds it."""
     path.parent.mkdir(parents=True, exist_ok=True)
     # Opened without truncating: the file holds the current holder's name until this process has the lock.
     descriptor = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     try:
-        _take(descriptor, path, what)
+        _take(descriptor, path, what, fcntl.LOCK_EX)
         # On one line, as the second writer's message is (`python -c` takes whole scripts).
         command = shlex.join(sys.orig_argv).replace("\n", "\\n")
         os.ftruncate(descriptor, 0)
         os.pwrite(descriptor, f"{os.getpid()}\n{command}\n".encode(), 0)
         try:
-            yield
+            yield Holding(descriptor)
         finally:
             # Emptied before the kernel drops the lock, so the file never names a process that has let go.
             os.ftruncate(descriptor, 0)
@@ -78,19 +94,37 @@ def exclusive(path: Path, what: str) -> Iterator[None]:
         os.close(descriptor)
 
 
-def _take(descriptor: int, path: Path, what: str) -> None:
-    """The lock, or `Held` naming its holder. The holder writes its name just after taking the lock and
-    empties the file just before letting go, so an empty file is a holder about to write or to leave: it
-    is read again, and the lock tried again, for a moment."""
+@contextmanager
+def shared(path: Path, what: str) -> Iterator[None]:
+    """Hold the lock at `path` for the block beside other shared holders, or raise `Held` at once if a
+    process holds it exclusively. Shared holders write no name (there may be several)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    descriptor = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        _take(descriptor, path, what, fcntl.LOCK_SH)
+        yield
+    finally:
+        os.close(descriptor)
+
+
+def _take(descriptor: int, path: Path, what: str, kind: int) -> None:
+    """The lock (`kind`: LOCK_EX or LOCK_SH), or `Held` naming its holder. An exclusive holder writes its
+    name just after taking the lock and empties the file just before letting go, so an empty file is a
+    holder about to write or to leave, or shared holders: it is read again, and the lock tried again, for
+    a moment."""
     deadline = time.monotonic() + _NAME_WAIT_S
     while True:
         try:
-            fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(descriptor, kind | fcntl.LOCK_NB)
             return
         except BlockingIOError:
             pid, _, command = os.pread(descriptor, 65536, 0).decode(errors="replace").partition("\n")
         if command.endswith("\n") or time.monotonic() > deadline:
             break
         time.sleep(0.05)
-    holder = f"pid {pid.strip()} ({command.strip()})" if pid.strip() else "a process that has not written its pid"
+    holder = (
+        f"pid {pid.strip()} ({command.strip()})"
+        if pid.strip()
+        else "processes sharing it (sweeps of the same params.yaml), or one that has not written its pid yet,"
+    )
     raise Held(f"{what}: {holder} holds {path}; one writer at a time: wait for it to end or stop it")

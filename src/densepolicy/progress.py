@@ -132,6 +132,12 @@ class Status:
                 report.failed.append(name)
                 self._print(f"  FAILED {name}: {error} (log: {self.logs[name]})")
 
+    def skipped(self, name: str, why: str) -> None:
+        """A stage this sweep does not run (another sweep runs it, or ran it): its line, then the status."""
+        with self._lock:
+            self.done.add(name)
+            self._print(f"  left   {name}: {why}")
+
     def line(self) -> str:
         """The status now: elapsed, the wave and its stages done, the time left, the running stages with
         their progress (each as its matrix item: `quick-dense-state-hammer-v3-0 57/100`)."""
@@ -221,7 +227,8 @@ class Status:
         lines = [f"sweep summary ({duration(time.time() - self.started)} in all):"]
         for index, report in enumerate(self.reports, 1):
             failed = f", {len(report.failed)} failed" if report.failed else ""
-            lines.append(f"  wave {index}: {report.stages} stages in {duration(report.seconds)}{failed}")
+            wave = f"wave {index}: " if len(self.reports) > 1 else ""
+            lines.append(f"  {wave}{report.stages} stages in {duration(report.seconds)}{failed}")
         if up_to_date:
             lines.append(f"  {up_to_date} run stages were up to date (committed in dvc.lock) and did not run")
         for name, reason in skipped.items():
