@@ -157,8 +157,8 @@ def markdown(settings: Settings, layout: Layout) -> str:
     """Top-5 success of the profile's finished runs, mean ± std (ddof 1) over the seeds done, beside Table 1: a
     row per variant (its name where that is not its Table 1 row's, `names`) and a column per task of the grid,
     "not yet" where its runs are still to come, "not in the grid" where it has none (an extra variant's other
-    tasks); with more than one task, the Avg over the tasks run (Table 1's rule, `paper.average`) beside the
-    paper's Avg over the same tasks."""
+    tasks); with more than one task, the Avg over the tasks whose every seed has finished (Table 1's rule,
+    `paper.average`) beside the paper's Avg over the same tasks."""
     runs = grid(settings, layout)
     done = finished(runs)
     if not done:
@@ -182,7 +182,8 @@ def markdown(settings: Settings, layout: Layout) -> str:
             if seeds:
                 mean, std = row.top5_mean.iloc[0], row.top5_std.iloc[0]
                 ours = f"{mean:.0f}{'' if np.isnan(std) else f' ± {std:.0f}'} ({seeds} seed{'s' * (seeds != 1)})"
-                ran.append((task, (mean, std)))
+                if seeds == len(settings.train.seeds):  # the Avg is over whole cells (comparison's rule)
+                    ran.append((task, (mean, std)))
             reported = paper.TABLE_SIM.get(rows.get(variant, ""), {}).get(paper.TASK_COLUMNS.get(task, ""))
             if not seeds:  # a cell of the grid has a row, of 0 seeds while its runs are to come
                 ours = "not in the grid" if row.empty else "not yet"

@@ -23,9 +23,10 @@ interval excludes 0, and "within the spread" otherwise. With one seed per side t
 spread only, and the row says so.
 
 A contrast planned on more than one task also has a row of task "Avg" (`average`): over the tasks both sides
-ran, the mean of each side's top-5 seed means beside the paper's Avg over the same tasks, and the mean of the
-task differences, its bootstrap interval stratified by task (each task's starts, a different environment's,
-and seeds resampled within it, then the task differences averaged in each draw) and its Welch t interval.
+finished (every planned seed of each), the mean of each side's top-5 seed means beside the paper's Avg over
+the same tasks, and the mean of the task differences, its bootstrap interval stratified by task (each task's
+starts, a different environment's, and seeds resampled within it, then the task differences averaged in each
+draw) and its Welch t interval.
 
 With a handful of seeds that interval is narrow: resampling 3 seeds gives their mean 2/3 of the variance
 that the seeds' spread estimates, and its percentiles sit near the normal's 2.0 standard errors, where
@@ -42,6 +43,7 @@ difference can be read apart from what the method does.
 from __future__ import annotations
 
 import argparse
+from collections import Counter
 from collections.abc import Callable
 
 import numpy as np
@@ -300,17 +302,21 @@ def average(kind: str, variant: str, reference: str, sides: dict[str, tuple[list
 def _frame(settings: Settings, runs: list[Run], keep: Keep = every_test_point, kinds=("baseline", "ablation")):
     """A `row` of each contrast of `kinds` on every task where both sides are planned, from the finished runs
     among `runs`, each scored over the test points it `keep`s; then, for a contrast planned on more than one
-    task, its `average`."""
-    planned = {(run.variant, run.task) for run in runs}
+    task, its `average` over the tasks that both sides have finished whole."""
+    planned = Counter((run.variant, run.task) for run in runs)
     done = finished_successes(runs, keep)
     rows = []
     for kind, variant, reference in (contrast for contrast in contrasts(settings) if contrast[0] in kinds):
         tasks = [task for task in dict.fromkeys(run.task for run in runs)
-                 if {(variant, task), (reference, task)} <= planned]  # fmt: skip
+                 if {(variant, task), (reference, task)} <= planned.keys()]  # fmt: skip
         sides = {task: (done.get((variant, task), []), done.get((reference, task), [])) for task in tasks}
         rows += [row(kind, task, variant, reference, *pair) for task, pair in sides.items()]
         if len(tasks) > 1:
-            rows.append(average(kind, variant, reference, sides))
+            # Over the tasks whose every planned seed has finished on both sides: a task under way, its seeds
+            # still coming in, would pull the Avg towards its first seed and leave the Avg one seed to count.
+            whole = {task: (ours, theirs) for task, (ours, theirs) in sides.items()
+                     if len(ours) == planned[variant, task] and len(theirs) == planned[reference, task]}  # fmt: skip
+            rows.append(average(kind, variant, reference, whole))
     return pd.DataFrame(rows, columns=COLUMNS)
 
 

@@ -173,7 +173,7 @@ def sim_table(table: pd.DataFrame | None, comparisons: pd.DataFrame | None = Non
     """Table 1 as text: one cell per method x task, ours above the paper's; "not yet" where the grid's runs are
     still to come, "not run" where it has none. A row whose variant the table names otherwise than the paper's
     method (`paper.variant_name`: a narrower UNet than DP3's is DP3-small) says so in its label. A Dense row's
-    Avg adds its difference from each baseline over the tasks both ran, with the interval stratified by task
+    Avg adds its difference from each baseline over the tasks both finished, with the interval stratified by task
     (`comparisons`' rows of task "Avg")."""
     ours = {} if table is None else {(r.variant, r.task): r for r in table.itertuples()}
     names = {r.variant: r.name for r in ours.values() if "name" in table}
@@ -185,7 +185,7 @@ def sim_table(table: pd.DataFrame | None, comparisons: pd.DataFrame | None = Non
         cells, run = {}, []
         for task, env in columns.items():
             result = ours.get((variant, env))
-            if result is not None and result.seeds:
+            if result is not None and result.seeds == seeds:  # the Avg is over whole cells (comparison's rule)
                 run.append((task, result))
             mine = _ours(result, seeds)
             if task in paper.SIM_BENCHMARKS[NOT_REPRODUCIBLE]:
@@ -199,8 +199,8 @@ def sim_table(table: pd.DataFrame | None, comparisons: pd.DataFrame | None = Non
 
 
 def _average(run: list, method: str) -> str:
-    """The Avg cell: ours over the tasks run (`paper.average`, Table 1's rule), above the paper's Avg over its 11
-    tasks and over the same tasks as ours (`paper.reported_average`)."""
+    """The Avg cell: ours over the tasks whose every seed has finished (`paper.average`, Table 1's rule), above
+    the paper's Avg over its 11 tasks and over the same tasks as ours (`paper.reported_average`)."""
     if not run:
         mine = NOT_RUN
     else:

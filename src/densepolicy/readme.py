@@ -209,7 +209,7 @@ def _scorings(params: str) -> Callable[[], str]:
 
 
 def _headline(params: str) -> Callable[[], str]:
-    """The README's first answer: one profile's Dense-against-baseline Avg over the tasks both sides finished,
+    """The README's first answer: one profile's Dense-against-baseline Avg over the tasks both sides finished whole,
     its interval and reading by both intervals, the paper's Avg beside it, and how much of Table 1 it covers."""
 
     def block() -> str:
@@ -230,17 +230,18 @@ def _headline(params: str) -> Callable[[], str]:
         done = tasks[tasks.reading != "not yet"]
         shown = names(settings)
         budget = settings.budget(extra=False)
-        # The Avg row's seeds are the fewest a task has (comparison.average).
+        # The Avg is over the tasks both heads finished, every seed (comparison._frame).
         seeds = (
-            f"at least {avg.seeds} seeds per task and head"
+            f"{avg.seeds} seed{'s' * bool(avg.seeds != 1)} per task and head"
             if avg.seeds == avg.reference_seeds
-            else f"at least {avg.seeds} seeds per task of {shown[avg.variant]}, {avg.reference_seeds} of "
-            f"{shown[avg.reference]}"
+            else f"{avg.seeds} seeds per task of {shown[avg.variant]}, {avg.reference_seeds} of {shown[avg.reference]}"
         )
+        under_way = len(done) - avg.tasks
+        more = f", {under_way} more under way" if under_way else ""
         t = f"t {interval_text(avg.t_low, avg.t_high)}" if pd.notna(avg.t_low) else f"the t interval {avg.t_reading}"
         return (
-            f"**The answer so far** (profile `{settings.scale}`, {len(done)} of its {len(tasks)} MetaWorld columns "
-            f"finished, {seeds}, {budget.epochs} of the paper's 3000 epochs): "
+            f"**The answer so far** (profile `{settings.scale}`, {avg.tasks} of its {len(tasks)} MetaWorld columns "
+            f"finished with {seeds}{more}, {budget.epochs} of the paper's 3000 epochs): "
             f"{shown[avg.variant]} {avg.top5:.0f}% against {shown[avg.reference]} {avg.reference_top5:.0f}% on "
             f"the Avg of those {avg.tasks} tasks, {difference_text(avg.difference, avg.low, avg.high)}, "
             f"{t}: {claim(avg)}. The paper has "
@@ -290,10 +291,13 @@ def _readings(params: str) -> Callable[[], str]:
         dp3 = frame[frame.kind == kinds[0]]
         paper = dp3.paper_top5 - dp3.paper_reference_top5
         inside = (dp3.low <= paper) & (paper <= dp3.high), (dp3.t_low <= paper) & (paper <= dp3.t_high)
+        both = dp3.t_low.notna()  # one seed a side has no t interval
         places = {
-            "inside both our intervals": dp3.task[inside[0] & inside[1]],
-            "outside both": dp3.task[~inside[0] & ~inside[1]],
-            "inside one of them": dp3.task[inside[0] ^ inside[1]],
+            "inside both our intervals": dp3.task[both & inside[0] & inside[1]],
+            "outside both": dp3.task[both & ~inside[0] & ~inside[1]],
+            "inside one of them": dp3.task[both & (inside[0] ^ inside[1])],
+            "inside the bootstrap interval, with no t interval yet,": dp3.task[~both & dp3.low.notna() & inside[0]],
+            "outside the bootstrap interval, with no t interval yet,": dp3.task[~both & dp3.low.notna() & ~inside[0]],
         }
         lines.append(
             "- The paper's margin lies "
