@@ -45,12 +45,12 @@ repro: venv profile-check machine
 	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/python -m densepolicy.sweep --allow-missing $(PROFILE_FLAG) $(SWEEP)
 
 # Your own experiment (docs/experiments.md): params-$(NAME).yaml, an overlay of FROM (default params.yaml) with
-# scale $(NAME) and SET's overrides (Hydra's grammar), run on JOBS cores into results/$(NAME)/ and compared with
-# FROM. No committed result, params.yaml or dvc.lock changes.
+# scale $(NAME) and SET's overrides (Hydra's grammar), run by the sweep outside DVC (SWEEP: on JOBS cores, or
+# '--backend slurm ...') into results/$(NAME)/ and compared with FROM. No committed result, params.yaml or dvc.lock changes.
 #   make experiment NAME=try SET='train.epochs=3 train.eval_every=1 train.tasks=[hammer-v3]'
 experiment: venv
 	@test -n "$(NAME)" || { echo "error: NAME=<name> is required, e.g. make experiment NAME=try SET='train.epochs=3 train.eval_every=1'" >&2; exit 2; }
-	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/python -m densepolicy.experiment $(NAME) $(if $(FROM),--from $(FROM)) --jobs $(JOBS) --set $(SET)
+	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/python -m densepolicy.experiment $(NAME) $(if $(FROM),--from $(FROM)) --sweep '$(SWEEP)' --set $(SET)
 
 repro-serial: venv profile-params machine
 	PATH=$(CURDIR)/$(VENV)/bin:$$PATH $(VENV)/bin/dvc repro

@@ -40,10 +40,11 @@ train:
   batch_size: 64
   # Torch threads per run: one run per core.
   threads: 1
-  # The paper's ablation (section 4.3), generation order beside Dense, on two of its ablation tasks.
+  # The paper's ablation (section 4.3), generation order beside Dense, on three of its four ablation tasks
+  # (Door, its fourth, is Adroit: params-evidence-adroit.yaml first asks whether either head learns it here).
   extra_variants: [next_token-pointcloud, next_chunk-pointcloud]
-  extra_tasks: [box-close-v3, shelf-place-v3]
+  extra_tasks: [box-close-v3, shelf-place-v3, bin-picking-v3]
 
 evaluate:
-  # One worker per run: the background runner puts one run on each core.
+  # One worker per run: the sweep puts one run on each core.
   workers: 1

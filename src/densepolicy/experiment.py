@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -136,6 +137,8 @@ def main(argv=None) -> None:
     parser.add_argument("--from", dest="source", default="params.yaml",
                         help="the profile it changes: a name or a params file (default params.yaml)")  # fmt: skip
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="runs at once (default: every core)")
+    parser.add_argument("--sweep", default="", metavar="FLAGS",
+                        help="the sweep's flags instead of -j JOBS (make's SWEEP: '--backend slurm ...')")  # fmt: skip
     parser.add_argument("--write-only", action="store_true", help="write and check the params file, run nothing")
     args = parser.parse_args(argv)
     if args.jobs < 1:
@@ -150,7 +153,7 @@ def main(argv=None) -> None:
     runtime.setup()
     python, base = sys.executable, profile_file(args.source)
     steps = [
-        [python, "-m", "densepolicy.sweep", "--params", str(target), "-j", str(args.jobs)],
+        [python, "-m", "densepolicy.sweep", "--params", str(target), *shlex.split(args.sweep or f"-j {args.jobs}")],
         [python, "-m", "densepolicy.aggregate", "--params", str(target)],
         [python, "-m", "densepolicy.comparison", "--params", str(target), "--against", base],
     ]

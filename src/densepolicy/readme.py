@@ -316,10 +316,11 @@ TABLE1_ITEMS = (
      lambda run: run.variant == "simple_dp3-pointcloud" or run.seed == 0 or run.name == "dp3-pointcloud/hammer-v3/seed1"
      ),
     ("3. Bin Picking, Peg Insert Side, Reach, both 3-D heads", "params-evidence.yaml",
-     lambda run: run.task in ("bin-picking-v3", "peg-insert-side-v3", "reach-v3")),
+     lambda run: not run.extra and run.task in ("bin-picking-v3", "peg-insert-side-v3", "reach-v3")),
     ("4. Adroit Door and Pen, both 3-D heads: the pilot, seed 0", "params-evidence-adroit.yaml", lambda run: True),
-    ("5. the 2-D rows on Hammer, 2-D Dense and DP", None, None),
-    ("6. the ablation on Bin Picking, next-token and next-chunk", None, None),
+    ("5. the 2-D rows on Hammer, 2-D Dense and DP: the pilot, seed 0", "params-evidence-2d.yaml", lambda run: True),
+    ("6. the ablation on Bin Picking, next-token and next-chunk", "params-evidence.yaml",
+     lambda run: run.extra and run.task == "bin-picking-v3"),
 )  # fmt: skip
 
 
