@@ -133,27 +133,41 @@ def untrained_policy(settings, variant: str, task: str, root: Path):
     return fitted_policy(settings.policy_config(variant, array_shapes(store)), store, torch.device("cpu"))
 
 
+def training_step(policy, sample, precision: str = "fp32"):
+    """One training step as the `train` stage takes it (loss on the batch `sample()` gives, gradients, fused
+    AdamW), for every benchmark that times one (this module's, gpucheck's): (step, its optimizer). The step
+    returns the loss, detached; reading it (`float`) waits for the device."""
+    import torch
+
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-4, fused=True)
+    device_type = next(policy.parameters()).device.type
+    autocast = {"device_type": device_type, "dtype": torch.bfloat16, "enabled": precision == "bf16"}
+
+    def step(batch=None):
+        with torch.autocast(**autocast):
+            loss, _ = policy.compute_loss(sample() if batch is None else batch)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        return loss.detach()
+
+    return step, optimizer
+
+
 def bench_train(settings, variant: str, task: str, steps: int, root: Path) -> dict[str, float]:
     """Median seconds per training step, per-sample loop and batched loop, alternating step by step."""
     import torch
 
     policy, dataset = untrained_policy(settings, variant, task, root)
-    optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-4, fused=True)
     batch_size, state_file = settings.train.batch_size, Path(tempfile.mkdtemp(dir=root)) / "state.pt"
-
-    def step(batch, sync):
-        loss, _ = policy.compute_loss(batch)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        return float(loss.detach()) if sync else loss.detach()
+    step, optimizer = training_step(policy, lambda: dataset.batch(torch.randperm(len(dataset))[:batch_size]))
 
     def per_sample():
         indices = torch.randperm(len(dataset))[:batch_size].tolist()
-        step(torch.utils.data.default_collate([dataset[i] for i in indices]), sync=True)
+        float(step(torch.utils.data.default_collate([dataset[i] for i in indices])))  # the old loop's host sync
 
     def batched():
-        step(dataset.batch(torch.randperm(len(dataset))[:batch_size]), sync=False)
+        step()
 
     def gather_per_sample():
         torch.utils.data.default_collate([dataset[i] for i in torch.randperm(len(dataset))[:batch_size].tolist()])
@@ -269,15 +283,8 @@ def time_steps(settings, variant: str, task: str, steps: int, kernels: str, root
     policy, dataset = untrained_policy(settings, variant, task, root)
     policy.use_kernels(kernels)
     policy.train()
-    optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-4, fused=True)
     batch_size = settings.train.batch_size
-
-    def step():
-        loss, _ = policy.compute_loss(dataset.batch(torch.randperm(len(dataset))[:batch_size]))
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-
+    step, _ = training_step(policy, lambda: dataset.batch(torch.randperm(len(dataset))[:batch_size]))
     step(), step()  # warm-up: AdamW's moments, the allocator's pools
     faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     seconds = [_seconds(step) for _ in range(steps)]

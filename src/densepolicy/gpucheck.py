@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from . import latency, runtime
+from .bench import training_step
 from .runs import Layout
 from .settings import Settings, load_settings
 from .store import array_shapes, synthetic_store
@@ -60,17 +61,10 @@ def time_training(settings: Settings, variant: str, store: Path, steps: int, pre
     torch.manual_seed(0)
     policy, dataset = fitted_policy(settings.policy_config(variant, array_shapes(store)), store, device)
     policy.train()
-    optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-4, fused=True)
-    autocast = {"device_type": device.type, "dtype": torch.bfloat16, "enabled": precision == "bf16"}
     batch = settings.train.batch_size
-
-    def step():
-        with torch.autocast(**autocast):
-            loss, _ = policy.compute_loss(dataset.batch(torch.randint(0, len(dataset), (batch,), device=device)))
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-
+    step, _ = training_step(
+        policy, lambda: dataset.batch(torch.randint(0, len(dataset), (batch,), device=device)), precision
+    )
     step()  # warm-up: kernels, AdamW's moments
     sync = torch.cuda.synchronize if device.type == "cuda" else lambda: None
     if device.type == "cuda":
