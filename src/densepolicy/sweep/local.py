@@ -65,10 +65,11 @@ def run_stage(cmd: str, cwd: Path, log: Path, env: dict[str, str], job=None,
     preemption test, on a loaded machine). The handler stops the command instead (`StageJob.checkpoint`),
     in a process group of its own, before the requeued job starts it again."""
     log.parent.mkdir(parents=True, exist_ok=True)
+    argv = _argv(cmd)
     with log.open("w") as output:
         process = subprocess.Popen(
-            _argv(cmd),
-            shell=_argv(cmd) == cmd,
+            argv,
+            shell=argv == cmd,
             cwd=cwd,
             env={**os.environ, **CHILD_ENV, **env},
             stdout=output,
