@@ -292,12 +292,13 @@ def _readings(params: str) -> Callable[[], str]:
         paper = dp3.paper_top5 - dp3.paper_reference_top5
         inside = (dp3.low <= paper) & (paper <= dp3.high), (dp3.t_low <= paper) & (paper <= dp3.t_high)
         both = dp3.t_low.notna()  # one seed a side has no t interval
+        bootstrap_only = ~both & dp3.low.notna()
         places = {
             "inside both our intervals": dp3.task[both & inside[0] & inside[1]],
             "outside both": dp3.task[both & ~inside[0] & ~inside[1]],
             "inside one of them": dp3.task[both & (inside[0] ^ inside[1])],
-            "inside the bootstrap interval, with no t interval yet,": dp3.task[~both & dp3.low.notna() & inside[0]],
-            "outside the bootstrap interval, with no t interval yet,": dp3.task[~both & dp3.low.notna() & ~inside[0]],
+            "inside the bootstrap interval, with no t interval yet,": dp3.task[bootstrap_only & inside[0]],
+            "outside the bootstrap interval, with no t interval yet,": dp3.task[bootstrap_only & ~inside[0]],
         }
         lines.append(
             "- The paper's margin lies "
