@@ -66,11 +66,11 @@ check-reproduced: venv profile-check machine
 # The profile stage depends on the name of the device it would time, so its timings are redone on
 # another machine (and kept on this one); rewritten only when the name changes.
 machine: venv
-	$(VENV)/bin/python -m densepolicy.latency --which-device > .machine.new
+	$(VENV)/bin/python -m densepolicy.cost.latency --which-device > .machine.new
 	cmp -s .machine.new .machine && rm .machine.new || mv .machine.new .machine
 
 # `PROFILE=cpu` first writes params-cpu.yaml over params.yaml, materialised: a profile holds only what it
-# changes over the profile it `extends` (densepolicy/paramsfile.py), and DVC tracks the one params.yaml. Every
+# changes over the profile it `extends` (densepolicy/params/files.py), and DVC tracks the one params.yaml. Every
 # stage records the `scale` key, so results say which profile made them (`git checkout params.yaml` switches back).
 # The sweep writes it under the checkout's lock (`--profile`), so a second `make repro` stops before it rewrites
 # the params.yaml that the first one's stages read; `repro-serial` writes it here, before `dvc repro` starts.
@@ -83,7 +83,7 @@ endif
 
 profile-params: profile-check $(if $(PROFILE),venv)
 ifneq ($(PROFILE),)
-	$(VENV)/bin/python -m densepolicy.paramsfile params-$(PROFILE).yaml > params.yaml.new
+	$(VENV)/bin/python -m densepolicy.params params-$(PROFILE).yaml > params.yaml.new
 	mv params.yaml.new params.yaml
 endif
 
@@ -107,11 +107,11 @@ test: venv test-deps
 test-fast: venv
 	$(PYTEST) -m "not slow and not slurm"
 
-# The device check (densepolicy/gpucheck.py): the latency stage on CUDA, training and evaluation speed of
+# The device check (densepolicy/cost/gpucheck.py): the latency stage on CUDA, training and evaluation speed of
 # every Table 1 variant at the paper settings, and the GPU-hours they imply; 8 minutes at most on one H100.
 # It writes results/latency/<gpu>.json and <gpu>-check.json: commit both.
 gpu-check: venv
-	MUJOCO_GL=$(MUJOCO_GL) timeout 480 $(VENV)/bin/python -m densepolicy.gpucheck
+	MUJOCO_GL=$(MUJOCO_GL) timeout 480 $(VENV)/bin/python -m densepolicy.cost.gpucheck
 
 # ruff's linter and formatter (settings in pyproject.toml); CI runs `make lint`, `make format` rewrites.
 lint: venv

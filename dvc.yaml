@@ -1,6 +1,6 @@
 # Every stage is keyed by the profile (params.yaml `scale`) and writes under data/<scale>/, runs/<scale>/
 # and results/<scale>/, so each profile's stages have their own entries in dvc.lock and one profile's
-# rerun never touches another's results (densepolicy/runs.py). Wall-clock figures (results/<scale>/timings/)
+# rerun never touches another's results (densepolicy/layout.py). Wall-clock figures (results/<scale>/timings/)
 # are written by the stages but are not DVC outputs: dvc.lock holds results only, and a rerun that
 # reproduces them leaves it unchanged.
 stages:
@@ -13,16 +13,23 @@ stages:
       - src/densepolicy/demos.py
       - src/densepolicy/store.py
       - src/densepolicy/atomic.py
-      - src/densepolicy/runs.py
+      - src/densepolicy/layout.py
       - src/densepolicy/runtime.py
-      - src/densepolicy/schema.py
-      - src/densepolicy/settings.py
-      - src/densepolicy/paramsfile.py
+      - src/densepolicy/fields.py
+      - src/densepolicy/params/settings.py
+      - src/densepolicy/params/files.py
       - src/densepolicy/envs/__init__.py
       - src/densepolicy/envs/base.py
       - src/densepolicy/envs/metaworld.py
       - src/densepolicy/envs/observations.py
       - src/densepolicy/experts/__init__.py
+      - src/densepolicy/__init__.py
+      - src/densepolicy/config.py
+      - src/densepolicy/paper.py
+      - src/densepolicy/params/__init__.py
+      - src/densepolicy/params/latency_heads.py
+      - src/densepolicy/plots.py
+      - src/densepolicy/writer_lock.py
     params:
       - demos.n_demos
       - demos.max_attempts
@@ -55,16 +62,23 @@ stages:
       - src/densepolicy/demos.py
       - src/densepolicy/store.py
       - src/densepolicy/atomic.py
-      - src/densepolicy/runs.py
+      - src/densepolicy/layout.py
       - src/densepolicy/runtime.py
-      - src/densepolicy/schema.py
-      - src/densepolicy/settings.py
-      - src/densepolicy/paramsfile.py
+      - src/densepolicy/fields.py
+      - src/densepolicy/params/settings.py
+      - src/densepolicy/params/files.py
       - src/densepolicy/envs/__init__.py
       - src/densepolicy/envs/base.py
       - src/densepolicy/envs/adroit.py
       - src/densepolicy/envs/observations.py
       - src/densepolicy/experts
+      - src/densepolicy/__init__.py
+      - src/densepolicy/config.py
+      - src/densepolicy/paper.py
+      - src/densepolicy/params/__init__.py
+      - src/densepolicy/params/latency_heads.py
+      - src/densepolicy/plots.py
+      - src/densepolicy/writer_lock.py
     params:
       - demos.n_demos
       - demos.seed
@@ -79,26 +93,31 @@ stages:
   latency:
     matrix:
       scale: ["${scale}"]
-    cmd: python -m densepolicy.latency
+    cmd: python -m densepolicy.cost.latency
     # Timings belong to the machine that ran them: the stage depends on .machine, the name of the device
     # it times (written by `make repro`), so it reruns on another machine and is up to date on this one;
     # the output is never cached, so no machine's timings are restored on another.
     deps:
       - .machine
-      - src/densepolicy/latency.py
-      - src/densepolicy/latency_heads.py
+      - src/densepolicy/cost/latency.py
+      - src/densepolicy/params/latency_heads.py
       - src/densepolicy/atomic.py
-      - src/densepolicy/runs.py
+      - src/densepolicy/layout.py
       - src/densepolicy/runtime.py
-      - src/densepolicy/schema.py
-      - src/densepolicy/settings.py
-      - src/densepolicy/paramsfile.py
-      - src/densepolicy/paramcount.py
+      - src/densepolicy/fields.py
+      - src/densepolicy/params/settings.py
+      - src/densepolicy/params/files.py
+      - src/densepolicy/cost/paramcount.py
       - src/densepolicy/config.py
       - src/densepolicy/policy.py
       - src/densepolicy/normalizer.py
       - src/densepolicy/heads
       - src/densepolicy/encoders
+      - src/densepolicy/__init__.py
+      - src/densepolicy/cost/__init__.py
+      - src/densepolicy/envs/__init__.py
+      - src/densepolicy/paper.py
+      - src/densepolicy/params/__init__.py
     params:
       - latency
     outs:
@@ -117,11 +136,11 @@ stages:
       - data/${item.scale}/demos/${item.task}.zarr
       - src/densepolicy/train.py
       - src/densepolicy/atomic.py
-      - src/densepolicy/runs.py
+      - src/densepolicy/layout.py
       - src/densepolicy/runtime.py
-      - src/densepolicy/schema.py
-      - src/densepolicy/settings.py
-      - src/densepolicy/paramsfile.py
+      - src/densepolicy/fields.py
+      - src/densepolicy/params/settings.py
+      - src/densepolicy/params/files.py
       - src/densepolicy/data.py
       - src/densepolicy/store.py
       - src/densepolicy/policy.py
@@ -129,6 +148,11 @@ stages:
       - src/densepolicy/normalizer.py
       - src/densepolicy/heads
       - src/densepolicy/encoders
+      - src/densepolicy/__init__.py
+      - src/densepolicy/envs/__init__.py
+      - src/densepolicy/params/__init__.py
+      - src/densepolicy/params/latency_heads.py
+      - src/densepolicy/writer_lock.py
     params:
       - policy
       - variants.${item.variant}
@@ -159,17 +183,21 @@ stages:
       - src/densepolicy/recorded.py
       - src/densepolicy/metrics.py
       - src/densepolicy/atomic.py
-      - src/densepolicy/runs.py
+      - src/densepolicy/layout.py
       - src/densepolicy/runtime.py
-      - src/densepolicy/schema.py
-      - src/densepolicy/settings.py
-      - src/densepolicy/paramsfile.py
+      - src/densepolicy/fields.py
+      - src/densepolicy/params/settings.py
+      - src/densepolicy/params/files.py
       - src/densepolicy/policy.py
       - src/densepolicy/config.py
       - src/densepolicy/normalizer.py
       - src/densepolicy/heads
       - src/densepolicy/encoders
       - src/densepolicy/envs
+      - src/densepolicy/__init__.py
+      - src/densepolicy/params/__init__.py
+      - src/densepolicy/params/latency_heads.py
+      - src/densepolicy/writer_lock.py
     params:
       - evaluate.episodes
       - evaluate.episode_length
@@ -255,10 +283,16 @@ stages:
       - src/densepolicy/config.py
       - src/densepolicy/metrics.py
       - src/densepolicy/atomic.py
-      - src/densepolicy/runs.py
-      - src/densepolicy/schema.py
-      - src/densepolicy/settings.py
-      - src/densepolicy/paramsfile.py
+      - src/densepolicy/layout.py
+      - src/densepolicy/fields.py
+      - src/densepolicy/params/settings.py
+      - src/densepolicy/params/files.py
+      - src/densepolicy/__init__.py
+      - src/densepolicy/envs/__init__.py
+      - src/densepolicy/params/__init__.py
+      - src/densepolicy/params/latency_heads.py
+      - src/densepolicy/plots.py
+      - src/densepolicy/runtime.py
     params:
       - train.variants
       - train.tasks
@@ -289,6 +323,16 @@ stages:
       - src/densepolicy/atomic.py
       - src/densepolicy/plots.py
       - src/densepolicy/paper.py
+      - src/densepolicy/__init__.py
+      - src/densepolicy/config.py
+      - src/densepolicy/envs/__init__.py
+      - src/densepolicy/fields.py
+      - src/densepolicy/layout.py
+      - src/densepolicy/params/__init__.py
+      - src/densepolicy/params/files.py
+      - src/densepolicy/params/latency_heads.py
+      - src/densepolicy/params/settings.py
+      - src/densepolicy/runtime.py
       - results/${item.scale}/table_sim.csv
       - results/${item.scale}/curves.csv
       - results/${item.scale}/comparison.csv

@@ -12,7 +12,7 @@ expects one), and the md5 of every file under results/, data/, runs/ and of dvc.
 case still running after 40 s has started compute and is killed: it counts as accepted. A good input
 (`works`) is OK when it exits 0 without a traceback. The cases are examples of classes (counts,
 types, names, sections, files, flags, environment, rules across sections, YAML, stores, checkpoints,
-concurrent writers, resources), not the ones tests/test_settings.py and tests/test_reliability.py
+concurrent writers, resources), not the ones tests/params/test_settings.py and tests/test_reliability.py
 already hold; add your own. Names of the clone's runs come from its params.yaml: `{variant}`,
 `{task}` and `{seed}` are the first run of its grid, `{image_variant}` its first image variant.
 
@@ -41,11 +41,11 @@ import yaml
 
 DELETE = object()
 TIMEOUT_S = 40
-# A process that holds a lock file (densepolicy.lock, as a running stage does) until it is killed.
+# A process that holds a lock file (densepolicy.writer_lock, as a running stage does) until it is killed.
 HOLD = """\
 import sys, time
 from pathlib import Path
-from densepolicy.lock import exclusive
+from densepolicy.writer_lock import exclusive
 with exclusive(Path(sys.argv[1]), "the trial's holder"):
     print("held", flush=True)
     time.sleep(3600)
@@ -479,9 +479,9 @@ CASES = [
     Case("demos --task nope", ["-m", "densepolicy.demos", "--task", "nope"], expect="nope"),
     Case("MUJOCO_GL=nonsense demos", DEMOS, env={"MUJOCO_GL": "nonsense"}, expect="MUJOCO_GL"),
     Case("render an unknown notebook", ["-m", "densepolicy.render", "nope"], expect="nope"),
-    Case("bench evaluate --episodes 0", ["-m", "densepolicy.bench", "evaluate", "--episodes", "0"],
+    Case("bench evaluate --episodes 0", ["-m", "densepolicy.cost.bench", "evaluate", "--episodes", "0"],
          expect="--episodes"),
-    Case("bench train --params a missing file", ["-m", "densepolicy.bench", "train", "--params", "nope.yaml"],
+    Case("bench train --params a missing file", ["-m", "densepolicy.cost.bench", "train", "--params", "nope.yaml"],
          expect="nope.yaml"),
     Case("sweep -j 0", ["-m", "densepolicy.sweep", "-j", "0", "--dry-run"], expect="-j", fast=True),
     Case("sweep --mem-gb 0", ["-m", "densepolicy.sweep", "--mem-gb", "0", "--dry-run"], expect="--mem-gb"),

@@ -31,10 +31,10 @@ from dvc.repo import Repo
 
 from densepolicy.aggregate import finished
 from densepolicy.envs import suite_of
-from densepolicy.lock import Held, exclusive, sweep_lock
-from densepolicy.paramsfile import materialise
-from densepolicy.runs import Layout, Run, grid
-from densepolicy.settings import Settings, load_settings
+from densepolicy.layout import Layout, Run, grid
+from densepolicy.params.files import materialise
+from densepolicy.params.settings import Settings, load_settings
+from densepolicy.writer_lock import Held, exclusive, sweep_lock
 
 # The notebooks that read only committed results (not demo stores or videos, absent on another machine).
 PARTIAL_NOTEBOOKS = ("table_sim", "fig_ablation", "fig_training_efficiency")

@@ -25,9 +25,9 @@ from pathlib import Path
 import yaml
 
 from densepolicy import runtime
-from densepolicy.paramsfile import read_params
-from densepolicy.runs import run_of
-from densepolicy.settings import load_settings
+from densepolicy.layout import run_of
+from densepolicy.params.files import read_params
+from densepolicy.params.settings import load_settings
 
 # Environment variables that choose the CPU kernels of torch's three back ends (ATen's vectorised ops,
 # oneDNN's convolutions and MKL's matrix products), each capped or changed alone, and all three capped at

@@ -38,8 +38,8 @@ def main() -> None:
     from diffusers import DDIMScheduler
 
     from densepolicy.evaluate import evaluate_policy
+    from densepolicy.params.settings import load_settings
     from densepolicy.policy import load_policy
-    from densepolicy.settings import load_settings
 
     env_settings = load_settings(args.params).env_settings(args.task)
     results = {}

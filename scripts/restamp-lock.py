@@ -66,7 +66,7 @@ print("\\n".join([*plan.upstream, *(stage.name for wave in plan.waves for stage 
 MATERIALISE = """
 import sys
 from pathlib import Path
-from densepolicy.paramsfile import materialise
+from densepolicy.params.files import materialise
 Path(sys.argv[2]).write_text(materialise(sys.argv[1])[0])
 """
 
@@ -98,7 +98,7 @@ def restamp(copy: Path, stale: set[str], locked: set[str]) -> tuple[list[str], l
     from dvc.dependency import ParamsDependency
     from dvc.repo import Repo
 
-    from densepolicy.paramsfile import materialise
+    from densepolicy.params.files import materialise
     from densepolicy.sweep import find_pending
 
     restamped, left = [], []

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# A real one-node Slurm on this machine, for the tests marked `slurm` (tests/test_slurm.py):
+# A real one-node Slurm on this machine, for the tests marked `slurm` (tests/sweep/test_slurm.py):
 #
 #   scripts/slurm-local.sh up     # install Debian's packages if missing, start everything, wait for the node
 #   scripts/slurm-local.sh down   # stop everything `up` started

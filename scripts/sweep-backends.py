@@ -1,5 +1,5 @@
 """The sweep's overhead per backend, and its per-run chaining on Slurm, on the tests' tiny pipeline
-(tests/test_sweep.py: 2 train and 2 evaluate stages of a second or less, then an aggregate).
+(tests/sweep/test_sweep.py: 2 train and 2 evaluate stages of a second or less, then an aggregate).
 
     scripts/slurm-local.sh up && export SLURM_CONF=/tmp/densepolicy-slurm/slurm.conf
     PATH=$PWD/.venv/bin:$PATH .venv/bin/python scripts/sweep-backends.py [--rounds 2]

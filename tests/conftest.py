@@ -12,8 +12,8 @@ import yaml
 
 from densepolicy import Policy, PolicyConfig, runtime
 from densepolicy.config import METHOD_SPECS, MODALITY_SPECS
-from densepolicy.runs import Layout
-from densepolicy.settings import Settings, parse_settings
+from densepolicy.layout import Layout
+from densepolicy.params.settings import Settings, parse_settings
 from densepolicy.store import write_store
 
 # What the package's entry points do first; the package itself changes nothing global on import.

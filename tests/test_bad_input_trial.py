@@ -17,8 +17,8 @@ import pytest
 import yaml
 
 from densepolicy import sweep
-from densepolicy.runs import Layout, Run
-from densepolicy.settings import parse_settings
+from densepolicy.layout import Layout, Run
+from densepolicy.params.settings import parse_settings
 from densepolicy.store import write_store
 from densepolicy.train import train
 

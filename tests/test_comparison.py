@@ -11,10 +11,11 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from densepolicy import budget, comparison, plots
+from densepolicy import comparison, plots
+from densepolicy.cost import budget
+from densepolicy.layout import Layout, grid
 from densepolicy.metrics import top_k_mean
-from densepolicy.runs import Layout, grid
-from densepolicy.settings import parse_settings
+from densepolicy.params.settings import parse_settings
 
 from conftest import REPO, TINY_HEADS, tiny_params, tiny_settings
 

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from densepolicy.runs import run_of
-from densepolicy.settings import load_settings, parse_settings
+from densepolicy.layout import run_of
+from densepolicy.params.settings import load_settings, parse_settings
 from densepolicy.train import train
 
 from conftest import REPO, TASK, project_with_demos, tiny_params

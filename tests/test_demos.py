@@ -13,8 +13,8 @@ import zarr
 from densepolicy import Policy
 from densepolicy.data import SequenceDataset
 from densepolicy.demos import collect, generate
-from densepolicy.runs import Layout
-from densepolicy.settings import load_settings
+from densepolicy.layout import Layout
+from densepolicy.params.settings import load_settings
 
 from conftest import tiny_config
 

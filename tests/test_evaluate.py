@@ -16,9 +16,9 @@ from densepolicy.envs import SUITES, make_env
 from densepolicy.envs.adroit import AdroitEnv
 from densepolicy.envs.metaworld import MetaWorldEnv
 from densepolicy.evaluate import batches, evaluate_policy, evaluate_run, load_policy, run_episodes
+from densepolicy.layout import Layout, Run, grid, run_of
 from densepolicy.metrics import top_k_mean
-from densepolicy.runs import Layout, Run, grid, run_of
-from densepolicy.settings import parse_settings
+from densepolicy.params.settings import parse_settings
 from densepolicy.train import train
 
 from conftest import TASK, fitted_policy, project_with_demos, tiny_config, tiny_params, tiny_settings

@@ -6,9 +6,9 @@ import json
 import pytest
 
 from densepolicy.evaluations import read_evaluation
+from densepolicy.layout import Layout, Run, grid
 from densepolicy.metrics import top_k_mean
-from densepolicy.runs import Layout, Run, grid
-from densepolicy.settings import load_settings
+from densepolicy.params.settings import load_settings
 
 from conftest import REPO
 

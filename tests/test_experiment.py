@@ -7,8 +7,8 @@ import sys
 import pytest
 
 from densepolicy.experiment import override, split_key, write_experiment
-from densepolicy.paramsfile import UNSET
-from densepolicy.settings import load_settings
+from densepolicy.params.files import UNSET
+from densepolicy.params.settings import load_settings
 
 from conftest import REPO
 

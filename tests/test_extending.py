@@ -17,14 +17,14 @@ from torch import nn
 
 from densepolicy import Policy
 from densepolicy.config import METHOD_SPECS, MODALITY_SPECS, MethodSpec, ModalitySpec, ObsKey
+from densepolicy.cost.latency import count_evaluations
 from densepolicy.demos import generate
 from densepolicy.envs import SUITES, Suite, make_env
 from densepolicy.envs.base import OBS_KEYS, MujocoEnv, check_episode
 from densepolicy.evaluate import evaluate_run
-from densepolicy.latency import count_evaluations
-from densepolicy.runs import Layout, Run
-from densepolicy.schema import at_least, check_fields
-from densepolicy.settings import parse_settings
+from densepolicy.fields import at_least, check_fields
+from densepolicy.layout import Layout, Run
+from densepolicy.params.settings import parse_settings
 from densepolicy.train import train
 
 from conftest import TASK, tiny_config, tiny_params

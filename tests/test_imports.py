@@ -13,13 +13,14 @@ def module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-def imported(path: Path, known: set[str]) -> set[str]:
+def imported(path: Path, known: set[str], late: bool = True) -> set[str]:
     """The package's modules that `path` imports, at its top or inside a function (a late import is still an
-    arrow), `from . import x` resolved to the module x where there is one."""
+    arrow; `late=False`: at its top only), `from . import x` resolved to the module x where there is one."""
     here = module_name(path)
     package = here if path.name == "__init__.py" else here.rpartition(".")[0]
     names = set()
-    for node in ast.walk(ast.parse(path.read_text())):
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree) if late else tree.body:
         if isinstance(node, ast.Import):
             names |= {alias.name for alias in node.names}
         elif isinstance(node, ast.ImportFrom):

@@ -25,9 +25,9 @@ from test_reliability import digest_tree
 from densepolicy import evaluate
 from densepolicy.evaluate import evaluate_run
 from densepolicy.evaluate import main as evaluate_main
+from densepolicy.layout import Run, run_of
+from densepolicy.params.settings import parse_settings
 from densepolicy.policy import Policy
-from densepolicy.runs import Run, run_of
-from densepolicy.settings import parse_settings
 from densepolicy.store import _digest, write_store
 from densepolicy.train import main as train_main
 from densepolicy.train import train

@@ -15,12 +15,12 @@ import yaml
 
 from densepolicy import comparison, paper, plots, render
 from densepolicy.aggregate import curves, table, wallclock_curves, write_csv
+from densepolicy.cost.latency import report, write_json
 from densepolicy.evaluate import write_video
-from densepolicy.latency import report, write_json
-from densepolicy.latency_heads import HEADS
-from densepolicy.runs import Layout, Run
-from densepolicy.schema import build
-from densepolicy.settings import LatencySettings, load_settings
+from densepolicy.fields import build
+from densepolicy.layout import Layout, Run
+from densepolicy.params.latency_heads import HEADS
+from densepolicy.params.settings import LatencySettings, load_settings
 
 pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: minutes of CPU or many processes
 

@@ -49,7 +49,7 @@ def project(tmp_path_factory):
         "DVC_NO_ANALYTICS": "1", "OMP_NUM_THREADS": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
     }  # fmt: skip
     machine = subprocess.run(
-        [sys.executable, "-m", "densepolicy.latency", "--which-device"], capture_output=True, text=True, env=env
+        [sys.executable, "-m", "densepolicy.cost.latency", "--which-device"], capture_output=True, text=True, env=env
     )
     (root / ".machine").write_text(machine.stdout)
     for command in (["git", "init", "-q"], [sys.executable, "-m", "dvc", "init", "-q"]):

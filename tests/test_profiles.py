@@ -10,9 +10,9 @@ import pytest
 import yaml
 from dvc.utils.serialize import parse_yaml
 
-from densepolicy.paramsfile import materialise, read_params
-from densepolicy.schema import SettingsError
-from densepolicy.settings import load_settings
+from densepolicy.fields import SettingsError
+from densepolicy.params.files import materialise, read_params
+from densepolicy.params.settings import load_settings
 
 REPO = Path(__file__).resolve().parents[1]
 PROFILES = sorted(path.name for path in REPO.glob("params*.yaml"))

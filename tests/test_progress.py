@@ -5,7 +5,7 @@ import json
 import time
 
 from densepolicy import progress
-from densepolicy.runs import Layout, Run
+from densepolicy.layout import Layout, Run
 
 TRAIN = "python -m densepolicy.train --variant dense-state --task hammer-v3 --seed {}"
 EVALUATE = "python -m densepolicy.evaluate --variant dense-state --task hammer-v3 --seed {}"

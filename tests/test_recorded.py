@@ -7,8 +7,8 @@ import sys
 import pytest
 import yaml
 
+from densepolicy.layout import Layout, Run
 from densepolicy.recorded import Lock, file_md5, folder_md5, listing
-from densepolicy.runs import Layout, Run
 
 
 def test_a_folder_hash_is_dvcs_own(tmp_path):

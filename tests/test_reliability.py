@@ -13,7 +13,7 @@ import zarr
 
 from densepolicy.evaluate import evaluate_run
 from densepolicy.evaluate import main as evaluate_main
-from densepolicy.runs import Layout, Run
+from densepolicy.layout import Layout, Run
 from densepolicy.store import read_arrays, write_store
 from densepolicy.train import train
 
@@ -145,7 +145,7 @@ def test_a_checkpoint_that_is_not_the_runs_stops_evaluation_before_any_environme
     params = change(copy) or tiny_params(epochs=2)
     outputs = digest_tree(copy.root / "runs") | digest_tree(copy.root / "results")
     from densepolicy import evaluate
-    from densepolicy.settings import parse_settings
+    from densepolicy.params.settings import parse_settings
 
     monkeypatch.setattr(evaluate, "make_env", lambda *a, **k: pytest.fail("an environment was built"))
     with pytest.raises(ValueError, match=message) as error:

@@ -5,8 +5,8 @@ import subprocess
 from pathlib import Path
 
 from densepolicy import reproduced, runtime
-from densepolicy.runs import Run, run_of
-from densepolicy.settings import load_settings
+from densepolicy.layout import Run, run_of
+from densepolicy.params.settings import load_settings
 
 from conftest import TASK, tiny_params
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from densepolicy.runs import Layout
+from densepolicy.layout import Layout
 from densepolicy.store import write_store
 
 from conftest import REPO, TASK, synthetic_episode, tiny_params
@@ -23,10 +23,10 @@ def state():
     backend = dict.__getitem__(matplotlib.rcParams, "backend")
     return {"env": dict(os.environ), "backend": backend, "threads": torch.get_num_threads()}
 before = state()
-import densepolicy, densepolicy.settings, densepolicy.runs, densepolicy.envs, densepolicy.plots, densepolicy.policy
-import densepolicy.train, densepolicy.evaluate, densepolicy.demos, densepolicy.aggregate, densepolicy.latency
+import densepolicy, densepolicy.params.settings, densepolicy.layout, densepolicy.envs, densepolicy.plots, densepolicy.policy
+import densepolicy.train, densepolicy.evaluate, densepolicy.demos, densepolicy.aggregate, densepolicy.cost.latency
 import densepolicy.sweep
-densepolicy.settings.load_settings("params.yaml")
+densepolicy.params.settings.load_settings("params.yaml")
 print(json.dumps({"same": before == state(), "loaded": [m for m in %r if m in sys.modules]}))
 """
 

@@ -18,8 +18,8 @@ from safetensors.torch import load_file
 
 from densepolicy import Policy, runtime
 from densepolicy.config import KERNELS
-from densepolicy.runs import Layout, Run, run_of
-from densepolicy.settings import Budget, parse_settings
+from densepolicy.layout import Layout, Run, run_of
+from densepolicy.params.settings import Budget, parse_settings
 from densepolicy.store import recorded_settings, write_store
 from densepolicy.train import _save_policy, train, warmup_cosine
 

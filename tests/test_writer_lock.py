@@ -17,10 +17,10 @@ import pytest
 import yaml
 
 from densepolicy import demos, evaluate, sweep, train
-from densepolicy.lock import Held, demos_lock, exclusive, run_lock, sweep_lock
-from densepolicy.runs import Layout, Run
+from densepolicy.layout import Layout, Run
 from densepolicy.store import write_store
 from densepolicy.train import train as train_run
+from densepolicy.writer_lock import Held, demos_lock, exclusive, run_lock, sweep_lock
 
 from conftest import TASK, synthetic_episode, tiny_params, tiny_settings
 from test_sweep import pipeline  # noqa: F401 (a fixture)
@@ -28,7 +28,7 @@ from test_sweep import pipeline  # noqa: F401 (a fixture)
 HOLD = """\
 import sys, time
 from pathlib import Path
-from densepolicy import lock
+from densepolicy import writer_lock as lock
 with getattr(lock, sys.argv[2])(Path(sys.argv[1]), "a test's holder"):
     print("held", flush=True)
     time.sleep(600)
@@ -202,7 +202,7 @@ def test_a_sweep_writes_its_profile_over_params_yaml_only_under_the_checkouts_lo
 # and a stage takes its own run's lock beside it.
 LOCKING_STEP = textwrap.dedent("""\
     from pathlib import Path
-    from densepolicy.lock import Held, exclusive, sweep_lock
+    from densepolicy.writer_lock import Held, exclusive, sweep_lock
     try:
         with exclusive(sweep_lock(Path(".")), "the checkout"):
             sys.exit("the sweep's lock was free while its stage ran")

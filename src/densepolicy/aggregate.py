@@ -37,10 +37,10 @@ from . import comparison, paper, runtime
 from .atomic import replacing
 from .config import METHOD_SPECS
 from .evaluations import read_evaluation
+from .fields import build
+from .layout import Layout, Run, grid
 from .metrics import top_k_mean
-from .runs import Layout, Run, grid
-from .schema import build
-from .settings import Budget, Settings, load_settings
+from .params.settings import Budget, Settings, load_settings
 
 
 def finished(runs: list[Run]) -> list[Run]:
@@ -270,7 +270,7 @@ def main(argv=None) -> None:
     parser.add_argument("--finished", action="store_true", help="aggregate the finished runs only (a grid in progress)")
     args = parser.parse_args(argv)
     runtime.setup()
-    try:
+    with runtime.one_line_errors():
         settings = load_settings(args.params)
         layout = Layout.of(settings)
         if args.markdown:
@@ -284,8 +284,6 @@ def main(argv=None) -> None:
             print(f"aggregating the {len(runs)} finished runs of {len(planned)}")
             to_come = [run for run in planned if run not in runs]
         evaluations = load_evaluations(runs)
-    except (ValueError, FileNotFoundError) as error:
-        raise SystemExit(f"error: {error}") from None
     write_csv(table(evaluations, settings, to_come), layout.table_sim)
     curve = curves(evaluations, settings)
     write_csv(curve, layout.curves)

@@ -1,6 +1,6 @@
 """The settings the authors state for simulation, each with where it comes from.
 
-The paper profile (params-paper.yaml) must hold every value here (tests/test_params.py), and the
+The paper profile (params-paper.yaml) must hold every value here (tests/params/test_params.py), and the
 README's table of them is generated from this list (`python -m densepolicy.authors`). The recipe rows
 say which training each Dense variant gets in simulation: DP3's workspace (the authors' statement) for
 `dense-pointcloud` and the rest of the Dense family, their real-robot code's for `dense_real_robot`.

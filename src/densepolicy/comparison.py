@@ -50,11 +50,11 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from . import paper
+from . import paper, runtime
 from .evaluations import read_evaluation
+from .layout import Layout, Run, grid
 from .metrics import TOP_K
-from .runs import Layout, Run, grid
-from .settings import Settings, load_settings
+from .params.settings import Settings, load_settings
 
 DRAWS = 10_000
 NAN = float("nan")
@@ -427,11 +427,9 @@ def main(argv=None) -> None:
         raise SystemExit("error: --pair needs --against PARAMS: the profile whose variant it names")
     if args.budget is not None and args.budget < 1:
         raise SystemExit(f"error: --budget {args.budget}: expected a whole number of epochs, at least 1")
-    try:
+    with runtime.one_line_errors():
         settings = load_settings(args.params)
         other = load_settings(args.against) if args.against else None
-    except (ValueError, FileNotFoundError) as error:
-        raise SystemExit(f"error: {error}") from None
     partners = {}
     for pair in args.pair:
         variant, _, other_variant = pair.partition("=")

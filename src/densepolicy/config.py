@@ -2,7 +2,7 @@
 registries that give each method and each modality its one home.
 
 Every field carries a type, a range and a docstring. `PolicyConfig.from_dict` rebuilds a config from
-JSON or YAML through `schema.build` and rejects unknown keys and bad values with a one-line
+JSON or YAML through `fields.build` and rejects unknown keys and bad values with a one-line
 `ValueError` that names the field. Nothing here imports torch: settings are checked before any model
 exists.
 """
@@ -15,7 +15,7 @@ import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
-from .schema import at_least, build, check_fields, choices, fail, fraction
+from .fields import at_least, build, check_fields, choices, fail, fraction
 
 # How a policy computes (`train.kernels`, `Policy.use_kernels`): torch's own kernels, or faster ones with other bits.
 KERNELS = ("exact", "fast")

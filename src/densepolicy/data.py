@@ -14,7 +14,7 @@ import torch
 
 from .config import ObsKey, PolicyConfig
 from .encoders import policy_layout
-from .schema import fail
+from .fields import fail
 from .store import read_arrays
 
 

@@ -28,10 +28,10 @@ from tqdm import tqdm
 from . import runtime
 from .atomic import check_writable, write_text
 from .envs import Suite, make_env, suite_of
-from .lock import demos_lock, exclusive
-from .runs import Layout
-from .settings import DemoSettings, load_settings
+from .layout import Layout
+from .params.settings import DemoSettings, load_settings
 from .store import read_arrays, recorded_settings, write_store
+from .writer_lock import demos_lock, exclusive
 
 
 def rollout(env, expert, k: int, settings: DemoSettings, suite: Suite) -> tuple[dict[str, np.ndarray], bool]:
@@ -186,7 +186,7 @@ def main(argv=None) -> None:
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
     parser.add_argument("--figure", action="store_true", help="plot the stored demos instead of generating them")
     args = parser.parse_args(argv)
-    try:
+    with runtime.one_line_errors():
         settings = load_settings(args.params)
         layout = Layout.of(settings)
         demo_settings = settings.demo_settings(args.task)  # before the lock: its file is named after the task
@@ -198,8 +198,6 @@ def main(argv=None) -> None:
                 return
             runtime.setup(gl=True)
             print(json.dumps(generate(args.task, demo_settings, layout)))
-    except (ValueError, FileNotFoundError) as error:
-        raise SystemExit(f"error: {error}") from None
 
 
 if __name__ == "__main__":

@@ -34,12 +34,12 @@ from .atomic import check_writable, replacing, write_text
 from .config import PolicyConfig
 from .encoders import policy_layout
 from .envs import make_env
-from .lock import exclusive, run_lock
+from .layout import Run, check_run, run_of
 from .metrics import top_k_mean
+from .params.settings import Settings, load_settings
 from .policy import Policy, check_saved, load_policy, saved_config
 from .recorded import Lock
-from .runs import Run, check_run, run_of
-from .settings import Settings, load_settings
+from .writer_lock import exclusive, run_lock
 
 
 def policy_input(histories, policy: Policy) -> dict[str, torch.Tensor]:
@@ -304,7 +304,7 @@ def main(argv=None) -> None:
     # Inference at these batch sizes gains nothing from a second thread, and on a busy machine OpenMP's hand-off
     # between two threads was measured here to cost 40x (23 ms -> 1 s per call).
     runtime.setup(gl=True, threads=1)
-    try:
+    with runtime.one_line_errors():
         settings = load_settings(args.params)
         if args.checkpoint:
             if args.episodes is not None and args.episodes < 1:
@@ -329,8 +329,6 @@ def main(argv=None) -> None:
                 metrics = evaluate_run(run, settings)
             top5, final = metrics["top5_success"], metrics["final_success"]
             print(f"{args.variant}/{args.task}/seed{args.seed}: top-5 success {top5:.2f}, final {final:.2f}")
-    except (ValueError, FileNotFoundError) as error:
-        raise SystemExit(f"error: {error}") from None
 
 
 if __name__ == "__main__":

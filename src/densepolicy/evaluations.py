@@ -13,9 +13,9 @@ from __future__ import annotations
 import json
 import math
 
+from .layout import Run
 from .metrics import top_k_mean
 from .recorded import Lock
-from .runs import Run
 
 TOLERANCE = 1e-9  # a rate or mean written by evaluate, read back: JSON keeps a float's repr exactly
 

@@ -31,8 +31,8 @@ from pathlib import Path
 import yaml
 
 from . import runtime
-from .paramsfile import UNSET, read_params
-from .settings import SCALE_NAME, load_settings
+from .params.files import UNSET, read_params
+from .params.settings import SCALE_NAME, load_settings
 
 HEADER = "# yaml-language-server: $schema=params.schema.json\n"
 MADE = "# An experiment: `make experiment"  # what marks a params file as an experiment's, which a rerun may reuse
@@ -143,10 +143,8 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     if args.jobs < 1:
         raise SystemExit(f"error: --jobs {args.jobs}: expected at least 1")
-    try:
+    with runtime.one_line_errors():
         target = write_experiment(args.name, args.set, args.source)
-    except (ValueError, FileNotFoundError) as error:
-        raise SystemExit(f"error: {error}") from None
     print(f"wrote {target}")
     if args.write_only:
         return

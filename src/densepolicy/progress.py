@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
 
-from .runs import Layout, Run
+from .layout import Layout, Run
 
 # The commands of dvc.yaml's run stages; their arguments name the run and its timing file.
 STAGE_COMMAND = re.compile(r"-m densepolicy\.(?P<kind>train|evaluate|demos)\b(?P<args>.*)")

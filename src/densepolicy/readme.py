@@ -28,8 +28,8 @@ def _of_profile(table: str, params: str, **options) -> Callable[[], str]:
 
     def block() -> str:
         from . import aggregate
-        from .runs import Layout
-        from .settings import load_settings
+        from .layout import Layout
+        from .params.settings import load_settings
 
         settings = load_settings(params)
         return getattr(aggregate, table)(settings, Layout.of(settings), **options)
@@ -76,8 +76,8 @@ def _comparison(params: str, kind: str) -> Callable[[], str]:
 
     def block() -> str:
         from .comparison import table
-        from .runs import Layout
-        from .settings import load_settings
+        from .layout import Layout
+        from .params.settings import load_settings
 
         settings = load_settings(params)
         return _markdown(table(settings, Layout.of(settings)), kind)
@@ -110,7 +110,7 @@ def _against_evidence(kind: str, profiles=AGAINST_EVIDENCE) -> Callable[[], str]
         import pandas as pd
 
         from .comparison import against
-        from .settings import load_settings
+        from .params.settings import load_settings
 
         evidence = load_settings("params-evidence.yaml")
         frames = [against(load_settings(params), evidence, partners) for params, partners in profiles]
@@ -123,7 +123,7 @@ def _full_width_dp3():
     """(DP3 at full width of evidence-dp3 against the evidence profile's DP3-small, the evidence profile's 3D
     Dense against DP3 at full width): their `across profiles` rows on the tasks both profiles plan."""
     from .comparison import against
-    from .settings import load_settings
+    from .params.settings import load_settings
 
     evidence, dp3 = load_settings("params-evidence.yaml"), load_settings("params-evidence-dp3.yaml")
     widths = against(dp3, evidence, {"dp3-pointcloud": "diffusion-pointcloud"})
@@ -191,9 +191,9 @@ def _scorings(params: str) -> Callable[[], str]:
         import pandas as pd
 
         from .comparison import rescored
+        from .layout import Layout
         from .paper import TASK_COLUMNS
-        from .runs import Layout
-        from .settings import load_settings
+        from .params.settings import load_settings
 
         settings = load_settings(params)
         frame = rescored(settings, Layout.of(settings), load_settings("params-cpu.yaml").train.epochs)
@@ -218,9 +218,9 @@ def _headline(params: str) -> Callable[[], str]:
         from . import paper
         from .aggregate import names
         from .comparison import claim, table
+        from .layout import Layout
+        from .params.settings import load_settings
         from .plots import difference_text, interval_text
-        from .runs import Layout
-        from .settings import load_settings
 
         settings = load_settings(params)
         frame = table(settings, Layout.of(settings))
@@ -267,8 +267,8 @@ def _readings(params: str) -> Callable[[], str]:
         import numpy as np
 
         from .comparison import claim, rescored, scorings
-        from .runs import Layout
-        from .settings import load_settings
+        from .layout import Layout
+        from .params.settings import load_settings
 
         settings = load_settings(params)
         budget = load_settings("params-cpu.yaml").train.epochs
@@ -328,8 +328,8 @@ TABLE1_ITEMS = (
 def _table1_items() -> str:
     """Per item of TABLE1_ITEMS: its runs finished of those planned, the CPU-hours that `budget` estimates for
     them from the cpu profile's timings, and what the finished ones took by their own timings."""
-    from .budget import spent
-    from .settings import load_settings
+    from .cost.budget import spent
+    from .params.settings import load_settings
 
     measured = load_settings("params-cpu.yaml")
     lines = [
@@ -366,8 +366,8 @@ def _budget(*params: str, tables: bool = True) -> Callable[[], str]:
     finished runs took; without `tables`, only the totals."""
 
     def block() -> str:
-        from .budget import markdown
-        from .settings import load_settings
+        from .cost.budget import markdown
+        from .params.settings import load_settings
 
         measured = load_settings("params-cpu.yaml")
         return "\n\n".join(markdown(load_settings(path), measured, tables=tables) for path in params)
@@ -378,7 +378,7 @@ def _budget(*params: str, tables: bool = True) -> Callable[[], str]:
 def _recipes() -> str:
     """Which training recipe each trained variant of each profile gets: optimizer, warm-up, EMA, proprio mask."""
     from .config import PolicyConfig
-    from .settings import load_settings
+    from .params.settings import load_settings
 
     lines = [
         "| profile | variant | lr | warm-up steps | EMA evaluated | proprio mask (training) |",
@@ -410,7 +410,7 @@ def _authors() -> str:
 
 
 def _paramcount() -> str:
-    from .paramcount import markdown
+    from .cost.paramcount import markdown
 
     return markdown()
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import yaml
 
-from .runs import Run
+from .layout import Run
 
 _CHUNK = 1 << 20
 _PARSED: dict[tuple[Path, str], dict] = {}  # the last lock parsed: (root, md5 of its bytes) -> its stages

@@ -23,9 +23,9 @@ from pathlib import Path
 
 from . import runtime
 from .atomic import replacing
-from .runs import Layout
-from .schema import fail
-from .settings import load_settings
+from .fields import fail
+from .layout import Layout
+from .params.settings import load_settings
 
 TEMPLATES = Path(__file__).parent / "templates"  # templates/page: the lab page, its stylesheet linked
 STYLESHEET = Path("notebooks/page.css")  # relative to the project root
@@ -159,11 +159,9 @@ def main(argv=None) -> None:
     if args.notebook is None:
         parser.error("a notebook is needed (or --stylesheet)")
     runtime.setup()
-    try:
+    with runtime.one_line_errors():
         layout = Layout.of(load_settings(args.params))
         check_inputs(args.notebook, layout)
-    except ValueError as error:
-        raise SystemExit(f"error: {error}") from None
     print(json.dumps({"notebook": args.notebook, "written": str(render(args.notebook, layout))}))
 
 

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import yaml
 
-from .runs import Layout, Run, grid
+from .layout import Layout, Run, grid
 
 # Files that hold wall-clock figures, and the stages that write them: they change on every rerun.
 TIMING_FILES = re.compile(r"^results/[^/]+/(timings/|latency/|figures/fig_inference/|figures/fig_training_efficiency/)")
@@ -104,7 +104,7 @@ def success_within_spread(run: Run) -> tuple[bool, str]:
 
 def runs_of(params: Path) -> tuple[list[Run], int]:
     """The profile's runs whose results HEAD holds, and its torch threads per run."""
-    from .settings import load_settings
+    from .params.settings import load_settings
 
     settings = load_settings(params)
     return [run for run in grid(settings, Layout.of(settings)) if committed(run.evaluation)], settings.train.threads

@@ -7,10 +7,12 @@ environment variables, GL backend, plotting backend and thread count.
                                      rasterised in the calling thread
     runtime.setup(threads=1)         torch's intra-op threads
     runtime.setup(plots=True)        matplotlib without a display
+    with runtime.one_line_errors():  every entry point's bad input: one line naming it, no traceback
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import importlib.util
@@ -21,6 +23,8 @@ import sys
 from pathlib import Path
 
 GL_BACKENDS = ("egl", "osmesa", "glfw")
+# What bad input raises: a settings or data check (`fields.fail`, ValueError) or a file that is not there.
+BAD_INPUT = (ValueError, FileNotFoundError)
 # The library each headless backend loads, and the Debian package that gives it (scripts/test-deps.sh).
 GL_LIBRARIES = {"egl": ("EGL", "libegl1"), "osmesa": ("OSMesa", "libosmesa6")}
 
@@ -45,6 +49,16 @@ def setup(*, gl: bool = False, threads: int | None = None, plots: bool = False) 
         import matplotlib
 
         matplotlib.use("Agg")
+
+
+@contextlib.contextmanager
+def one_line_errors(*more: type[Exception]):
+    """Bad input ends the process with its one-line message (`error: <file or key>: <what was expected>`)
+    instead of a traceback; `more` adds an entry point's own kinds (the sweep's DvcException)."""
+    try:
+        yield
+    except (*BAD_INPUT, *more) as error:
+        raise SystemExit(f"error: {error}") from None
 
 
 # glibc's malloc gives an allocation above its mmap threshold (32 MB at most) its own mapping and unmaps

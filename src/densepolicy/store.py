@@ -28,10 +28,10 @@ import zarr
 from zarr.storage import MemoryStore
 
 from .atomic import replacing
-from .schema import fail
+from .fields import fail
 
 if TYPE_CHECKING:
-    from .settings import DemoSettings, Settings
+    from .params.settings import DemoSettings, Settings
 
 
 def _digest(values: np.ndarray) -> str:

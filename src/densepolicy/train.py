@@ -36,11 +36,11 @@ from tqdm import tqdm
 from . import runtime
 from .atomic import check_writable, refused_writes, replace_together, replacing
 from .data import SequenceDataset
-from .lock import exclusive, run_lock
+from .layout import Run, check_run, run_of
+from .params.settings import Budget, OptimizerSettings, Settings, TrainSettings, load_settings
 from .policy import Policy
-from .runs import Run, check_run, run_of
-from .settings import Budget, OptimizerSettings, Settings, TrainSettings, load_settings
 from .store import array_shapes, check_shapes, check_store_made_with, manifest
+from .writer_lock import exclusive, run_lock
 
 if TYPE_CHECKING:
     from diffusers.training_utils import EMAModel
@@ -318,15 +318,13 @@ def main(argv=None) -> None:
     parser.add_argument("--seed", type=int, required=True)
     parser.add_argument("--params", default="params.yaml")
     args = parser.parse_args(argv)
-    try:
+    with runtime.one_line_errors():
         settings = load_settings(args.params)
         runtime.setup(threads=settings.train.threads)
         run = run_of(settings, args.variant, args.task, args.seed)
         check_run(settings, run)  # before the lock: its file is named after the run
         with exclusive(run_lock(run), f"run {run.name}"):
             train(run, settings)
-    except (ValueError, FileNotFoundError) as error:
-        raise SystemExit(f"error: {error}") from None
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ import torch
 from torch import nn
 
 from ..config import MODALITY_SPECS, ObsKey, PolicyConfig
-from ..schema import resolve
+from ..fields import resolve
 from .state import ProprioEncoder
 
 

@@ -14,9 +14,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
-from ..schema import resolve
+from ..fields import resolve
 
-# MetaWorld v3's task names (metaworld 3.1.1's ALL_V3_ENVIRONMENTS, checked by tests/test_envs.py),
+# MetaWorld v3's task names (metaworld 3.1.1's ALL_V3_ENVIRONMENTS, checked by tests/envs/test_envs.py),
 # listed here so that a task can be validated without importing MetaWorld.
 METAWORLD_TASKS = (
     "assembly-v3", "basketball-v3", "bin-picking-v3", "box-close-v3", "button-press-topdown-v3",

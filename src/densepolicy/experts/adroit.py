@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 
 from ..envs.adroit import PEN_DROP_Z, AdroitEnv
-from ..schema import build
+from ..fields import build
 from .mppi import MPPI
 from .settings import AdroitExpertSettings
 

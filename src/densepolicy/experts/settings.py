@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..schema import at_least, positive
+from ..fields import at_least, positive
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ Which class serves which method is `config.METHOD_SPECS[method].module`.
 from torch import nn
 
 from ..config import METHOD_SPECS, PolicyConfig
-from ..schema import resolve
+from ..fields import resolve
 
 
 def build_head(config: PolicyConfig) -> nn.Module:

@@ -28,12 +28,12 @@ from dvc.repo import Repo
 
 from .. import runtime
 from ..atomic import replacing
-from ..lock import LOCKS, exclusive, shared, sweep_lock
-from ..paramsfile import materialise
+from ..fields import build
+from ..layout import Layout
+from ..params.files import materialise
+from ..params.settings import Settings, SweepSettings, load_settings
 from ..progress import Status, estimates
-from ..runs import Layout
-from ..schema import build
-from ..settings import Settings, SweepSettings, load_settings
+from ..writer_lock import LOCKS, exclusive, shared, sweep_lock
 from .claims import Claims, DoneElsewhere, Elsewhere
 from .local import CHILD_ENV, Blocked, LocalPool
 from .plan import LOG_DIR, PendingStage, Plan, find_pending, in_run_order, log_path, missing_params, profile_plan

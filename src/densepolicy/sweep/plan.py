@@ -15,8 +15,8 @@ from dvc.parsing import JOIN
 from dvc.repo import Repo
 
 from ..envs import suite_of
-from ..runs import Layout, Run, grid
-from ..settings import Settings
+from ..layout import Layout, Run, grid
+from ..params.settings import Settings
 
 SWEPT_GROUPS = ("demos", "adroit_demos", "train", "evaluate", "train_extra", "evaluate_extra")
 LOG_DIR = Path(".scratch") / "sweep"

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import submitit
 
-from ..settings import SweepSettings
+from ..params.settings import SweepSettings
 from .local import StageFailed, run_stage
 from .plan import LOG_DIR, PendingStage, log_path
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .envs import check_task
-from .settings import Settings, check_seed
+from .params.settings import Settings, check_seed
 
 
 @dataclass(frozen=True)

@@ -1,13 +1,14 @@
 """Speed benchmarks on this machine, and what a point cloud holds.
 
-    python -m densepolicy.bench obs [--task bin-picking-v3] [--steps 200]
-    python -m densepolicy.bench train --params params-paper.yaml --variant dense-pointcloud [--steps 3]
-    python -m densepolicy.bench cloud --params params-paper.yaml [--task hammer-v3] [--steps 200]
-    python -m densepolicy.bench evaluate --params params-paper.yaml --variant dense-pointcloud \
+    python -m densepolicy.cost.bench obs [--task bin-picking-v3] [--steps 200]
+    python -m densepolicy.cost.bench train --params params-paper.yaml --variant dense-pointcloud [--steps 3]
+    python -m densepolicy.cost.bench cloud --params params-paper.yaml [--task hammer-v3] [--steps 200]
+    python -m densepolicy.cost.bench evaluate --params params-paper.yaml --variant dense-pointcloud \
         --task hammer-v3 [--episodes 6] [--workers 2]
-    python -m densepolicy.bench render --params params-evidence.yaml [--task hammer-v3] [--steps 200] [--repeats 3]
-    python -m densepolicy.bench step --params params-evidence.yaml --variants dense-pointcloud diffusion-pointcloud \
-        [--task hammer-v3] [--steps 5] [--repeats 3]
+    python -m densepolicy.cost.bench render --params params-evidence.yaml [--task hammer-v3] [--steps 200] \
+        [--repeats 3]
+    python -m densepolicy.cost.bench step --params params-evidence.yaml \
+        --variants dense-pointcloud diffusion-pointcloud [--task hammer-v3] [--steps 5] [--repeats 3]
 
 `obs` times an environment step and each part of its observations along a scripted-expert rollout.
 `cloud` follows a scripted-expert rollout of a MetaWorld task and counts, per step, the depth pixels
@@ -48,15 +49,15 @@ from pathlib import Path
 
 import numpy as np
 
-from . import runtime
-from .config import KERNELS
-from .settings import load_settings
+from .. import runtime
+from ..config import KERNELS
+from ..params.settings import load_settings
 
 
 def bench_obs(task: str, steps: int, env_settings: dict) -> dict[str, float]:
     """Median milliseconds per step of the simulation, each observation part, and the whole step."""
-    from .envs.metaworld import MetaWorldEnv
-    from .envs.observations import sample
+    from ..envs.metaworld import MetaWorldEnv
+    from ..envs.observations import sample
 
     times = defaultdict(list)
 
@@ -95,8 +96,8 @@ TABLE_TOP_Z = 0.005  # metres: MetaWorld's table top is the plane z = 0
 def cloud_contents(task: str, steps: int, env_settings: dict) -> dict[str, dict[str, float]]:
     """Per-step counts along an expert rollout (median, min, max): pixels in the crop, table pixels in it,
     table points among the sampled ones."""
-    from .envs.metaworld import MetaWorldEnv
-    from .envs.observations import pixel_rays, sample, unproject
+    from ..envs.metaworld import MetaWorldEnv
+    from ..envs.observations import pixel_rays, sample, unproject
 
     counts = defaultdict(list)
     with MetaWorldEnv(task, obs_keys=("point_cloud",), **env_settings) as env:
@@ -126,8 +127,8 @@ def untrained_policy(settings, variant: str, task: str, root: Path):
     paper's 10 demos of 200 steps), and the store's windows, on the CPU."""
     import torch
 
-    from .store import array_shapes, synthetic_store
-    from .train import fitted_policy
+    from ..store import array_shapes, synthetic_store
+    from ..train import fitted_policy
 
     store = synthetic_store(root / "bench.zarr", settings.task_shapes(task), task)
     return fitted_policy(settings.policy_config(variant, array_shapes(store)), store, torch.device("cpu"))
@@ -210,7 +211,7 @@ def time_observations(task: str, steps: int, env_settings: dict) -> dict:
     (episodes 0, 1, ... until `steps` observations), and one SHA-256 over every observation's bytes."""
     import hashlib
 
-    from .envs import make_env
+    from ..envs import make_env
 
     observe_ms, depth_ms, digest = [], [], hashlib.sha256()
     with make_env(task, obs_keys=("point_cloud", "agent_pos"), **env_settings) as env:
@@ -239,7 +240,7 @@ def bench_render(params: Path, task: str, steps: int, repeats: int) -> list[dict
     measured = {name: {"observe_ms": [], "depth_ms": [], "sha256": set()} for name, _ in RENDER_SETTINGS}
     for _ in range(repeats):
         for name, threads in RENDER_SETTINGS:
-            command = [sys.executable, "-m", "densepolicy.bench", "render-child", "--params", str(params),
+            command = [sys.executable, "-m", "densepolicy.cost.bench", "render-child", "--params", str(params),
                        "--task", task, "--steps", str(steps)]  # fmt: skip
             env = {**os.environ, "LP_NUM_THREADS": threads or str(os.cpu_count()), "OMP_NUM_THREADS": "1"}
             done = subprocess.run(command, env=env, capture_output=True, text=True)
@@ -299,7 +300,7 @@ def committed_step_seconds(settings, variant: str, task: str, layout=None) -> fl
     its steps per epoch), under `layout` (default: this checkout's), None where it has none."""
     import json
 
-    from .runs import Layout, Run
+    from ..layout import Layout, Run
 
     run = Run(variant, task, 0, layout or Layout.of(settings))
     if not (run.train_timing.is_file() and run.train_log.is_file()):
@@ -320,7 +321,7 @@ def bench_step(params: Path, variants: list[str], task: str, steps: int, repeats
     for _ in range(repeats):
         for variant in variants:
             for name, tunables, kernels in STEP_SETTINGS:
-                command = [sys.executable, "-m", "densepolicy.bench", "step-child", "--params", str(params),
+                command = [sys.executable, "-m", "densepolicy.cost.bench", "step-child", "--params", str(params),
                            "--variant", variant, "--task", task, "--steps", str(steps),
                            "--kernels", kernels]  # fmt: skip
                 env = {**os.environ, "GLIBC_TUNABLES": tunables, "OMP_NUM_THREADS": "1"}
@@ -350,8 +351,8 @@ def bench_evaluate(settings, variant: str, task: str, episodes: int, workers: in
     the stage pays it once per run), and the outcomes of both; with `evaluate.batch_episodes` > 1 also
     the episodes in lockstep batches, and how many outcomes the batch changed. The policy is untrained
     unless a `checkpoint` is given (a trained one succeeds, so its outcomes can change)."""
-    from .evaluate import evaluate_in_parallel, evaluate_policy
-    from .policy import load_policy
+    from ..evaluate import evaluate_in_parallel, evaluate_policy
+    from ..policy import load_policy
 
     path = checkpoint or root / "policy.safetensors"
     if checkpoint is None:
@@ -401,10 +402,8 @@ def main(argv=None) -> None:
     for flag in ("steps", "episodes", "workers", "repeats"):
         if getattr(args, flag) < 1:
             parser.error(f"--{flag}: expected an integer >= 1, got {getattr(args, flag)}")
-    try:
+    with runtime.one_line_errors():
         run_bench(args)
-    except (ValueError, FileNotFoundError) as error:  # bad params or task: one line, as every stage says it
-        raise SystemExit(f"error: {error}") from None
 
 
 def run_bench(args: argparse.Namespace) -> None:

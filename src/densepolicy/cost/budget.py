@@ -1,6 +1,6 @@
 """What a profile's grid will cost on this CPU, estimated from a measured profile's committed timings.
 
-    python -m densepolicy.budget params-evidence.yaml --measured params-cpu.yaml
+    python -m densepolicy.cost.budget params-evidence.yaml --measured params-cpu.yaml
 
 Per run: its epochs times the seconds per epoch that the measured profile's runs of the same variant
 and task took (an epoch costs about the same at any batch size or recipe, so a variant that is another's
@@ -20,10 +20,11 @@ import json
 from collections.abc import Callable
 from statistics import mean
 
-from .envs import suite_of
-from .evaluations import read_evaluation
-from .runs import Layout, Run, grid
-from .settings import Settings, load_settings
+from .. import runtime
+from ..envs import suite_of
+from ..evaluations import read_evaluation
+from ..layout import Layout, Run, grid
+from ..params.settings import Settings, load_settings
 
 REFERENCE = "dense-pointcloud"  # the variant whose task-to-task ratio scales a missing cell
 
@@ -161,10 +162,8 @@ def main(argv=None) -> None:
     parser.add_argument("params", help="the profile to estimate, e.g. params-evidence.yaml")
     parser.add_argument("--measured", default="params-cpu.yaml", help="the profile whose committed timings to use")
     args = parser.parse_args(argv)
-    try:
+    with runtime.one_line_errors():
         print(markdown(load_settings(args.params), load_settings(args.measured)))
-    except (ValueError, FileNotFoundError) as error:
-        raise SystemExit(f"error: {error}") from None
 
 
 if __name__ == "__main__":

@@ -3,7 +3,7 @@
     settings = load_settings("params.yaml")        every entry point, before any compute
     settings.train.epochs, settings.demo_settings("adroit-door"), settings.policy_config(variant, shapes)
 
-Every key has a type, a range and a docstring; the coercion is `schema.build`, the same that
+Every key has a type, a range and a docstring; the coercion is `fields.build`, the same that
 `PolicyConfig` uses. Unknown keys, missing sections, empty lists and out-of-range values fail with
 one line naming the key path:
 
@@ -20,11 +20,9 @@ import re
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from .config import KERNELS, METHOD_SPECS, MODALITY_SPECS, ImageEncoderConfig, PolicyConfig
-from .envs import CLOUD_FRAMES, SUITES, Suite, suite_of
-from .latency_heads import selected_heads
-from .paramsfile import read_params
-from .schema import (
+from ..config import KERNELS, METHOD_SPECS, MODALITY_SPECS, ImageEncoderConfig, PolicyConfig
+from ..envs import CLOUD_FRAMES, SUITES, Suite, suite_of
+from ..fields import (
     SettingsError,
     at_least,
     build,
@@ -37,6 +35,8 @@ from .schema import (
     positive,
     resolve,
 )
+from .files import read_params
+from .latency_heads import selected_heads
 
 PARAMS = Path("params.yaml")
 
@@ -662,7 +662,7 @@ def _check_variant_on_task(settings: Settings, name: str, config: PolicyConfig, 
 
 
 def load_settings(path: str | Path = PARAMS) -> Settings:
-    """The settings of a params file or profile (`paramsfile`: strict YAML, overlays laid over what they
+    """The settings of a params file or profile (`files`: strict YAML, overlays laid over what they
     extend); an error names the key path and, where it was written, the file and line."""
     path = Path(path)
     if not path.is_file():

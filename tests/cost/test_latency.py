@@ -9,13 +9,13 @@ import pytest
 import torch
 import yaml
 
-from densepolicy.latency import SMOKE_WIDTH, build, count_evaluations, main, measure_inference, write_json
-from densepolicy.latency_heads import HEADS, selected_heads
-from densepolicy.paramcount import n_params
+from densepolicy.cost.latency import SMOKE_WIDTH, build, count_evaluations, main, measure_inference, write_json
+from densepolicy.cost.paramcount import n_params
+from densepolicy.params.latency_heads import HEADS, selected_heads
 
 from conftest import tiny_params
 
-PARAMS = Path(__file__).resolve().parents[1] / "params.yaml"
+PARAMS = Path(__file__).resolve().parents[2] / "params.yaml"
 
 # Figure 2b at T = 128, written out here so that the test does not share the formula it checks.
 PASSES_AT_128 = {
@@ -120,7 +120,7 @@ def test_which_device_names_the_device_the_stage_would_time(capsys):
 def test_latency_is_the_median_and_90th_percentile_of_the_timed_calls(monkeypatch):
     # One call per repeat, 1 ms to 10 ms: the median 5.5 ms, the 90th percentile (linear) 9.1 ms.
     monkeypatch.setattr(
-        "densepolicy.latency.timed", lambda fns, warmup, repeats, device: np.arange(1, 11)[:, None] / 1e3
+        "densepolicy.cost.latency.timed", lambda fns, warmup, repeats, device: np.arange(1, 11)[:, None] / 1e3
     )
     latency = measure_inference(build(HEADS[0], 16, smoke=True), repeats=10, warmup=0, device=torch.device("cpu"))
     assert latency["median_ms"] == pytest.approx(5.5) and latency["p90_ms"] == pytest.approx(9.1)
@@ -135,7 +135,11 @@ def test_the_device_check_runs_in_smoke_mode_and_writes_its_budget(tmp_path):
     (tmp_path / "params.yaml").write_text(json.dumps(tiny_params(epochs=4, eval_every=2)))
     args = ["--device", "cpu", "--smoke", "--params", "params.yaml", "--out", "out"]
     done = subprocess.run(
-        [sys.executable, "-m", "densepolicy.gpucheck", *args], cwd=tmp_path, capture_output=True, text=True, timeout=600
+        [sys.executable, "-m", "densepolicy.cost.gpucheck", *args],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert done.returncode == 0, done.stderr[-3000:]
     (check,) = (tmp_path / "out").glob("*-check.json")

@@ -3,7 +3,7 @@ stage reads, and the order the local pool takes ready stages in (`in_run_order`)
 
 import json
 
-from densepolicy.runs import Layout, grid
+from densepolicy.layout import Layout, grid
 from densepolicy.sweep.plan import in_run_order, profile_plan
 
 from conftest import TASK, tiny_settings

@@ -9,11 +9,11 @@ import pytest
 import yaml
 
 from densepolicy.authors import SETTINGS, lookup
-from densepolicy.editorschema import SCHEMA_FILE, params_schema
-from densepolicy.paramsfile import read_params
-from densepolicy.settings import load_settings
+from densepolicy.params.files import read_params
+from densepolicy.params.json_schema import SCHEMA_FILE, params_schema
+from densepolicy.params.settings import load_settings
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 METAWORLD_SHAPES = {"action": (4,), "agent_pos": (4,), "state": (39,)}
 
 
@@ -124,7 +124,7 @@ def validator() -> jsonschema.Draft7Validator:
 
 def test_the_committed_schema_is_the_one_the_settings_make():
     assert json.loads((REPO / SCHEMA_FILE).read_text()) == params_schema(), (
-        f"stale: python -m densepolicy.editorschema > {SCHEMA_FILE}"
+        f"stale: python -m densepolicy.params --json-schema > {SCHEMA_FILE}"
     )
 
 

@@ -2,7 +2,7 @@
 
 The paper counts the action head alone, without the vision backbone, on one 512-d observation
 feature plus (for Dense and ACT) the proprio token, with d_model 512, 4 encoder layers, 8 heads,
-action dimension 10 and T = 16. `python -m densepolicy.paramcount` prints the README's table.
+action dimension 10 and T = 16. `python -m densepolicy.cost.paramcount` prints the README's table.
 """
 
 from __future__ import annotations
@@ -12,11 +12,11 @@ from pathlib import Path
 
 from torch import nn
 
-from . import paper
-from .config import PolicyConfig
-from .policy import Policy
+from .. import paper
+from ..config import PolicyConfig
+from ..policy import Policy
 
-PAPER_PARAMS = Path(__file__).resolve().parents[2] / "params-paper.yaml"
+PAPER_PARAMS = Path(__file__).resolve().parents[3] / "params-paper.yaml"
 METAWORLD_SIZES = {"action": (4,), "agent_pos": (4,), "state": (39,)}
 # HuggingFace BertConfig defaults the authors' BertModel inherits but never uses for actions.
 BERT_VOCAB, BERT_MAX_POSITIONS, BERT_TOKEN_TYPES = 30522, 512, 2
@@ -133,7 +133,7 @@ DP3_REPORTED_MILLIONS = 255
 
 def training_markdown(params: Path = PAPER_PARAMS) -> str:
     """Whole policies (encoder + head) at the paper profile's training settings, MetaWorld sizes."""
-    from .settings import load_settings
+    from ..params.settings import load_settings
 
     settings = load_settings(params)
     lines = [

@@ -5,8 +5,9 @@ import json
 
 import pytest
 
-from densepolicy import bench, evaluate
-from densepolicy.runs import Layout, Run
+from densepolicy import evaluate
+from densepolicy.cost import bench
+from densepolicy.layout import Layout, Run
 
 from conftest import TASK, tiny_params, tiny_settings
 

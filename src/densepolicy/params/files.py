@@ -1,7 +1,7 @@
 """Params files as every entry point reads them: strict YAML, and profiles written as overlays.
 
     params, lines = read_params("params-cpu.yaml")          the mapping `settings.load_settings` parses
-    python -m densepolicy.paramsfile params-cpu.yaml        the materialised file (`make repro PROFILE=cpu`)
+    python -m densepolicy.params params-cpu.yaml              the materialised file (`make repro PROFILE=cpu`)
 
 A profile holds only what it changes over the profile it extends:
 
@@ -25,17 +25,15 @@ settings error names.
 
 from __future__ import annotations
 
-import argparse
 import io
 import re
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
 from yaml.nodes import MappingNode, Node, ScalarNode
 
-from .schema import SettingsError
+from ..fields import SettingsError
 
 EXTENDS = "extends"
 SCALE = "scale"
@@ -254,22 +252,3 @@ def read_params(path: str | Path) -> tuple[dict, KeyLines]:
         raise SettingsError(
             f"{path}: {error.problem} (`{UNSET}` belongs in a profile that `{EXTENDS}` another)"
         ) from None
-
-
-def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description="Print a profile materialised: the files it extends, laid under it.")
-    parser.add_argument("profile", type=Path, help="a params file, e.g. params-cpu.yaml")
-    args = parser.parse_args(argv)
-    try:
-        text, _ = materialise(args.profile)
-    except (SettingsError, FileNotFoundError) as error:
-        raise SystemExit(f"error: {error}") from None
-    header = (
-        f"# Materialised from {args.profile} by `python -m densepolicy.paramsfile {args.profile}` "
-        "(`make repro PROFILE=...`);\n# edit the profile's own file for lasting changes. DVC tracks this file.\n"
-    )
-    sys.stdout.write(header + text)
-
-
-if __name__ == "__main__":
-    main()

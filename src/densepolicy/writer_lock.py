@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from .runs import Layout, Run
+    from .layout import Layout, Run
 
 LOCKS = Path(".scratch") / "locks"
 # How long a second writer waits for a holder that has the lock but has not written its name yet.

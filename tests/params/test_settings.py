@@ -5,12 +5,12 @@ from pathlib import Path
 import pytest
 import yaml
 
-from densepolicy.schema import SettingsError
-from densepolicy.settings import DemoSettings, load_settings, parse_settings
+from densepolicy.fields import SettingsError
+from densepolicy.params.settings import DemoSettings, load_settings, parse_settings
 
 from conftest import changed_params
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 PARAMS = yaml.safe_load((REPO / "params.yaml").read_text())
 
 

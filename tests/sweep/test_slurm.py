@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 
 from densepolicy import sweep
-from densepolicy.runs import Layout, Run
-from densepolicy.settings import parse_settings
+from densepolicy.layout import Layout, Run
+from densepolicy.params.settings import parse_settings
 from densepolicy.store import write_store
 from densepolicy.train import train
 
@@ -31,7 +31,7 @@ from test_sweep import ALL_RUNS, calls, pending_status, pipeline  # noqa: F401 (
 
 pytestmark = [pytest.mark.slurm, pytest.mark.xdist_group("slurm")]
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "slurm-local.sh"
+SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "slurm-local.sh"
 SLURM_CONF = Path(os.environ.get("SLURM_LOCAL_DIR", "/tmp/densepolicy-slurm")) / "slurm.conf"
 ARGS = ["--backend", "slurm", "--partition", "debug", "--cpus-per-task", "1", "--timeout-min", "5"]
 

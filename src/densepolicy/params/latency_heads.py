@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .config import METHOD_SPECS
-from .schema import fail
+from ..config import METHOD_SPECS
+from ..fields import fail
 
 
 @dataclass(frozen=True)

@@ -3,9 +3,9 @@
 from pathlib import Path
 
 from densepolicy import Policy
-from densepolicy.paramcount import bert_equivalent, head_parameters, profiling_config
+from densepolicy.cost.paramcount import bert_equivalent, head_parameters, profiling_config
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+README = Path(__file__).resolve().parents[2] / "README.md"
 
 
 def test_dense_as_a_bert_model_has_the_papers_28_77M():

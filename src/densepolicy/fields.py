@@ -163,7 +163,7 @@ def _convert(hint, value, path: str, meta: Mapping):
         if "choices" in meta:
             one_of(path, value, meta["choices"])
         return value
-    raise TypeError(f"{path}: schema cannot check the type {hint!r}")
+    raise TypeError(f"{path}: fields cannot check the type {hint!r}")
 
 
 def _in_range(value, meta: Mapping) -> bool:

@@ -1,6 +1,6 @@
 """A JSON Schema of params files for editors, made from the dataclasses that the loader checks them with.
 
-    python -m densepolicy.editorschema > params.schema.json
+    python -m densepolicy.params --json-schema > params.schema.json
 
 Every params file starts with `# yaml-language-server: $schema=params.schema.json`, so an editor with the YAML
 language server (VS Code's YAML extension, or any LSP client) completes keys, shows each key's docstring and
@@ -8,7 +8,7 @@ flags a wrong type, a value out of range, an unknown choice or a misspelt key as
 required: a profile that `extends` another holds only what it changes. The loader stays the authority, for
 the rules across sections (`settings._check_grid`, `_check_demos`) that a schema cannot state; `!unset` is
 YAML syntax the server needs declared (`yaml.customTags`, docs/pipeline-and-profiles.md).
-`tests/test_params.py` validates every committed params file against the committed schema, and checks that
+`tests/params/test_params.py` validates every committed params file against the committed schema, and checks that
 the schema is the one this module makes.
 """
 
@@ -17,17 +17,16 @@ from __future__ import annotations
 import ast
 import dataclasses
 import inspect
-import json
 import textwrap
 import types
 import typing
 from collections.abc import Mapping
 from functools import cache
 
-from .config import PolicyConfig
-from .envs import SUITES
-from .paramsfile import EXTENDS
-from .schema import field_types
+from ..config import PolicyConfig
+from ..envs import SUITES
+from ..fields import field_types
+from .files import EXTENDS
 from .settings import (
     ANCHOR_SECTIONS,
     POLICY_KEYS,
@@ -63,7 +62,7 @@ def field_docs(cls: type) -> dict[str, str]:
 
 
 def type_schema(hint, meta: Mapping = types.MappingProxyType({})) -> dict:
-    """JSON Schema of one field's type `hint` with its range and choices (`schema` field metadata)."""
+    """JSON Schema of one field's type `hint` with its range and choices (`fields` metadata)."""
     origin, args = typing.get_origin(hint), typing.get_args(hint)
     if origin in (typing.Union, types.UnionType):
         options = [type_schema(arg, meta) for arg in args if arg is not type(None)]
@@ -170,11 +169,3 @@ def params_schema() -> dict:
         },
         "additionalProperties": False,
     }  # fmt: skip
-
-
-def main() -> None:
-    print(json.dumps(params_schema(), indent=1))
-
-
-if __name__ == "__main__":
-    main()

@@ -1,6 +1,6 @@
 """Latency, parameters and training cost of every action head, and how inference grows with the horizon.
 
-    python -m densepolicy.latency [--device cuda] [--smoke]
+    python -m densepolicy.cost.latency [--device cuda] [--smoke]
 
 Reproduces the paper's Figure "Inference time & number of parameters of action heads" (the head
 alone on given observation features, batch 1, in the profiling configuration of `paramcount`)
@@ -23,14 +23,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import paper, runtime
-from .atomic import write_text
-from .config import METHOD_SPECS
-from .latency_heads import TimedHead, selected_heads
+from .. import paper, runtime
+from ..atomic import write_text
+from ..config import METHOD_SPECS
+from ..layout import Layout
+from ..params.latency_heads import TimedHead, selected_heads
+from ..params.settings import LatencySettings, load_settings
+from ..policy import Policy
 from .paramcount import bert_equivalent, head_parameters, profiling_config
-from .policy import Policy
-from .runs import Layout
-from .settings import LatencySettings, load_settings
 
 PAPER_HORIZON = 16
 
@@ -307,10 +307,8 @@ def main(argv=None) -> Path | None:
     if args.which_device:
         print(device_name(torch.device(args.device)))
         return None
-    try:
+    with runtime.one_line_errors():
         all_settings = load_settings(args.params)
-    except (ValueError, FileNotFoundError) as error:
-        raise SystemExit(f"error: {error}") from None
     settings, out = all_settings.latency, args.out or Layout.of(all_settings).latency
     if args.smoke:
         settings = dataclasses.replace(settings, **SMOKE_SETTINGS)

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from densepolicy import Policy, PolicyConfig
-from densepolicy.latency import count_evaluations
+from densepolicy.cost.latency import count_evaluations
 
 from conftest import tiny_batch
 

@@ -11,9 +11,9 @@ from densepolicy.demos import replay, rollout, start_stats
 from densepolicy.envs import SUITES, make_env
 from densepolicy.envs.adroit import AdroitEnv, door_success, orientation_similarity, pen_success, reset_seed
 from densepolicy.experts.mppi import MPPI, MPPIConfig
-from densepolicy.settings import load_settings, parse_settings
+from densepolicy.params.settings import load_settings, parse_settings
 
-PARAMS = Path(__file__).parents[1] / "params.yaml"
+PARAMS = Path(__file__).parents[2] / "params.yaml"
 SETTINGS = load_settings(PARAMS)
 make_expert = SUITES["adroit"].make_expert
 TINY_PLANNER = {"samples": 8, "horizon": 6, "knot_every": 3, "noise": 0.3, "temperature": 0.3, "threads": 1}

@@ -1,7 +1,7 @@
 """The device check: what the paper profile costs on a GPU, measured in one short run (`make gpu-check`).
 
-    python -m densepolicy.gpucheck                         on CUDA, the paper profile (at most ~8 minutes on an H100)
-    python -m densepolicy.gpucheck --device cpu --smoke    seconds: tiny heads, a few steps (the tests)
+    python -m densepolicy.cost.gpucheck                        on CUDA, the paper profile (~8 minutes on an H100)
+    python -m densepolicy.cost.gpucheck --device cpu --smoke   seconds: tiny heads, a few steps (the tests)
 
 1. The `latency` stage's measurements on the device (batch-1 latency of every head, the horizon
    sweep, parameter counts): results/<scale>/latency/<device>.json, which the inference notebook reads.
@@ -28,12 +28,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import latency, runtime
+from .. import runtime
+from ..layout import Layout
+from ..params.settings import Settings, load_settings
+from ..store import array_shapes, synthetic_store
+from ..train import fitted_policy
+from . import latency
 from .bench import training_step
-from .runs import Layout
-from .settings import Settings, load_settings
-from .store import array_shapes, synthetic_store
-from .train import fitted_policy
 
 TABLE_1_VARIANTS = ("dense-pointcloud", "diffusion-pointcloud", "dense-image", "diffusion-image")
 SMOKE = {"steps": 2, "episodes": 1, "episode_length": 10}
@@ -46,7 +47,7 @@ def demo_store(settings: Settings, task: str, layout: Layout, scratch: Path, smo
     if layout.demo_store(task).is_dir():
         return layout.demo_store(task), "project"
     try:
-        from .demos import generate
+        from ..demos import generate
 
         runtime.setup(gl=True)
         generate(task, settings.demo_settings(task), Layout(scratch), progress=False)
@@ -83,7 +84,7 @@ def time_training(settings: Settings, variant: str, store: Path, steps: int, pre
 
 def time_evaluation(settings: Settings, variant: str, store: Path, task: str, episodes: int, device) -> dict:
     """One test point's episodes with an untrained policy (the cost is the same), scaled to evaluate.episodes."""
-    from .evaluate import evaluate_policy
+    from ..evaluate import evaluate_policy
 
     policy, _ = fitted_policy(settings.policy_config(variant, array_shapes(store)), store, device)
     policy.eval()
@@ -154,10 +155,8 @@ def main(argv=None) -> Path:
     parser.add_argument("--out", type=Path, help="default: the profile's results/<scale>/latency")
     args = parser.parse_args(argv)
     runtime.setup()
-    try:
+    with runtime.one_line_errors():
         settings = load_settings(args.params)
-    except (ValueError, FileNotFoundError) as error:
-        raise SystemExit(f"error: {error}") from None
     out = args.out or Layout.of(settings).latency
     steps, episodes = (SMOKE["steps"], SMOKE["episodes"]) if args.smoke else (args.steps, args.episodes)
     if args.smoke:
