@@ -66,7 +66,10 @@ print("\\n".join([*plan.upstream, *(stage.name for wave in plan.waves for stage 
 MATERIALISE = """
 import sys
 from pathlib import Path
-from densepolicy.params.files import materialise
+try:
+    from densepolicy.params.files import materialise
+except ImportError:  # a base before the params package (5f7e7f8)
+    from densepolicy.paramsfile import materialise
 Path(sys.argv[2]).write_text(materialise(sys.argv[1])[0])
 """
 
