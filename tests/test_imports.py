@@ -48,3 +48,19 @@ def test_the_import_graph_has_no_cycles():
     assert graph.number_of_nodes() > 50 and graph.has_edge("densepolicy.sweep.cli", "densepolicy.sweep.plan")
     cycles = list(nx.simple_cycles(graph))
     assert not cycles, f"{len(cycles)} import cycles, for example {' -> '.join(cycles[0] + cycles[0][:1])}"
+
+
+def test_the_packages_import_one_another_one_way():
+    """Folded into its subpackage (`params`, `cost`, `sweep`, `heads`...), each module's arrows still never
+    lead back: a package that needs another is never needed by it. The top-level modules stay apart."""
+    graph = import_graph()
+
+    def part(module: str) -> str:
+        parts = module.split(".")
+        is_package = len(parts) > 1 and (PACKAGE / parts[1]).is_dir()
+        return ".".join(parts[:2]) if is_package else module
+
+    folded = nx.DiGraph((part(a), part(b)) for a, b in graph.edges if part(a) != part(b))
+    assert {"densepolicy.params", "densepolicy.cost", "densepolicy.sweep"} <= set(folded)
+    cycles = list(nx.simple_cycles(folded))
+    assert not cycles, f"{len(cycles)} package cycles, for example {' -> '.join(cycles[0] + cycles[0][:1])}"
