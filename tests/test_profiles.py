@@ -208,7 +208,6 @@ def test_no_committed_stage_of_a_profile_is_pending_in_a_fresh_clone(fresh_clone
     not be pending (its committed result would be recomputed), but for the ones STALE names. Stages the
     lock does not hold yet (a grid still running) are pending by design; the docs say what each profile
     still lacks."""
-    import networkx
     from dvc.repo import Repo
 
     from densepolicy.sweep import find_pending
@@ -217,15 +216,12 @@ def test_no_committed_stage_of_a_profile_is_pending_in_a_fresh_clone(fresh_clone
     (fresh_clone / "params.yaml").write_text(text)
     monkeypatch.chdir(fresh_clone)  # DVC resolves a stage's paths from the working directory
     with Repo(str(fresh_clone)) as repo:
-        graph = repo.index.graph
-        with repo.lock:  # as find_pending reads it: changed, or downstream of a changed stage
-            changed = {stage for stage in graph if stage.changed(allow_missing=True)}
-        stale = {s.addressing for s in changed | {d for s in changed for d in networkx.ancestors(graph, s)}}
         plan = find_pending(repo, allow_missing=True)
         stages = {stage.addressing for stage in repo.index.stages}
     # A committed demos stage that an uncommitted run needs is pending for that alone (it remakes a missing
     # store, the committed hash): the sweep's plan holds it, but it is not stale.
     pending = {*plan.upstream, *(stage.name for wave in plan.waves for stage in wave), *plan.after}
+    stale = plan.stale
     assert stale <= pending
     assert stale & set(LOCK) == STALE.get(name, set()), f"{name}: committed stages stale"
     scales = [read_params(REPO / profile)[0]["scale"] for profile in PROFILES]

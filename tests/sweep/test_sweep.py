@@ -345,6 +345,7 @@ def test_with_allow_missing_committed_runs_are_not_redone_and_missing_inputs_onl
         plan = sweep.find_pending(repo, allow_missing=True)
     assert [[stage.name for stage in wave] for wave in plan.waves] == [["train@b"], ["evaluate@b"]]
     assert plan.upstream == ["prepare"] and plan.after == ["aggregate"]
+    assert plan.stale == {"train@b", "evaluate@b", "aggregate"}  # prepare is pending for a missing output only
     (pipeline / "calls.txt").unlink()
     assert sweep.main([*BACKENDS["local-pool"], "--allow-missing"]) == 0
     assert sorted(calls(pipeline)) == ["evaluate@b", "train@b"]

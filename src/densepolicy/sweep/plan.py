@@ -36,6 +36,9 @@ class Plan:
     waves: list[list[PendingStage]]  # every stage of a wave needs only stages of earlier waves
     up_to_date: int = 0  # swept stages that are not pending
     after: list[str] = field(default_factory=list)  # the other pending stages, the final `dvc repro`'s
+    # Changed stages and those downstream of them, by name: pending on their own account, not only because
+    # a pending stage reads an output that is missing here (a fresh clone's demo stores).
+    stale: frozenset[str] = frozenset()
 
 
 def find_pending(repo: Repo, allow_missing: bool = False, force: bool = False) -> Plan:
@@ -61,6 +64,7 @@ def find_pending(repo: Repo, allow_missing: bool = False, force: bool = False) -
         changed = set(repo.status())
         pending = {stage for stage in graph if stage.addressing in changed}
     pending |= {downstream for stage in list(pending) for downstream in nx.ancestors(graph, stage)}
+    stale = frozenset(stage.addressing for stage in pending)
     if allow_missing:
         needed = list(pending)
         while needed:
@@ -85,7 +89,7 @@ def find_pending(repo: Repo, allow_missing: bool = False, force: bool = False) -
         for generation in nx.topological_generations(order)
     ]
     up_to_date = sum(_is_swept(stage.addressing) for stage in graph) - len(swept)
-    return Plan(_in_order(graph, upstream), waves, up_to_date, _in_order(graph, pending - swept - upstream))
+    return Plan(_in_order(graph, upstream), waves, up_to_date, _in_order(graph, pending - swept - upstream), stale)
 
 
 def _in_order(graph: nx.DiGraph, stages: set) -> list[str]:
