@@ -95,6 +95,18 @@ def test_typed_numbers_are_those_of_prose_alone():
     assert readme.typed_numbers(page) == ["41%", "400", "+5", "-2", "+11", "1.5"]
 
 
+@pytest.mark.parametrize("page", PAGES, ids=lambda page: str(page.relative_to(REPO)))
+def test_no_interval_of_a_difference_is_typed_in_prose(page):
+    """A difference with its interval is a result: prose quotes it from its block, so it cannot go stale."""
+    typed = readme.typed_differences(page.read_text())
+    assert not typed, f"{page.relative_to(REPO)}: typed by hand, quote them from their block: {typed}"
+
+
+def test_an_interval_of_a_difference_is_found_in_prose_but_not_in_quotes_or_counts():
+    page = "gains +5 [-2, +11] (t [-3, +12]); <!-- quote:b|c|d -->+1 [-1, +3]<!-- /quote -->; 4398 [3592, 4412]"
+    assert readme.typed_differences(page) == ["[-2, +11]", "[-3, +12]"]
+
+
 def test_a_missing_block_is_named():
     with pytest.raises(ValueError, match="no <!-- authors:begin -->"):
         readme.regenerate("no blocks here", ["authors"])

@@ -528,14 +528,27 @@ CODE = re.compile(r"```.*?```|`[^`\n]*`", re.S)
 NUMBER = re.compile(r"(?<![\w.#/-])[+-]?\d+(?:[.,]\d+)*%?(?![\w/])")
 
 
-def typed_numbers(text: str) -> list[str]:
-    """The numbers of a page's prose that no block or quote makes: outside blocks, quotes, code, comments and
-    link targets."""
+# A difference's interval: both bounds signed, as every comparison table writes them ("[-2, +11]").
+DIFFERENCE_INTERVAL = re.compile(r"\[[+-]\d+(?:\.\d+)?, [+-]\d+(?:\.\d+)?\]")
+
+
+def prose(text: str) -> str:
+    """A page's prose: what no block or quote makes, outside code, comments and link targets."""
     for name in names_in(text):
         text = pattern(name).sub("", text)
     text = QUOTE.sub("", text)
     text = re.sub(r"<!--.*?-->", "", CODE.sub("", text), flags=re.S)
-    return NUMBER.findall(re.sub(r"\]\([^)]*\)", "]", text))
+    return re.sub(r"\]\([^)]*\)", "]", text)
+
+
+def typed_numbers(text: str) -> list[str]:
+    """The numbers of a page's prose that no block or quote makes."""
+    return NUMBER.findall(prose(text))
+
+
+def typed_differences(text: str) -> list[str]:
+    """The intervals of differences typed in a page's prose: each should be a quote of the block it is from."""
+    return DIFFERENCE_INTERVAL.findall(prose(text))
 
 
 def main(argv=None) -> None:
@@ -547,7 +560,10 @@ def main(argv=None) -> None:
         counts = {page: len(typed_numbers(page.read_text())) for page in pages()}
         for page, count in counts.items():
             print(f"{page}: {count}")
-        print(f"in all: {sum(counts.values())} numbers typed by hand in README.md and docs/")
+        print(
+            f"in all: {sum(counts.values())} numbers typed by hand in README.md and docs/, of which "
+            f"{sum(len(typed_differences(page.read_text())) for page in counts)} intervals of differences"
+        )
         return
     held = set()
     for page in pages():
