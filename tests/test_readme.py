@@ -96,15 +96,19 @@ def test_typed_numbers_are_those_of_prose_alone():
 
 
 @pytest.mark.parametrize("page", PAGES, ids=lambda page: str(page.relative_to(REPO)))
-def test_no_interval_of_a_difference_is_typed_in_prose(page):
-    """A difference with its interval is a result: prose quotes it from its block, so it cannot go stale."""
-    typed = readme.typed_differences(page.read_text())
+def test_no_result_is_typed_in_prose(page):
+    """A difference with its interval, or a success rate with its std, is a result: prose quotes it from its
+    block, so it cannot go stale (as a ddof change or the shared-start bootstrap would leave it)."""
+    typed = readme.typed_results(page.read_text())
     assert not typed, f"{page.relative_to(REPO)}: typed by hand, quote them from their block: {typed}"
 
 
-def test_an_interval_of_a_difference_is_found_in_prose_but_not_in_quotes_or_counts():
-    page = "gains +5 [-2, +11] (t [-3, +12]); <!-- quote:b|c|d -->+1 [-1, +3]<!-- /quote -->; 4398 [3592, 4412]"
-    assert readme.typed_differences(page) == ["[-2, +11]", "[-3, +12]"]
+def test_a_typed_result_is_found_in_prose_but_not_in_quotes_counts_or_measurements():
+    page = (
+        "gains +5 [-2, +11] (t [-3, +12]), 31 ± 9; <!-- quote:b|c|d -->+1 [-1, +3]<!-- /quote -->; "
+        "4398 [3592, 4412] points; 0.382 ± 0.035 m"
+    )
+    assert readme.typed_results(page) == ["[-2, +11]", "[-3, +12]", "31 ± 9"]
 
 
 def test_a_missing_block_is_named():

@@ -528,8 +528,9 @@ CODE = re.compile(r"```.*?```|`[^`\n]*`", re.S)
 NUMBER = re.compile(r"(?<![\w.#/-])[+-]?\d+(?:[.,]\d+)*%?(?![\w/])")
 
 
-# A difference's interval: both bounds signed, as every comparison table writes them ("[-2, +11]").
-DIFFERENCE_INTERVAL = re.compile(r"\[[+-]\d+(?:\.\d+)?, [+-]\d+(?:\.\d+)?\]")
+# What the results tables write: a difference's interval, both bounds signed ("[-2, +11]"), and a success
+# rate's mean ± std over seeds, whole percents ("5 ± 7"; measurements elsewhere carry decimals or units).
+RESULT = re.compile(r"\[[+-]\d+(?:\.\d+)?, [+-]\d+(?:\.\d+)?\]|(?<![\d.])\d+ ± \d+(?![\d.])")
 
 
 def prose(text: str) -> str:
@@ -546,9 +547,10 @@ def typed_numbers(text: str) -> list[str]:
     return NUMBER.findall(prose(text))
 
 
-def typed_differences(text: str) -> list[str]:
-    """The intervals of differences typed in a page's prose: each should be a quote of the block it is from."""
-    return DIFFERENCE_INTERVAL.findall(prose(text))
+def typed_results(text: str) -> list[str]:
+    """The differences' intervals and success rates (mean ± std) typed in a page's prose: each should be a
+    quote of the block it is from."""
+    return RESULT.findall(prose(text))
 
 
 def main(argv=None) -> None:
@@ -562,7 +564,7 @@ def main(argv=None) -> None:
             print(f"{page}: {count}")
         print(
             f"in all: {sum(counts.values())} numbers typed by hand in README.md and docs/, of which "
-            f"{sum(len(typed_differences(page.read_text())) for page in counts)} intervals of differences"
+            f"{sum(len(typed_results(page.read_text())) for page in counts)} results (intervals, mean ± std)"
         )
         return
     held = set()
