@@ -10,7 +10,7 @@
 # SAME or DIFF per output; minutes on 2 cores. Quick's demo store must be in data/quick here (`make repro`).
 set -euo pipefail
 BASE=${1:?usage: scripts/prove-neutral.sh BASE}
-HERE=$(git rev-parse --show-toplevel); WORK=$(mktemp -d); trap 'rm -rf "$WORK"; git -C "$HERE" worktree remove --force "$WORK/base" 2>/dev/null || true' EXIT
+HERE=$(git rev-parse --show-toplevel); WORK=$(mktemp -d); trap 'git -C "$HERE" worktree remove --force "$WORK/base" 2>/dev/null; rm -rf "$WORK"' EXIT
 git clone -q "$HERE" "$WORK/new"; git -C "$HERE" worktree add -q --detach "$WORK/base" "$BASE"
 cd "$WORK/new"; ln -s "$HERE/.venv" .venv; mkdir -p data; cp -r "$HERE/data/quick" data/quick
 export PYTHONPATH=$WORK/new/src PY=$HERE/.venv/bin/python

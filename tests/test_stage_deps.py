@@ -20,11 +20,7 @@ def imported_closure(graph: nx.DiGraph, module: str) -> set[str]:
     closure = {module}
     while True:
         parents = {".".join(name.split(".")[:i]) for name in closure for i in range(1, name.count(".") + 1)}
-        eager = {
-            found
-            for parent in parents - closure
-            for found in imported(Path(source_of(parent, REPO)), known, late=False)
-        }
+        eager = {found for parent in parents - closure for found in imported(module_file(parent), known, late=False)}
         reached = {found for name in (closure - parents) | eager for found in nx.descendants(graph, name)}
         grown = closure | parents | eager | reached
         if grown == closure:
@@ -32,11 +28,14 @@ def imported_closure(graph: nx.DiGraph, module: str) -> set[str]:
         closure = grown
 
 
-def source_of(module: str, root: Path | None = None) -> str:
-    """The file of `module`, relative to the repository (or under `root`)."""
+def module_file(module: str) -> Path:
     path = PACKAGE.parent / module.replace(".", "/")
-    path = (path / "__init__.py") if path.is_dir() else path.with_suffix(".py")
-    return str(path if root else path.relative_to(PACKAGE.parents[1]))
+    return (path / "__init__.py") if path.is_dir() else path.with_suffix(".py")
+
+
+def source_of(module: str) -> str:
+    """The file of `module` as dvc.yaml names it, relative to the repository."""
+    return str(module_file(module).relative_to(PACKAGE.parents[1]))
 
 
 def missing_code_deps() -> dict[str, list[str]]:

@@ -124,7 +124,7 @@ def write_experiment(name: str, overrides: list[str], source: str, root: Path = 
     target.write_text(text)
     try:
         load_settings(target)
-    except (ValueError, FileNotFoundError):
+    except runtime.BAD_INPUT:
         target.unlink()
         raise
     return target

@@ -559,12 +559,13 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--typed", action="store_true", help="count the numbers in prose that nothing generates")
     if parser.parse_args(argv).typed:
-        counts = {page: len(typed_numbers(page.read_text())) for page in pages()}
+        texts = {page: page.read_text() for page in pages()}
+        counts = {page: len(typed_numbers(text)) for page, text in texts.items()}
         for page, count in counts.items():
             print(f"{page}: {count}")
         print(
             f"in all: {sum(counts.values())} numbers typed by hand in README.md and docs/, of which "
-            f"{sum(len(typed_results(page.read_text())) for page in counts)} results (intervals, mean ± std)"
+            f"{sum(len(typed_results(text)) for text in texts.values())} results (intervals, mean ± std)"
         )
         return
     held = set()
