@@ -2,6 +2,7 @@
 materialised profile is what DVC tracks, and every committed profile is whole (nothing it committed is
 pending in a fresh clone)."""
 
+import functools
 import shutil
 import subprocess
 from pathlib import Path
@@ -26,6 +27,11 @@ def scale_of(stage: str, scales: list[str]) -> str | None:
     key = stage.partition("@")[2]
     fitting = [scale for scale in scales if key == scale or key.startswith(f"{scale}-")]
     return max(fitting, key=len) if fitting else None
+
+
+@functools.cache
+def profile_scales() -> dict[str, str]:
+    return {name: read_params(REPO / name)[0]["scale"] for name in PROFILES}
 
 
 def lookup(params: dict, dotted: str):
@@ -224,6 +230,6 @@ def test_no_committed_stage_of_a_profile_is_pending_in_a_fresh_clone(fresh_clone
     stale = plan.stale
     assert stale <= pending
     assert stale & set(LOCK) == STALE.get(name, set()), f"{name}: committed stages stale"
-    scales = [read_params(REPO / profile)[0]["scale"] for profile in PROFILES]
-    committed = {stage for stage in LOCK if scale_of(stage, scales) == read_params(REPO / name)[0]["scale"]}
+    scales = profile_scales()
+    committed = {stage for stage in LOCK if scale_of(stage, list(scales.values())) == scales[name]}
     assert committed <= stages, f"{name}: lock entries of stages the profile no longer has"
