@@ -403,6 +403,50 @@ RECIPE_PROFILES = (
 )  # fmt: skip
 
 
+# What each profile is for, in the README's order; its size and what of it is committed come from its settings
+# and results (`_profiles`). Every params file must have a line here.
+PROFILE_PURPOSES = {
+    "params.yaml": "the default `make repro`: minutes on 2 cores, every stage kind runs",
+    "params-evidence.yaml": "the headline comparison: both heads under one recipe, DP3's top-5 protocol, the "
+    "pilot's budget, on Table 1's MetaWorld columns, and the paper's ablation (runs coming in: the items table above)",
+    "params-evidence-recipe.yaml": "3D Dense on Hammer under the authors' real-robot recipe instead",
+    "params-evidence-ourobs.yaml": "both heads on Hammer with our observations instead of DP3's",
+    "params-evidence-dp3.yaml": "is DP3-small a fair DP3? On Hammer, DP3's own Simple DP3 and DP3 at full width, "
+    "under `fast` kernels ([docs/dp3-comparison.md]("
+    "docs/dp3-comparison.md#is-dp3-small-a-fair-stand-in-for-dp3-evidence-dp3-issue-43"
+    "))",
+    "params-evidence-adroit.yaml": "the Adroit pilot: Door and Pen, both 3-D heads",
+    "params-evidence-2d.yaml": "the 2-D rows' pilot: 2D Dense and DP on Hammer",
+    "params-cpu-pilot.yaml": "the budget pilot: both heads on Hammer, a long schedule tested often",
+    "params-cpu.yaml": "the first CPU profile: two recipes (above)",
+    "params-cpu-plateau.yaml": "the cpu profile trained longer on Hammer: where each head stops rising",
+    "params-cpu-ourobs.yaml": "the cpu profile with our observations instead of DP3's",
+    "params-paper.yaml": "the authors' settings and DP3's protocol, for GPUs",
+}
+
+
+def _profiles() -> str:
+    """Each params file: its scale, what it is for, its epochs and seeds, and how many of its runs have a
+    committed evaluation."""
+    from .layout import Layout, grid
+    from .params.settings import load_settings
+
+    missing = sorted({path.name for path in Path(".").glob("params*.yaml")} - set(PROFILE_PURPOSES))
+    if missing:
+        raise ValueError(f"readme.PROFILE_PURPOSES: no line for {', '.join(missing)}; say what each profile is for")
+    lines = ["| profile | file | what it is for | epochs | seeds | runs evaluated |", "|---|---|---|---:|---:|---:|"]
+    for path, purpose in PROFILE_PURPOSES.items():
+        settings = load_settings(path)
+        runs = grid(settings, Layout.of(settings))
+        evaluated = sum(run.evaluation.is_file() for run in runs)
+        shown = f"`{path}` (as committed)" if path == "params.yaml" else f"`{path}`"
+        lines.append(
+            f"| `{settings.scale}` | {shown} | {purpose} | {settings.train.epochs} | {len(settings.train.seeds)} "
+            f"| {evaluated} of {len(runs)} |"
+        )
+    return "\n".join(lines)
+
+
 def _authors() -> str:
     from .authors import markdown
 
@@ -448,6 +492,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "budget-evidence-totals": _budget("params-evidence.yaml", tables=False),
     "budget-evidence-ablations": _budget("params-evidence-recipe.yaml", "params-evidence-ourobs.yaml"),
     "recipes": _recipes,
+    "profiles": _profiles,
     "authors": _authors,
     "paramcount": _paramcount,
 }
