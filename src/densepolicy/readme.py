@@ -158,8 +158,10 @@ def _headline_dp3() -> str:
             reading += " by the bootstrap over one seed's episodes (no t interval until 2 seeds a side)"
         return reading
 
+    # The answer's first words follow DP3's own reading against DP3-small: a "no" only where both intervals say so.
+    answer = "Not at this budget, on the evidence so far" if claim(w) == f"{w.variant} ahead" else "Not settled"
     return (
-        f"**Is DP3-small a DP3?** Not at this budget, on the evidence so far: DP3 at full width (UNet 512-1024-2048, "
+        f"**Is DP3-small a DP3?** {answer}: DP3 at full width (UNet 512-1024-2048, "
         f"{w.seeds} seed{'s' if w.seeds > 1 else ''} on {column}) scored {w.top5:.0f}% against DP3-small's "
         f"{w.reference_top5:.0f}% ({w.reference_seeds} seeds), {difference_text(w.difference, w.low, w.high)}: "
         f"{said(w, 'DP3', 'DP3-small')}. 3D Dense's {d.top5:.0f}% ({d.seeds} seeds) against it is "
