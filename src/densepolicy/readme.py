@@ -75,14 +75,20 @@ def _comparison(params: str, kind: str) -> Callable[[], str]:
     each ablation variant against Dense) with their 95% intervals."""
 
     def block() -> str:
-        from .comparison import table
-        from .layout import Layout
-        from .params.settings import load_settings
-
-        settings = load_settings(params)
-        return _markdown(table(settings, Layout.of(settings)), kind)
+        return _markdown(_table(params), kind)
 
     return block
+
+
+@cache
+def _table(params: str):
+    """`comparison.table` of one profile, computed once for the several blocks that show it (a bootstrap each)."""
+    from .comparison import table
+    from .layout import Layout
+    from .params.settings import load_settings
+
+    settings = load_settings(params)
+    return table(settings, Layout.of(settings))
 
 
 # The evidence's side profiles against it (`comparison.against`), each with the partners of its variants that
@@ -219,13 +225,12 @@ def _headline(params: str) -> Callable[[], str]:
 
         from . import paper
         from .aggregate import names
-        from .comparison import claim, table
-        from .layout import Layout
+        from .comparison import claim
         from .params.settings import load_settings
         from .plots import difference_text, interval_text
 
         settings = load_settings(params)
-        frame = table(settings, Layout.of(settings))
+        frame = _table(params)
         baseline = frame[frame.kind == "baseline"]
         avg = baseline[baseline.task == paper.AVG].iloc[0]
         tasks = baseline[baseline.task != paper.AVG]
@@ -456,9 +461,14 @@ def _authors() -> str:
 
 
 def _paramcount() -> str:
+    import torch
+
     from .cost.paramcount import markdown
 
-    return markdown()
+    # A count needs the shapes, not the values: on the meta device the 255M-parameter DP3 allocates and draws
+    # nothing (2.2 s for the block instead of 31 s here, the same text).
+    with torch.device("meta"):
+        return markdown()
 
 
 BLOCKS: dict[str, Callable[[], str]] = {
