@@ -93,10 +93,12 @@ endif
 test-deps:
 	@scripts/test-deps.sh
 
-# TEST_JOBS pytest-xdist workers (default: one per core; 0: no workers, one process). --dist loadgroup keeps
-# each xdist_group on one worker: the local Slurm's tests, and those sharing a module-scoped fixture (see
-# tests/conftest.py, which also starts the longest tests first: hence --no-loadscope-reorder).
-TEST_JOBS ?= $(shell nproc)
+# TEST_JOBS pytest-xdist workers (default: one more than the cores, since the suite waits on Slurm, process
+# start-up and disk for part of its time: on 2 cores 3 workers kept 183% of CPU busy and took 10 min 17 s where 2
+# took 11 min 21 s; 0: no workers, one process). --dist loadgroup keeps each xdist_group on one worker: the local
+# Slurm's tests, and those sharing a module-scoped fixture (see tests/conftest.py, which also starts the longest
+# tests first: hence --no-loadscope-reorder).
+TEST_JOBS ?= $(shell echo $$(( $$(nproc) + 1 )))
 PYTEST = MUJOCO_GL=$(MUJOCO_GL) $(VENV)/bin/python -m pytest -q -n $(TEST_JOBS) --dist loadgroup --no-loadscope-reorder
 
 test: venv test-deps
