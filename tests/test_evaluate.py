@@ -249,6 +249,15 @@ def test_aggregate_of_the_finished_runs_keeps_a_row_for_each_cell_still_to_come(
     assert pd.read_csv(layout.table_sim)["seeds"].tolist() == [1, 1]
 
 
+def test_a_grid_with_no_run_finished_is_a_table_of_cells_still_to_come(tmp_path, monkeypatch):
+    """The README's Table 1 draws a pilot's cells from its grid before any of its runs has finished."""
+    monkeypatch.chdir(tmp_path)
+    settings = parse_settings(tiny_params(variants=["dense-state", "diffusion-state"], seeds=[0]))
+    waiting = aggregate.table([], settings, grid(settings, Layout.of(settings)))
+    assert waiting["variant"].tolist() == ["dense-state", "diffusion-state"] and waiting["seeds"].tolist() == [0, 0]
+    assert waiting["top5_mean"].isna().all() and (waiting["task"] == TASK).all()
+
+
 def test_aggregate_names_the_first_missing_evaluation(workdir):
     params = tiny_settings(variants=["dense-state"], seeds=[0, 1])
     write_eval(Run("dense-state", TASK, 0, workdir), [0.5])

@@ -296,6 +296,28 @@ def test_a_cell_with_fewer_seeds_than_the_rest_says_how_many(tmp_path):
     assert ablation.loc[plots.DENSE_ABLATIONS["dense-pointcloud"], "Hammer"].startswith("ours: 40 ± 10\n")
 
 
+def test_no_text_of_a_table_figure_runs_over_its_cell(tmp_path, monkeypatch):
+    """Table 1's Avg cell is its longest: every cell's text fits inside its cell, however long its lines."""
+    drawn = {}
+
+    def keep(fig, path):
+        fig.canvas.draw()
+        drawn["fig"] = fig
+
+    monkeypatch.setattr(plots, "_save", keep)
+    cells = pd.DataFrame({"Hammer": ["ours: 41 ± 14\npaper: 100 ± 0", "ours: not yet\npaper: 76 ± 4"],
+                          "Avg": ["ours: 32 ± 8 (7/11 tasks)\npaper: 72 ± 4; same 7: 72\nvs DP3-small over 6:\n+6 [-1, +12]",
+                                  "a line far longer than any column's least width, of about seventy characters"]},
+                         index=["3D Dense", "DP3\n(ours: DP3-small (64-128-256))"])  # fmt: skip
+    plots.table_figure(cells, tmp_path / "table.png", title="Table 1")
+    fig = drawn["fig"]
+    renderer = fig.canvas.get_renderer()
+    table = fig.axes[0].tables[0]
+    for cell in table.get_celld().values():
+        text, box = cell.get_text().get_window_extent(renderer), cell.get_window_extent(renderer)
+        assert box.x0 <= text.x0 and text.x1 <= box.x1, cell.get_text().get_text()
+
+
 def test_the_ablation_table_has_both_condition_forms():
     """Each profile ablates the condition form its default is not: both rows, ours in the form's own row."""
     rows = [("dense-pointcloud", "hammer-v3", 3, 5.0, 6.0), ("dense_per_step-pointcloud", "hammer-v3", 3, 9.0, 8.0)]
@@ -448,7 +470,7 @@ def test_table_1_names_a_narrower_unet_than_dp3s_and_its_avg_carries_the_stratif
     # One seed has no std (ddof 1): its mean alone, and the Avg's std is undefined too.
     assert sim.loc["DP3\n(ours: DP3-small (64-128-256))", "Box Close"].startswith("ours: 45\n(1 of 3 seeds)\n")
     dense_avg = sim.loc["3D Dense", "Avg"]
-    assert dense_avg == "ours: 51 ± 13 (2/11 tasks)\npaper: 72 ± 4; same 2: 84\nvs DP3-small +14 [-1, +27]"
+    assert dense_avg == "ours: 51 ± 13 (2/11 tasks)\npaper: 72 ± 4; same 2: 84\nvs DP3-small over 2:\n+14 [-1, +27]"
     curves = table.assign(epoch=40, seed=0, success=table["top5_mean"])
     labels, colours = plots._labels(curves, plots.WALLCLOCK_VARIANTS)
     assert labels["diffusion-pointcloud"] == "DP3-small (64-128-256)" and labels["dense-pointcloud"] == "3D Dense"

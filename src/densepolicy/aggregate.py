@@ -10,7 +10,7 @@
     results/<scale>/timings/curves.csv   the same test points against the training hours spent to reach
                             them (from the runs' timings; a timing file, not a DVC output)
 
-Standard deviations are over seeds with ddof=0 (numpy's default, as DP3 reports).
+Standard deviations are over seeds with ddof 1 (the sample std; one seed has none).
 
     python -m densepolicy.aggregate --params params-cpu.yaml --markdown
 
@@ -123,7 +123,8 @@ def table(evaluations: list[dict], settings: Settings, to_come: list[Run] = ()) 
                 "epochs": ev["test_points"][-1]["epoch"],
             }
             for ev in evaluations
-        ]
+        ],
+        columns=["variant", "task", "seed", "top5", "final", "episodes", "epochs"],  # a grid with none finished
     )
     out = (
         runs.groupby(["variant", "task"], sort=False)

@@ -215,23 +215,30 @@ def _average(run: list, method: str) -> str:
 
 
 def _average_differences(comparisons: pd.DataFrame | None, variant: str, names: dict[str, str]) -> str:
-    """Lines "vs <baseline>: difference [interval]" from the baseline comparisons' Avg rows of `variant`."""
+    """Lines "vs <baseline> over <n tasks>:", then "difference [interval]", from the baseline comparisons' Avg
+    rows of `variant` (over the tasks both sides finished, which may be fewer than the row's own Avg)."""
     if comparisons is None:
         return ""
     rows = comparisons[(comparisons["kind"] == "baseline") & (comparisons["task"] == paper.AVG)
                        & (comparisons["variant"] == variant)]  # fmt: skip
     return "".join(
-        f"\nvs {names.get(r.reference, r.reference).split(' (')[0]} {difference_text(r.difference, r.low, r.high)}"
+        f"\nvs {names.get(r.reference, r.reference).split(' (')[0]} over {r.tasks}:\n"
+        f"{difference_text(r.difference, r.low, r.high)}"
         for r in rows.itertuples() if not np.isnan(r.difference)
     )  # fmt: skip
 
 
-def table_figure(cells: pd.DataFrame, path: str | Path, title: str, col_width: float = 1.25, row_height: float = 0.55):
-    """A text table as a PNG, for the figures folder and the README."""
+def table_figure(cells: pd.DataFrame, path: str | Path, title: str, row_height: float = 0.55):
+    """A text table as a PNG, for the figures folder and the README: each column, the row labels' too, as wide
+    as its longest line, so that no text runs over a cell's edge."""
     n_rows, n_cols = cells.shape
     lines = max(2, *(str(cell).count("\n") + 1 for cell in cells.to_numpy().flat))  # the tallest cell's
     row_height *= lines / 2
-    fig, ax = plt.subplots(figsize=(2.2 + col_width * n_cols, 0.9 + row_height * (n_rows + 1)))
+    characters = sum(
+        max(len(line) for cell in column for line in str(cell).split("\n"))
+        for column in [cells.index, *([name, *cells[name]] for name in cells.columns)]
+    )  # fmt: skip
+    fig, ax = plt.subplots(figsize=(1 + 0.065 * characters, 0.9 + row_height * (n_rows + 1)))  # 7.5 pt, padded
     ax.axis("off")
     drawn = ax.table(
         cellText=cells.to_numpy(),
@@ -240,13 +247,13 @@ def table_figure(cells: pd.DataFrame, path: str | Path, title: str, col_width: f
         loc="center",
         cellLoc="center",
     )
+    drawn.auto_set_column_width([-1, *range(n_cols)])
     drawn.auto_set_font_size(False)
     drawn.set_fontsize(7.5)
     drawn.scale(1, (11 * lines + 10) / 10)  # 3.2 for two lines, as every table had
     for (row, _), cell in drawn.get_celld().items():
         if row == 0:
             cell.set_text_props(weight="bold")
-        cell.set_text_props(wrap=True)
     ax.set_title(textwrap.fill(title, 160), fontsize=10)
     return _save(fig, path)
 

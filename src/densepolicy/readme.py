@@ -354,6 +354,45 @@ def _table1_items() -> str:
     return "\n".join(lines)
 
 
+# Table 1 at the evidence scale, every column: each profile fills the cells of its own grid (the MetaWorld 3-D
+# columns, the Adroit pilot, the 2-D pilot on Hammer); their grids are disjoint.
+TABLE1_PROFILES = ("params-evidence.yaml", "params-evidence-adroit.yaml", "params-evidence-2d.yaml")
+
+
+def _table1_whole() -> str:
+    """Table 1 as `plots.sim_table` draws it, from the finished runs of every profile in TABLE1_PROFILES ("not
+    yet" where a grid's runs are to come), with the evidence profile's Avg and its intervals (the Avg is over
+    whole cells only, so a pilot's one seed never enters it), in markdown: a row per task, a column per method
+    that has a run or a number in the paper, each cell's lines joined by <br>."""
+    import pandas as pd
+
+    from . import aggregate
+    from .layout import Layout, grid
+    from .params.settings import load_settings
+    from .plots import NOT_RUN, sim_table
+
+    frames, sources = [], []
+    for params in TABLE1_PROFILES:
+        settings = load_settings(params)
+        planned = grid(settings, Layout.of(settings))
+        done = aggregate.finished(planned)
+        to_come = [run for run in planned if run not in done]
+        frames.append(aggregate.table(aggregate.load_evaluations(done), settings, to_come))
+        sources.append(f"`{settings.scale}` {len(done)} of {len(planned)} runs")
+    cells = sim_table(pd.concat(frames, ignore_index=True), _table(TABLE1_PROFILES[0]))
+    empty = cells.map(lambda text: text.startswith((f"ours: {NOT_RUN}\n", "ours: not reproducible\n"))
+                      and text.endswith("paper: not in the paper")).all(axis=1)  # fmt: skip
+    cells = cells[~empty].T.map(lambda text: text.replace("\n", "<br>"))  # a task per row: 4 columns, not 12
+    cells.columns = [label.replace("\n", "<br>") for label in cells.columns]
+    note = (
+        'Top-5 success (%), mean ± std over seeds (ddof 1), ours above the paper\'s. "not yet": a cell of a'
+        ' grid whose runs are to come; "not run": in no grid at this scale. Finished so far: '
+        + ", ".join(sources)
+        + "."
+    )
+    return note + "\n\n" + _table_markdown(cells)
+
+
 def _markdown(comparisons, kind: str) -> str:
     """The comparisons of one kind as the notebooks show them (`plots.comparison_table`), in markdown."""
     from .plots import comparison_table
@@ -500,6 +539,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "comparison-evidence-scorings": _scorings("params-evidence.yaml"),
     "readings-evidence": _readings("params-evidence.yaml"),
     "table1-items": _table1_items,
+    "table1-evidence": _table1_whole,
     "budget-evidence": _budget("params-evidence.yaml"),
     "budget-evidence-totals": _budget("params-evidence.yaml", tables=False),
     "budget-evidence-ablations": _budget("params-evidence-recipe.yaml", "params-evidence-ourobs.yaml"),
