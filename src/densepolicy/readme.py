@@ -361,25 +361,38 @@ TABLE1_PROFILES = ("params-evidence.yaml", "params-evidence-adroit.yaml", "param
 
 def _table1_whole() -> str:
     """Table 1 as `plots.sim_table` draws it, from the finished runs of every profile in TABLE1_PROFILES ("not
-    yet" where a grid's runs are to come), with the evidence profile's Avg and its intervals (the Avg is over
-    whole cells only, so a pilot's one seed never enters it), in markdown: a row per task, a column per method
-    that has a run or a number in the paper, each cell's lines joined by <br>."""
+    yet" where a grid's runs are to come), in markdown: a row per task, a column per method that has a run or a
+    number in the paper, each cell's lines joined by <br>. Each Avg, and Dense's difference from each baseline
+    with its intervals (`comparison.average`, stratified by task), is over the cells that have the table's most
+    seeds, from whichever profile: a pilot's first seed enters neither."""
     import pandas as pd
 
-    from . import aggregate
+    from . import aggregate, comparison
     from .layout import Layout, grid
     from .params.settings import load_settings
     from .plots import NOT_RUN, sim_table
 
-    frames, sources = [], []
+    frames, sources, done, contrasts = [], [], {}, {}
     for params in TABLE1_PROFILES:
         settings = load_settings(params)
-        planned = grid(settings, Layout.of(settings))
-        done = aggregate.finished(planned)
-        to_come = [run for run in planned if run not in done]
-        frames.append(aggregate.table(aggregate.load_evaluations(done), settings, to_come))
-        sources.append(f"`{settings.scale}` {len(done)} of {len(planned)} runs")
-    cells = sim_table(pd.concat(frames, ignore_index=True), _table(TABLE1_PROFILES[0]))
+        planned = [run for run in grid(settings, Layout.of(settings)) if not run.extra]
+        finished = aggregate.finished(planned)
+        to_come = [run for run in planned if run not in finished]
+        frames.append(aggregate.table(aggregate.load_evaluations(finished), settings, to_come))
+        sources.append(f"`{settings.scale}` {len(finished)} of {len(planned)} runs")
+        done |= comparison.finished_successes(finished)
+        contrasts |= dict.fromkeys(c for c in comparison.contrasts(settings) if c[0] == "baseline")
+    table = pd.concat(frames, ignore_index=True)
+    seeds = int(table["seeds"].max())
+    tasks = list(dict.fromkeys(table["task"]))
+    averages = [
+        comparison.average(kind, variant, reference, {
+            task: (done[variant, task], done[reference, task]) for task in tasks
+            if len(done.get((variant, task), [])) == len(done.get((reference, task), [])) == seeds
+        })
+        for kind, variant, reference in contrasts
+    ]  # fmt: skip
+    cells = sim_table(table, pd.DataFrame(averages, columns=comparison.COLUMNS))
     empty = cells.map(lambda text: text.startswith((f"ours: {NOT_RUN}\n", "ours: not reproducible\n"))
                       and text.endswith("paper: not in the paper")).all(axis=1)  # fmt: skip
     cells = cells[~empty].T.map(lambda text: text.replace("\n", "<br>"))  # a task per row: 4 columns, not 12
