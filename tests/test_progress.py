@@ -24,6 +24,13 @@ def test_a_stage_log_s_progress_is_its_last_progress_bar_state(tmp_path):
         "\rrun:   0%|   | 0/4 [00:00<?]\r  eval:  50%|#  | 1/2 [00:01<00:01]\rrun:  25%|#  | 1/4 [00:02<00:06]\r  eval:   0%|   | 0/2 [00:00<?]"
     )
     assert progress.log_progress(log) == ("run", 1, 4)
+    # A long log whose last TAIL_BYTES start inside a state's description: the last whole state, not the cut one.
+    bar = "\rdense-pointcloud/adroit-door/seed0:  {0}%|#  | {0}/400 [00:01<01:00,  9.4s/it, loss=0.06]"
+    text = "".join(bar.format(k) for k in range(100, 200))  # states of one length
+    text += " " * ((len("\rdense-p") - (len(text) - progress.TAIL_BYTES)) % len(bar.format(100)))
+    assert text[len(text) - progress.TAIL_BYTES :].startswith("ointcloud/adroit-door/seed0:")
+    log.write_text(text)
+    assert progress.log_progress(log) == ("dense-pointcloud/adroit-door/seed0", 199, 400)
     log.write_text("no bar yet\n")
     assert progress.log_progress(log) is None and progress.log_progress(tmp_path / "missing.log") is None
 

@@ -65,15 +65,21 @@ def estimates(commands: dict[str, str], layout: Layout) -> dict[str, float | Non
     return {name: seconds if seconds is not None else means.get(kinds[name]) for name, seconds in recorded.items()}
 
 
+TAIL_BYTES = 8192  # a log's end that `log_progress` reads: some 50 states of a training bar
+
+
 def log_progress(log: Path) -> tuple[str, int, int] | None:
     """(description, done, total) of the outermost progress bar's last state in a stage's log: of nested
     bars (evaluation: test points, then episodes) the one that appears first."""
     try:
         with log.open("rb") as file:
-            file.seek(max(0, log.stat().st_size - 8192))
+            start = max(0, log.stat().st_size - TAIL_BYTES)
+            file.seek(start)
             tail = file.read().decode(errors="replace")
     except FileNotFoundError:
         return None
+    if start:  # the tail's first state may begin inside its description: from the first state it holds whole
+        tail = tail[min((i for i in (tail.find("\r"), tail.find("\n")) if i >= 0), default=len(tail)) :]
     states = list(TQDM_STATE.finditer(tail))
     if not states:
         return None
