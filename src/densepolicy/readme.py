@@ -399,7 +399,7 @@ def _table1_whole() -> str:
     cells.columns = [label.replace("\n", "<br>") for label in cells.columns]
     note = (
         'Top-5 success (%), mean ± std over seeds (ddof 1), ours above the paper\'s. "not yet": a cell of a'
-        ' grid whose runs are to come; "not run": in no grid at this scale. Finished so far: '
+        ' grid whose runs are to come; "not run": in no grid at this scale. Table 1\'s runs finished so far: '
         + ", ".join(sources)
         + "."
     )
