@@ -307,7 +307,7 @@ def test_no_text_of_a_table_figure_runs_over_its_cell(tmp_path, monkeypatch):
     monkeypatch.setattr(plots, "_save", keep)
     cells = pd.DataFrame({"Hammer": ["ours: 41 ± 14\npaper: 100 ± 0", "ours: not yet\npaper: 76 ± 4"],
                           "Avg": ["ours: 32 ± 8 (7/11 tasks)\npaper: 72 ± 4; same 7: 72\nvs DP3-small over 6:\n+6 [-1, +12]",
-                                  "a line far longer than any column's least width, of about seventy characters"]},
+                                  "a line far longer than the others of its column, some seventy-five characters in all"]},
                          index=["3D Dense", "DP3\n(ours: DP3-small (64-128-256))"])  # fmt: skip
     plots.table_figure(cells, tmp_path / "table.png", title="Table 1")
     fig = drawn["fig"]
