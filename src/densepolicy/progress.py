@@ -79,7 +79,8 @@ def log_progress(log: Path) -> tuple[str, int, int] | None:
     except FileNotFoundError:
         return None
     if start:  # the tail's first state may begin inside its description: from the first state it holds whole
-        tail = tail[min((i for i in (tail.find("\r"), tail.find("\n")) if i >= 0), default=len(tail)) :]
+        line_end = re.search(r"[\r\n]", tail)
+        tail = tail[line_end.start() :] if line_end else ""
     states = list(TQDM_STATE.finditer(tail))
     if not states:
         return None

@@ -367,10 +367,10 @@ def _table1_whole() -> str:
     seeds, from whichever profile: a pilot's first seed enters neither."""
     import pandas as pd
 
-    from . import aggregate, comparison
+    from . import aggregate, comparison, paper
     from .layout import Layout, grid
     from .params.settings import load_settings
-    from .plots import NOT_RUN, sim_table
+    from .plots import sim_table
 
     frames, sources, done, contrasts = [], [], {}, {}
     for params in TABLE1_PROFILES:
@@ -393,9 +393,10 @@ def _table1_whole() -> str:
         for kind, variant, reference in contrasts
     ]  # fmt: skip
     cells = sim_table(table, pd.DataFrame(averages, columns=comparison.COLUMNS))
-    empty = cells.map(lambda text: text.startswith((f"ours: {NOT_RUN}\n", "ours: not reproducible\n"))
-                      and text.endswith("paper: not in the paper")).all(axis=1)  # fmt: skip
-    cells = cells[~empty].T.map(lambda text: text.replace("\n", "<br>"))  # a task per row: 4 columns, not 12
+    ran = set(table["variant"])
+    shown = [label for label, (method, variant) in zip(cells.index, paper.SIM_ROWS.items())
+             if method in paper.TABLE_SIM or variant in ran]  # sim_table's rows, in SIM_ROWS' order  # fmt: skip
+    cells = cells.loc[shown].T.map(lambda text: text.replace("\n", "<br>"))  # a task per row: 4 columns, not 12
     cells.columns = [label.replace("\n", "<br>") for label in cells.columns]
     note = (
         'Top-5 success (%), mean ± std over seeds (ddof 1), ours above the paper\'s. "not yet": a cell of a'
