@@ -75,3 +75,47 @@ def test_the_render_bench_times_each_rasteriser_setting_in_its_own_process_and_c
     assert len({digest for row in rows for digest in row["sha256"]}) == 1
     bench.print_render_table(rows, argparse.Namespace(params=params, task=TASK, repeats=1, steps=4))
     assert "observations' bytes the same in every process" in capsys.readouterr().out
+
+
+def image_params(tmp_path) -> tuple:
+    """tiny_params with an image variant of Dense (the tiny head, a 20-pixel crop of params.yaml's 48)."""
+    params = tiny_params()
+    params["variants"]["dense-image"] = params["variants"]["dense-state"] | {
+        "modality": "image", "encoder": {"cameras": ["image"], "crop_size": 20},
+    }  # fmt: skip
+    path = tmp_path / "params.yaml"
+    path.write_text(json.dumps(params))
+    return path, params
+
+
+def test_a_cheaper_image_size_reaches_every_tasks_images_and_only_the_image_variants_crops(tmp_path):
+    from densepolicy.params.settings import parse_settings
+
+    _, params = image_params(tmp_path)
+    smaller = bench.at_image_size(parse_settings(params), 24, 16)
+    assert smaller.task_shapes(TASK)["image"] == (24, 24, 3)
+    assert smaller.demo_settings("adroit-door").image_size == 24  # a suite section's own tasks too
+    assert smaller.variants["dense-image"].encoder["crop_size"] == 16
+    assert "crop_size" not in smaller.variants["dense-state"].encoder
+
+
+@pytest.mark.parametrize("text", ["84", "76/84", "84/0", "a/b", "84/76/1"])
+def test_an_image_size_is_an_image_and_a_crop_no_larger(text):
+    with pytest.raises(argparse.ArgumentTypeError, match="expected IMAGE/CROP"):
+        bench.image_size(text)
+
+
+def test_the_image_size_bench_times_each_size_in_its_own_process_and_prices_a_run(tmp_path, capsys):
+    path, _ = image_params(tmp_path)
+    sizes = [(24, 20), (16, 12)]
+    rows = bench.bench_image_size(path, ["dense-image"], TASK, sizes, steps=1, repeats=1)
+    assert [(row["image"], row["crop"]) for row in rows] == sizes
+    assert all(row["step_s"] > 0 and row["inference_s"] > 0 and row["actions_per_call"] == 4 for row in rows)
+    settings = bench.load_settings(path)
+    bench.print_image_size_table(rows, settings, argparse.Namespace(params=path, task=TASK, repeats=1, steps=1,
+                                                                    steps_per_epoch=3))  # fmt: skip
+    first, second = capsys.readouterr().out.splitlines()[-2:]
+    assert first.split()[:2] == ["dense-image", "24/20"] and first.endswith("1.00x")
+    assert second.split()[:2] == ["dense-image", "16/12"]
+    with pytest.raises(ValueError, match="dense-state is not an image variant"):
+        bench.bench_image_size(path, ["dense-state"], TASK, sizes, steps=1, repeats=1)

@@ -9,6 +9,9 @@
         [--repeats 3]
     python -m densepolicy.cost.bench step --params params-evidence.yaml \
         --variants dense-pointcloud diffusion-pointcloud [--task hammer-v3] [--steps 5] [--repeats 3]
+    python -m densepolicy.cost.bench image-size --params params-evidence-2d.yaml \
+        --variants dense-image diffusion-image --task hammer-v3 [--sizes 84/76 64/58 48/44] [--steps 3] \
+        [--repeats 2] [--steps-per-epoch 11]
 
 `obs` times an environment step and each part of its observations along a scripted-expert rollout.
 `cloud` follows a scripted-expert rollout of a MetaWorld task and counts, per step, the depth pixels
@@ -25,6 +28,10 @@ under three settings side by side, each in a fresh process, interleaved `--repea
 default allocator with `exact` kernels (what every committed run had), freed memory kept
 (`runtime.keep_freed_memory`, the default since issue 42) with `exact`, and kept with `fast`. It prints
 the allocator's page faults per step too, so that a regression of either shows.
+`image-size` times a training step and an inference call of each image variant at each `--sizes` image/crop
+(84/76 is Diffusion Policy's and DP3's), each size a fresh process, interleaved `--repeats` times, and prices a
+run of the profile's budget at each size: what a cheaper image would save, before a pilot at it says what it costs
+in success.
 `render` times the point-cloud observation (depth frame, unprojection, crop, sampling) and its depth
 frame along expert rollouts, with llvmpipe's rasteriser threads at Mesa's default (one per core) and
 with none (`runtime.rasterise_in_calling_thread`, the default), each in a fresh process, interleaved
@@ -345,6 +352,79 @@ def bench_step(params: Path, variants: list[str], task: str, steps: int, repeats
     return out
 
 
+def at_image_size(settings, image: int, crop: int):
+    """The profile with every task's images `image` pixels square and every image variant's crop `crop`."""
+    from dataclasses import replace
+
+    suites = {name: replace(section, shared=section.shared | {"image_size": image},
+                            per_task={task: own | {"image_size": image} if "image_size" in own else own
+                                      for task, own in section.per_task.items()})
+              for name, section in settings.suites.items()}  # fmt: skip
+    variants = {name: replace(variant, encoder=variant.encoder | {"crop_size": crop}) if variant.modality == "image"
+                else variant for name, variant in settings.variants.items()}  # fmt: skip
+    return replace(settings, demos=replace(settings.demos, image_size=image), suites=suites, variants=variants)
+
+
+def time_image_size(settings, variants: list[str], task: str, steps: int, root: Path) -> dict:
+    """One process's seconds per training step (`time_steps`, the profile's kernels) and per inference call (one
+    observation window, `steps` calls after one warm-up) of each variant, and the actions a call executes."""
+    from functools import partial
+
+    import torch
+
+    out = {}
+    for variant in variants:
+        measured = time_steps(settings, variant, task, steps, settings.train.kernels, root / variant)
+        policy, dataset = untrained_policy(settings, variant, task, root / f"{variant}-inference")
+        policy.eval()
+        obs = dataset.batch(torch.tensor([0]))["obs"]
+        infer = partial(policy.predict_action, obs)
+        infer()
+        out[variant] = {"step_s": measured["seconds"], "inference_s": [_seconds(infer) for _ in range(steps)],
+                        "actions_per_call": policy.config.n_action_steps}  # fmt: skip
+    return out
+
+
+def bench_image_size(params: Path, variants: list[str], task: str, sizes: list[tuple[int, int]], steps: int,
+                     repeats: int) -> list[dict]:  # fmt: skip
+    """`time_image_size` at every size, each a child process with the allocator the stages run with, `repeats`
+    rounds, sizes interleaved: a row per variant and size with its medians."""
+    import json
+    import subprocess
+    import sys
+
+    settings = load_settings(params)
+    for variant in variants:
+        if settings.variant(variant).modality != "image":
+            raise ValueError(f"--variants: {variant} is not an image variant")
+    samples = {(variant, size): {"step_s": [], "inference_s": []} for variant in variants for size in sizes}
+    actions = {}
+    for _ in range(repeats):
+        for image, crop in sizes:
+            command = [sys.executable, "-m", "densepolicy.cost.bench", "image-size-child", "--params", str(params),
+                       "--variants", *variants, "--task", task, "--steps", str(steps),
+                       "--sizes", f"{image}/{crop}"]  # fmt: skip
+            env = {**os.environ, "GLIBC_TUNABLES": runtime.KEEP_FREED_MEMORY, "OMP_NUM_THREADS": "1"}
+            done = subprocess.run(command, env=env, capture_output=True, text=True)
+            if done.returncode:
+                raise RuntimeError(f"{image}/{crop}: {done.stderr.strip().splitlines()[-1]}")
+            for variant, measured in json.loads(done.stdout.splitlines()[-1]).items():
+                for key in ("step_s", "inference_s"):
+                    samples[variant, (image, crop)][key] += measured[key]
+                actions[variant] = measured["actions_per_call"]
+    return [{"variant": variant, "image": image, "crop": crop, "step_s": float(np.median(measured["step_s"])),
+             "inference_s": float(np.median(measured["inference_s"])), "actions_per_call": actions[variant]}
+            for (variant, (image, crop)), measured in samples.items()]  # fmt: skip
+
+
+def image_size(text: str) -> tuple[int, int]:
+    """`84/76` -> (84, 76): an image size and its crop, the crop no larger than the image."""
+    image, slash, crop = text.partition("/")
+    if not (slash and image.isdigit() and crop.isdigit() and 0 < int(crop) <= int(image)):
+        raise argparse.ArgumentTypeError(f"expected IMAGE/CROP, 0 < CROP <= IMAGE (for example 84/76), got {text!r}")
+    return int(image), int(crop)
+
+
 def bench_evaluate(settings, variant: str, task: str, episodes: int, workers: int, root: Path,
                    checkpoint: Path | None = None) -> dict[str, float]:  # fmt: skip
     """Seconds per evaluation episode, serial and on `workers` processes (their start-up included, as
@@ -385,8 +465,9 @@ def bench_evaluate(settings, variant: str, task: str, episodes: int, workers: in
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument(
-        "what", choices=["obs", "train", "cloud", "evaluate", "step", "step-child", "render", "render-child"]
-    )
+        "what", choices=["obs", "train", "cloud", "evaluate", "step", "step-child", "render", "render-child",
+                 "image-size", "image-size-child"],
+    )  # fmt: skip
     parser.add_argument("--variant", default="dense-pointcloud")
     parser.add_argument("--variants", nargs="+", default=["dense-pointcloud", "diffusion-pointcloud"],
                         help="step: the variants to time")  # fmt: skip
@@ -398,10 +479,14 @@ def main(argv=None) -> None:
     parser.add_argument("--episodes", type=int, default=6, help="evaluate: episodes per timing")
     parser.add_argument("--workers", type=int, default=2, help="evaluate: worker processes beside the serial run")
     parser.add_argument("--checkpoint", type=Path, help="evaluate: a saved policy of the variant (default: untrained)")
+    parser.add_argument("--sizes", nargs="+", type=image_size, default=[(84, 76), (64, 58), (48, 44)],
+                        help="image-size: IMAGE/CROP pairs, the first the others are priced against")  # fmt: skip
+    parser.add_argument("--steps-per-epoch", type=int, default=11,
+                        help="image-size: steps of an epoch, to price a run (Hammer's at batch 64: 11)")  # fmt: skip
     args = parser.parse_args(argv)
-    for flag in ("steps", "episodes", "workers", "repeats"):
+    for flag in ("steps", "episodes", "workers", "repeats", "steps_per_epoch"):
         if getattr(args, flag) < 1:
-            parser.error(f"--{flag}: expected an integer >= 1, got {getattr(args, flag)}")
+            parser.error(f"--{flag.replace('_', '-')}: expected an integer >= 1, got {getattr(args, flag)}")
     with runtime.one_line_errors():
         run_bench(args)
 
@@ -415,6 +500,19 @@ def run_bench(args: argparse.Namespace) -> None:
             measured = time_steps(load_settings(args.params), args.variant, args.task, args.steps, args.kernels,
                                   Path(root))  # fmt: skip
         print(json.dumps(measured))
+        return
+    if args.what == "image-size-child":  # one size of `image-size`, in the process `bench_image_size` started
+        import json
+
+        runtime.setup(threads=1)
+        ((image, crop),) = args.sizes
+        settings = at_image_size(load_settings(args.params), image, crop)
+        with tempfile.TemporaryDirectory() as root:
+            print(json.dumps(time_image_size(settings, args.variants, args.task, args.steps, Path(root))))
+        return
+    if args.what == "image-size":
+        rows = bench_image_size(args.params, args.variants, args.task, args.sizes, args.steps, args.repeats)
+        print_image_size_table(rows, load_settings(args.params), args)
         return
     if args.what == "render-child":  # one setting of `render`, in the process `bench_render` started for it
         import json
@@ -489,6 +587,25 @@ def print_render_table(rows: list[dict], args: argparse.Namespace) -> None:
         f"depth frame {base['depth_ms'] / new['depth_ms']:.2f}x; observations' bytes "
         + ("the same in every process" if len(digests) == 1 else f"DIFFER ({len(digests)} digests)")
     )
+
+
+def print_image_size_table(rows: list[dict], settings, args: argparse.Namespace) -> None:
+    budget = settings.budget(extra=False)
+    episodes, length = len(budget.test_points) * budget.episodes, settings.evaluate.episode_length
+    print(f"image size, {args.params}, {args.task}, 1 thread: median over {args.repeats} rounds of {args.steps} "
+          f"training steps and inference calls, each size a fresh process; a run: {budget.epochs} epochs of "
+          f"{args.steps_per_epoch} steps, and at most {episodes} episodes of {length} steps "
+          f"({len(budget.test_points)} test points of {budget.episodes})")  # fmt: skip
+    print(f"  {'variant':<18} {'image/crop':>10} {'step s':>7} {'epoch s':>8} {'inference s':>11} {'run CPU-h':>9} "
+          f"{'vs first':>8}")  # fmt: skip
+    first = {}
+    for row in rows:
+        calls = episodes * -(-length // row["actions_per_call"])
+        hours = (budget.epochs * args.steps_per_epoch * row["step_s"] + calls * row["inference_s"]) / 3600
+        first.setdefault(row["variant"], hours)
+        print(f"  {row['variant']:<18} {row['image']:>6}/{row['crop']:<3} {row['step_s']:7.3f} "
+              f"{args.steps_per_epoch * row['step_s']:8.1f} {row['inference_s']:11.3f} {hours:9.2f} "
+              f"{first[row['variant']] / hours:7.2f}x")  # fmt: skip
 
 
 def print_step_table(rows: list[dict], args: argparse.Namespace) -> None:
