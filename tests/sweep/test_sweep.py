@@ -358,7 +358,7 @@ def test_with_allow_missing_committed_runs_are_not_redone_and_missing_inputs_onl
 def test_a_dry_run_lists_the_waves_and_runs_nothing(pipeline, capsys):
     assert sweep.main([*BACKENDS["local-pool"], "--dry-run"]) == 0
     assert capsys.readouterr().out.splitlines() == [
-        f"4 pending stages (0 up to date) on local pool of 2 ({THREADS['local-pool']} torch threads each)",
+        f"4 pending stages (0 up to date) on local pool of 2 ({THREADS['local-pool']} cores each, OMP_NUM_THREADS)",
         "wave 1 (2 stages): train@a train@b",
         "wave 2 (2 stages): evaluate@a evaluate@b",
         "then dvc repro: aggregate",

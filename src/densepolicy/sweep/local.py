@@ -103,7 +103,7 @@ class LocalPool:
 
     def describe(self) -> str:
         gpus = f", GPUs {','.join(self.gpus)} shared round-robin" if self.gpus else ""
-        return f"local pool of {self.jobs} ({self.threads} torch threads each{gpus})"
+        return f"local pool of {self.jobs} ({self.threads} cores each, OMP_NUM_THREADS{gpus})"
 
     def _run_in_slot(self, stage: PendingStage, slot: int, claims: Claims | None) -> None:
         # A slot is a worker's seat: its index picks the GPU, so no two concurrent runs share one unless
