@@ -110,12 +110,12 @@ def test_the_image_size_bench_times_each_size_in_its_own_process_and_prices_a_ru
     sizes = [(24, 20), (16, 12)]
     rows = bench.bench_image_size(path, ["dense-image"], TASK, sizes, steps=1, repeats=1)
     assert [(row["image"], row["crop"]) for row in rows] == sizes
-    assert all(row["step_s"] > 0 and row["inference_s"] > 0 and row["actions_per_call"] == 4 for row in rows)
+    assert all(row["step_s"] > 0 and row["inference_s"] > 0 for row in rows)
     settings = bench.load_settings(path)
     bench.print_image_size_table(rows, settings, argparse.Namespace(params=path, task=TASK, repeats=1, steps=1,
                                                                     steps_per_epoch=3))  # fmt: skip
     first, second = capsys.readouterr().out.splitlines()[-2:]
-    assert first.split()[:2] == ["dense-image", "24/20"] and first.endswith("1.00x")
+    assert first.split()[:2] == ["dense-image", "24/20"] and first.split()[-2] == "1.00x"
     assert second.split()[:2] == ["dense-image", "16/12"]
     with pytest.raises(ValueError, match="dense-state is not an image variant"):
         bench.bench_image_size(path, ["dense-state"], TASK, sizes, steps=1, repeats=1)

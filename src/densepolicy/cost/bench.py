@@ -30,8 +30,8 @@ default allocator with `exact` kernels (what every committed run had), freed mem
 the allocator's page faults per step too, so that a regression of either shows.
 `image-size` times a training step and an inference call of each image variant at each `--sizes` image/crop
 (84/76 is Diffusion Policy's and DP3's), each size a fresh process, interleaved `--repeats` times, and prices a
-run of the profile's budget at each size: what a cheaper image would save, before a pilot at it says what it costs
-in success.
+run's training at the profile's budget at each size: what a cheaper image would save, before a pilot at it says
+what it costs in success.
 `render` times the point-cloud observation (depth frame, unprojection, crop, sampling) and its depth
 frame along expert rollouts, with llvmpipe's rasteriser threads at Mesa's default (one per core) and
 with none (`runtime.rasterise_in_calling_thread`, the default), each in a fresh process, interleaved
@@ -367,7 +367,7 @@ def at_image_size(settings, image: int, crop: int):
 
 def time_image_size(settings, variants: list[str], task: str, steps: int, root: Path) -> dict:
     """One process's seconds per training step (`time_steps`, the profile's kernels) and per inference call (one
-    observation window, `steps` calls after one warm-up) of each variant, and the actions a call executes."""
+    observation window, `steps` calls after one warm-up) of each variant."""
     from functools import partial
 
     import torch
@@ -380,8 +380,7 @@ def time_image_size(settings, variants: list[str], task: str, steps: int, root: 
         obs = dataset.batch(torch.tensor([0]))["obs"]
         infer = partial(policy.predict_action, obs)
         infer()
-        out[variant] = {"step_s": measured["seconds"], "inference_s": [_seconds(infer) for _ in range(steps)],
-                        "actions_per_call": policy.config.n_action_steps}  # fmt: skip
+        out[variant] = {"step_s": measured["seconds"], "inference_s": [_seconds(infer) for _ in range(steps)]}
     return out
 
 
@@ -398,7 +397,6 @@ def bench_image_size(params: Path, variants: list[str], task: str, sizes: list[t
         if settings.variant(variant).modality != "image":
             raise ValueError(f"--variants: {variant} is not an image variant")
     samples = {(variant, size): {"step_s": [], "inference_s": []} for variant in variants for size in sizes}
-    actions = {}
     for _ in range(repeats):
         for image, crop in sizes:
             command = [sys.executable, "-m", "densepolicy.cost.bench", "image-size-child", "--params", str(params),
@@ -409,11 +407,10 @@ def bench_image_size(params: Path, variants: list[str], task: str, sizes: list[t
             if done.returncode:
                 raise RuntimeError(f"{image}/{crop}: {done.stderr.strip().splitlines()[-1]}")
             for variant, measured in json.loads(done.stdout.splitlines()[-1]).items():
-                for key in ("step_s", "inference_s"):
-                    samples[variant, (image, crop)][key] += measured[key]
-                actions[variant] = measured["actions_per_call"]
+                for key, seconds in measured.items():
+                    samples[variant, (image, crop)][key] += seconds
     return [{"variant": variant, "image": image, "crop": crop, "step_s": float(np.median(measured["step_s"])),
-             "inference_s": float(np.median(measured["inference_s"])), "actions_per_call": actions[variant]}
+             "inference_s": float(np.median(measured["inference_s"]))}
             for (variant, (image, crop)), measured in samples.items()]  # fmt: skip
 
 
@@ -590,22 +587,19 @@ def print_render_table(rows: list[dict], args: argparse.Namespace) -> None:
 
 
 def print_image_size_table(rows: list[dict], settings, args: argparse.Namespace) -> None:
-    budget = settings.budget(extra=False)
-    episodes, length = len(budget.test_points) * budget.episodes, settings.evaluate.episode_length
+    epochs = settings.budget(extra=False).epochs
     print(f"image size, {args.params}, {args.task}, 1 thread: median over {args.repeats} rounds of {args.steps} "
-          f"training steps and inference calls, each size a fresh process; a run: {budget.epochs} epochs of "
-          f"{args.steps_per_epoch} steps, and at most {episodes} episodes of {length} steps "
-          f"({len(budget.test_points)} test points of {budget.episodes})")  # fmt: skip
-    print(f"  {'variant':<18} {'image/crop':>10} {'step s':>7} {'epoch s':>8} {'inference s':>11} {'run CPU-h':>9} "
-          f"{'vs first':>8}")  # fmt: skip
+          f"training steps and of {args.steps} inference calls on one observation, each size a fresh process; "
+          f"a run trains {epochs} epochs of {args.steps_per_epoch} steps")  # fmt: skip
+    print(f"  {'variant':<18} {'image/crop':>10} {'step s':>7} {'epoch s':>8} {'training CPU-h':>14} {'vs first':>8} "
+          f"{'inference s':>11}")  # fmt: skip
     first = {}
     for row in rows:
-        calls = episodes * -(-length // row["actions_per_call"])
-        hours = (budget.epochs * args.steps_per_epoch * row["step_s"] + calls * row["inference_s"]) / 3600
+        hours = epochs * args.steps_per_epoch * row["step_s"] / 3600
         first.setdefault(row["variant"], hours)
         print(f"  {row['variant']:<18} {row['image']:>6}/{row['crop']:<3} {row['step_s']:7.3f} "
-              f"{args.steps_per_epoch * row['step_s']:8.1f} {row['inference_s']:11.3f} {hours:9.2f} "
-              f"{first[row['variant']] / hours:7.2f}x")  # fmt: skip
+              f"{args.steps_per_epoch * row['step_s']:8.1f} {hours:14.2f} {first[row['variant']] / hours:7.2f}x "
+              f"{row['inference_s']:11.3f}")  # fmt: skip
 
 
 def print_step_table(rows: list[dict], args: argparse.Namespace) -> None:
