@@ -359,6 +359,17 @@ def test_fast_kernels_train_within_rounding_of_exact_ones_and_the_run_records_th
     assert json.loads(runs["fast"].machine_record.read_text())["kernels"] == "fast"
 
 
+def test_fast_kernels_leave_every_bit_of_a_dense_run_as_exact_ones_make_it(tmp_path):
+    """`fast` swaps only the UNet's convolutions, which Dense has none of: its checkpoints and log are the same
+    bytes under both (what lets a Dense run's lock entry be restamped across a profile's change of kernels)."""
+    outputs = []
+    for kernels in KERNELS:
+        run = Run("dense-state", TASK, 0, project_with_demos(tmp_path / kernels))
+        train(run, tiny_settings(epochs=2, eval_every=1, kernels=kernels), progress=False)
+        outputs.append({path.name: path.read_bytes() for path in (*run.checkpoint_dir.iterdir(), run.train_log)})
+    assert outputs[0] == outputs[1] and len(outputs[0]) >= 3
+
+
 def test_a_run_that_would_take_months_says_so_with_its_estimate_after_its_first_epoch():
     from densepolicy.train import long_run_warning
 
