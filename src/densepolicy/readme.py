@@ -549,6 +549,8 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "comparison-dense-dp3": _dense_against_dp3,
     "results-evidence-dp3": _of_profile("markdown", "params-evidence-dp3.yaml"),
     "curve-evidence-ourobs": _of_profile("curve_markdown", "params-evidence-ourobs.yaml"),
+    "curve-evidence-adroit": _of_profile("curve_markdown", "params-evidence-adroit.yaml"),
+    "curve-evidence-2d": _of_profile("curve_markdown", "params-evidence-2d.yaml"),
     "comparison-evidence-ourobs": _comparison("params-evidence-ourobs.yaml", "baseline"),
     "comparison-evidence-scorings": _scorings("params-evidence.yaml"),
     "readings-evidence": _readings("params-evidence.yaml"),
