@@ -49,6 +49,20 @@ def test_a_generated_block_is_current(name, monkeypatch):
         )
 
 
+@pytest.mark.slow
+def test_table_1_as_a_whole_is_drawn_from_the_blocks_cells_and_its_committed_figure_is_current(tmp_path, monkeypatch):
+    monkeypatch.chdir(REPO)
+    drawn = readme.table1_figure(tmp_path / "table1.png")
+    assert drawn.read_bytes() == readme.TABLE1_FIGURE.read_bytes(), (
+        f"{readme.TABLE1_FIGURE} is stale: run `python -m densepolicy.readme`"
+    )
+    cells, _ = readme._table1_cells()
+    block = readme.table_cells(readme.made("table1-evidence"))
+    assert list(block) == list(cells.columns)  # a row of the block per task, a column of the figure
+    assert all(block[task][method.replace("\n", "<br>")] == cells.loc[method, task].replace("\n", "<br>")
+               for task in cells.columns for method in cells.index)  # fmt: skip
+
+
 @pytest.mark.parametrize("page", PAGES, ids=lambda page: str(page.relative_to(REPO)))
 def test_no_generated_block_shows_a_missing_number_as_nan(page):
     """A statistic that cannot be computed (a t interval with one seed a side) is said in words, not as nan."""

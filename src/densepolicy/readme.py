@@ -4,7 +4,8 @@
 
 Each block is the output of one function over committed files, so no number in them is typed by
 hand. A block may stand in any page (README.md or docs/**/*.md), and in more than one;
-`tests/test_readme.py` fails when one is stale.
+`tests/test_readme.py` fails when one is stale. The same rewrite draws Table 1 as a whole, the README's front
+figure (`TABLE1_FIGURE`), from the cells of its block.
 
 Prose quotes one cell of a table block inline, by the block, the start of the row's first cell and the
 column's header, and the same rewrite keeps it current:
@@ -359,12 +360,18 @@ def _table1_items() -> str:
 TABLE1_PROFILES = ("params-evidence.yaml", "params-evidence-adroit.yaml", "params-evidence-2d.yaml")
 
 
-def _table1_whole() -> str:
+# Table 1 as a whole drawn as the notebooks draw a table, for the README's front: a generated page artefact like the
+# blocks (each column's profile is its own DVC grid, so no one profile's notebook can draw every column).
+TABLE1_FIGURE = Path("docs/figures/table1-evidence.png")
+
+
+@cache
+def _table1_cells():
     """Table 1 as `plots.sim_table` draws it, from the finished runs of every profile in TABLE1_PROFILES ("not
-    yet" where a grid's runs are to come), in markdown: a row per task, a column per method that has a run or a
-    number in the paper, each cell's lines joined by <br>. Each Avg, and Dense's difference from each baseline
-    with its intervals (`comparison.average`, stratified by task), is over the cells that have the table's most
-    seeds, from whichever profile: a pilot's first seed enters neither."""
+    yet" where a grid's runs are to come): (its cells, a row per method that has a run or a number in the paper,
+    a column per task; each profile's "`scale` finished of planned runs"). Each Avg, and Dense's difference from
+    each baseline with its intervals (`comparison.average`, stratified by task), is over the cells that have the
+    table's most seeds, from whichever profile: a pilot's first seed enters neither."""
     import pandas as pd
 
     from . import aggregate, comparison, paper
@@ -396,7 +403,13 @@ def _table1_whole() -> str:
     ran = set(table["variant"])
     shown = [label for label, (method, variant) in zip(cells.index, paper.SIM_ROWS.items())
              if method in paper.TABLE_SIM or variant in ran]  # sim_table's rows, in SIM_ROWS' order  # fmt: skip
-    cells = cells.loc[shown].T.map(lambda text: text.replace("\n", "<br>"))  # a task per row: 4 columns, not 12
+    return cells.loc[shown], sources
+
+
+def _table1_whole() -> str:
+    """`_table1_cells` in markdown: a row per task (4 columns, not 12), each cell's lines joined by <br>."""
+    cells, sources = _table1_cells()
+    cells = cells.T.map(lambda text: text.replace("\n", "<br>"))
     cells.columns = [label.replace("\n", "<br>") for label in cells.columns]
     note = (
         'Top-5 success (%), mean ± std over seeds (ddof 1), ours above the paper\'s. "not yet": a cell of a'
@@ -405,6 +418,16 @@ def _table1_whole() -> str:
         + "."
     )
     return note + "\n\n" + _table_markdown(cells)
+
+
+def table1_figure(path: Path = TABLE1_FIGURE) -> Path:
+    """`_table1_cells` as a PNG (`plots.table_figure`, as the table_sim notebook draws each profile's)."""
+    from .plots import table_figure
+
+    cells, sources = _table1_cells()
+    table_figure(cells, path, title="Table 1 at the evidence scale, top-5 success (%), mean ± std over seeds "
+                 "(ddof 1): ours vs the paper's. Runs finished: " + ", ".join(sources).replace("`", ""))  # fmt: skip
+    return path
 
 
 def _markdown(comparisons, kind: str) -> str:
@@ -669,9 +692,13 @@ def typed_results(text: str) -> list[str]:
 def main(argv=None) -> None:
     import argparse
 
+    from . import runtime
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--typed", action="store_true", help="count the numbers in prose that nothing generates")
-    if parser.parse_args(argv).typed:
+    typed = parser.parse_args(argv).typed
+    runtime.setup(plots=True)
+    if typed:
         texts = {page: page.read_text() for page in pages()}
         counts = {page: len(typed_numbers(text)) for page, text in texts.items()}
         for page, count in counts.items():
@@ -696,6 +723,7 @@ def main(argv=None) -> None:
             held.update(names)
     if missing := set(BLOCKS) - held:
         raise SystemExit(f"error: no page holds the block(s) {', '.join(sorted(missing))}")
+    print(f"{table1_figure()}: Table 1 as a whole")
 
 
 if __name__ == "__main__":
