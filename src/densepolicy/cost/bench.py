@@ -238,22 +238,27 @@ def time_observations(task: str, steps: int, env_settings: dict) -> dict:
     return {"observe_ms": observe_ms, "depth_ms": depth_ms, "sha256": digest.hexdigest()}
 
 
-def bench_render(params: Path, task: str, steps: int, repeats: int) -> list[dict]:
-    """`time_observations` under every RENDER_SETTINGS, each a child process, `repeats` rounds."""
+def _child(what: str, arguments: list[str], env: dict[str, str], label: str) -> dict:
+    """`python -m densepolicy.cost.bench <what> <arguments>` in a fresh process on one thread, with `env` over this
+    one's: the JSON of its last line; a RuntimeError naming `label` and the child's last error line if it fails."""
     import json
     import subprocess
     import sys
 
+    command = [sys.executable, "-m", "densepolicy.cost.bench", what, *arguments]
+    done = subprocess.run(command, env={**os.environ, "OMP_NUM_THREADS": "1", **env}, capture_output=True, text=True)
+    if done.returncode:
+        raise RuntimeError(f"{label}: {done.stderr.strip().splitlines()[-1]}")
+    return json.loads(done.stdout.splitlines()[-1])
+
+
+def bench_render(params: Path, task: str, steps: int, repeats: int) -> list[dict]:
+    """`time_observations` under every RENDER_SETTINGS, each a child process, `repeats` rounds."""
     measured = {name: {"observe_ms": [], "depth_ms": [], "sha256": set()} for name, _ in RENDER_SETTINGS}
     for _ in range(repeats):
         for name, threads in RENDER_SETTINGS:
-            command = [sys.executable, "-m", "densepolicy.cost.bench", "render-child", "--params", str(params),
-                       "--task", task, "--steps", str(steps)]  # fmt: skip
-            env = {**os.environ, "LP_NUM_THREADS": threads or str(os.cpu_count()), "OMP_NUM_THREADS": "1"}
-            done = subprocess.run(command, env=env, capture_output=True, text=True)
-            if done.returncode:
-                raise RuntimeError(f"{name}: {done.stderr.strip().splitlines()[-1]}")
-            child = json.loads(done.stdout.splitlines()[-1])
+            child = _child("render-child", ["--params", str(params), "--task", task, "--steps", str(steps)],
+                           {"LP_NUM_THREADS": threads or str(os.cpu_count())}, name)  # fmt: skip
             for key in ("observe_ms", "depth_ms"):
                 measured[name][key] += child[key]
             measured[name]["sha256"].add(child["sha256"])
@@ -319,23 +324,14 @@ def committed_step_seconds(settings, variant: str, task: str, layout=None) -> fl
 
 def bench_step(params: Path, variants: list[str], task: str, steps: int, repeats: int) -> list[dict]:
     """`time_steps` of every variant under every STEP_SETTINGS, each a child process, `repeats` rounds."""
-    import json
-    import subprocess
-    import sys
-
     rows = {(variant, name): [] for variant in variants for name, _, _ in STEP_SETTINGS}
     faults, flops = {}, {}
     for _ in range(repeats):
         for variant in variants:
             for name, tunables, kernels in STEP_SETTINGS:
-                command = [sys.executable, "-m", "densepolicy.cost.bench", "step-child", "--params", str(params),
-                           "--variant", variant, "--task", task, "--steps", str(steps),
-                           "--kernels", kernels]  # fmt: skip
-                env = {**os.environ, "GLIBC_TUNABLES": tunables, "OMP_NUM_THREADS": "1"}
-                done = subprocess.run(command, env=env, capture_output=True, text=True)
-                if done.returncode:
-                    raise RuntimeError(f"{variant} ({name}): {done.stderr.strip().splitlines()[-1]}")
-                measured = json.loads(done.stdout.splitlines()[-1])
+                arguments = ["--params", str(params), "--variant", variant, "--task", task, "--steps", str(steps),
+                             "--kernels", kernels]  # fmt: skip
+                measured = _child("step-child", arguments, {"GLIBC_TUNABLES": tunables}, f"{variant} ({name})")
                 rows[variant, name] += measured["seconds"]
                 faults.setdefault((variant, name), []).append(measured["faults_per_step"])
                 flops[variant] = measured["flops"]
@@ -388,10 +384,6 @@ def bench_image_size(params: Path, variants: list[str], task: str, sizes: list[t
                      repeats: int) -> list[dict]:  # fmt: skip
     """`time_image_size` at every size, each a child process with the allocator the stages run with, `repeats`
     rounds, sizes interleaved: a row per variant and size with its medians."""
-    import json
-    import subprocess
-    import sys
-
     settings = load_settings(params)
     for variant in variants:
         if settings.variant(variant).modality != "image":
@@ -399,14 +391,12 @@ def bench_image_size(params: Path, variants: list[str], task: str, sizes: list[t
     samples = {(variant, size): {"step_s": [], "inference_s": []} for variant in variants for size in sizes}
     for _ in range(repeats):
         for image, crop in sizes:
-            command = [sys.executable, "-m", "densepolicy.cost.bench", "image-size-child", "--params", str(params),
-                       "--variants", *variants, "--task", task, "--steps", str(steps),
-                       "--sizes", f"{image}/{crop}"]  # fmt: skip
-            env = {**os.environ, "GLIBC_TUNABLES": runtime.KEEP_FREED_MEMORY, "OMP_NUM_THREADS": "1"}
-            done = subprocess.run(command, env=env, capture_output=True, text=True)
-            if done.returncode:
-                raise RuntimeError(f"{image}/{crop}: {done.stderr.strip().splitlines()[-1]}")
-            for variant, measured in json.loads(done.stdout.splitlines()[-1]).items():
+            arguments = ["--params", str(params), "--variants", *variants, "--task", task, "--steps", str(steps),
+                         "--sizes", f"{image}/{crop}"]  # fmt: skip
+            child = _child(
+                "image-size-child", arguments, {"GLIBC_TUNABLES": runtime.KEEP_FREED_MEMORY}, f"{image}/{crop}"
+            )
+            for variant, measured in child.items():
                 for key, seconds in measured.items():
                     samples[variant, (image, crop)][key] += seconds
     return [{"variant": variant, "image": image, "crop": crop, "step_s": float(np.median(measured["step_s"])),
