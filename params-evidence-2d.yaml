@@ -15,3 +15,6 @@ train:
   seeds: [0]
   extra_variants: []
   extra_tasks: []
+  # DP's UNet with its convolutions as GEMMs (issue 42): a step of 4.26 s against 7.79 under `exact`
+  # (docs/measurements.md). 2D Dense has no UNet: `fast` leaves every byte of its run as `exact` makes it.
+  kernels: fast

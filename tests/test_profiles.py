@@ -3,6 +3,7 @@ materialised profile is what DVC tracks, and every committed profile is whole (n
 pending in a fresh clone)."""
 
 import functools
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -81,6 +82,12 @@ variants:
   b: {head: {<<: *dense_head, dropout: 0.2}, optim: *dense_optim}
 train: {epochs: 100, seeds: [0, 1, 2], note: null}
 """
+
+
+def test_the_profiles_page_has_a_row_for_every_profile_file_under_its_scale():
+    page = (REPO / "docs" / "pipeline-and-profiles.md").read_text()
+    rows = dict(re.findall(r"^\| `([\w-]+)` \| `(params[\w-]*\.yaml)`", page, re.MULTILINE))
+    assert {file: scale for scale, file in rows.items()} == profile_scales()
 
 
 def test_an_anchor_changed_where_it_is_defined_changes_every_alias_and_merge(tmp_path):
