@@ -102,10 +102,11 @@ def test_a_run_recorded_on_this_machines_kernels_must_reproduce_bit_for_bit(tmp_
 def test_a_run_from_other_kernels_or_unrecorded_is_compared_by_its_success_within_the_spread(
     tmp_path, monkeypatch, capsys
 ):
-    run = committed_run(tmp_path, monkeypatch, this_machine(cpu_capability="AVX512"), [True] * 11 + [False] * 9)
+    other = next(isa for isa in ("AVX512", "AVX2") if isa != this_machine()["cpu_capability"])
+    run = committed_run(tmp_path, monkeypatch, this_machine(cpu_capability=other), [True] * 11 + [False] * 9)
     assert reproduced.main([]) == 0
     out = capsys.readouterr().out
-    assert f"{run.name}: not bit for bit here: trained with cpu_capability AVX512" in out
+    assert f"{run.name}: not bit for bit here: trained with cpu_capability {other}" in out
     assert "top-5 55 against 50 committed: +5" in out and "within the spread" in out
     assert out.splitlines()[-1].startswith("reproduced within the spread: 1 runs not bit for bit")
 
