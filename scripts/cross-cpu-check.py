@@ -28,17 +28,14 @@ from densepolicy import runtime
 from densepolicy.layout import run_of
 from densepolicy.params.files import read_params
 from densepolicy.params.settings import load_settings
+from densepolicy.reproduced import AVX2_CAPS
 
 # Environment variables that choose the CPU kernels of torch's three back ends (ATen's vectorised ops,
 # oneDNN's convolutions and MKL's matrix products), each capped or changed alone, and all three capped at
 # AVX2 together: what an AVX-512 machine would need to compute as an AVX2 one does.
 KERNEL_SETTINGS = {
     "as picked here": {},
-    "all capped at AVX2": {
-        "ATEN_CPU_CAPABILITY": "avx2",
-        "ONEDNN_MAX_CPU_ISA": "AVX2",
-        "MKL_ENABLE_INSTRUCTIONS": "AVX2",
-    },
+    "all capped at AVX2": AVX2_CAPS,
     "ATen: default (no SIMD)": {"ATEN_CPU_CAPABILITY": "default"},
     "oneDNN: SSE4.1": {"ONEDNN_MAX_CPU_ISA": "SSE41"},
     "MKL: reproducible AVX2 path": {"MKL_CBWR": "AVX2"},

@@ -1,6 +1,7 @@
 """`make check-reproduced`'s verdict: timings may change on a rerun, results may not."""
 
 import json
+import os
 import subprocess
 from pathlib import Path
 
@@ -116,3 +117,36 @@ def test_an_unrecorded_run_whose_success_moved_beyond_the_spread_is_not_reproduc
     assert reproduced.main([]) == 1
     out = capsys.readouterr().out
     assert "no machine record: made before runs kept one" in out and "BEYOND THE SPREAD" in out
+
+
+def test_kernels_capped_at_avx2_count_only_when_all_three_caps_are_set():
+    assert reproduced.caps_in_part({}) == []
+    assert reproduced.caps_in_part(reproduced.AVX2_CAPS) == []
+    assert reproduced.caps_in_part({"ATEN_CPU_CAPABILITY": "AVX2"}) == ["ONEDNN_MAX_CPU_ISA", "MKL_ENABLE_INSTRUCTIONS"]
+
+
+def test_an_avx2_run_on_an_avx512_machine_is_told_of_the_caps_and_partial_caps_void_the_expectation(
+    tmp_path, monkeypatch
+):
+    run = committed_run(tmp_path, monkeypatch, this_machine(cpu_capability="AVX2"), [True] * 10 + [False] * 10)
+    why = reproduced.expectation(run, 1, this_machine(cpu_capability="AVX512"))
+    assert "trained with cpu_capability AVX2, here AVX512" in why and "ISA=avx2 caps" in why
+    assert reproduced.expectation(run, 1, this_machine(cpu_capability="AVX2")) is None
+    monkeypatch.setenv("ATEN_CPU_CAPABILITY", "avx2")
+    why = reproduced.expectation(run, 1, this_machine(cpu_capability="AVX2"))
+    assert (
+        why
+        == "kernels capped at AVX2 in part: ONEDNN_MAX_CPU_ISA, MKL_ENABLE_INSTRUCTIONS not set (ISA=avx2 sets all three)"
+    )
+
+
+def test_make_isa_avx2_exports_the_three_caps_to_every_command_and_refuses_another_value():
+    repo = Path(__file__).resolve().parents[1]
+    show = ["make", "-s", "-C", str(repo), "--eval", "show-caps:\n\t@env", "show-caps"]
+    environ = {key: value for key, value in os.environ.items() if key not in reproduced.AVX2_CAPS}
+    shown = subprocess.run([*show, "ISA=avx2"], capture_output=True, text=True, env=environ, check=True).stdout
+    assert {f"{key}={value}" for key, value in reproduced.AVX2_CAPS.items()} <= set(shown.splitlines())
+    shown = subprocess.run(show, capture_output=True, text=True, env=environ, check=True).stdout
+    assert not any(line.split("=")[0] in reproduced.AVX2_CAPS for line in shown.splitlines())
+    refused = subprocess.run([*show, "ISA=avx3"], capture_output=True, text=True, env=environ)
+    assert refused.returncode != 0 and "ISA: expected avx2 or nothing, got 'avx3'" in refused.stderr

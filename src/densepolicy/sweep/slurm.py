@@ -15,6 +15,7 @@ from pathlib import Path
 import submitit
 
 from ..params.settings import SweepSettings
+from ..reproduced import AVX2_CAPS
 from .local import StageFailed, run_stage
 from .plan import LOG_DIR, PendingStage, log_path
 
@@ -114,8 +115,9 @@ class SubmititArray:
     def _submit(self, stages: list[PendingStage]) -> list:
         threads = self.settings.cpus_per_task
         env = {"OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)} if threads else {}
-        # The allocator setting of this process (runtime.setup), whatever environment the cluster gives a job.
-        env |= {key: os.environ[key] for key in ("GLIBC_TUNABLES",) if key in os.environ}
+        # The allocator setting of this process (runtime.setup) and its kernels' caps (`make ... ISA=avx2`),
+        # whatever environment the cluster gives a job.
+        env |= {key: os.environ[key] for key in ("GLIBC_TUNABLES", *AVX2_CAPS) if key in os.environ}
         jobs = self.executor.map_array(
             StageJob(),
             [stage.cmd for stage in stages],
