@@ -10,7 +10,7 @@ bit for bit, and the exit status is 0; otherwise the changed results are listed 
 
 A run's bits hold on another machine only where torch picks the same kernels: the same instruction set
 (`torch.backends.cpu.get_cpu_capability()`), torch and thread count. An AVX-512 machine gives an AVX2 one's
-bits with its kernels capped at AVX2 (`AVX2_CAPS`, which `make ... ISA=avx2` exports). Each run records the machine that
+bits with its kernels capped at AVX2, as far as measured (`AVX2_CAPS`, which `make ... ISA=avx2` exports). Each run records the machine that
 trained and evaluated it (`runtime.machine`, in its timings). So, per run of the profile (`--params`,
 default params.yaml), it first says whether this machine can be expected to reproduce the run bit for bit
 (`--expect` says only that, before a rerun). A changed run that cannot be (no record, from before runs
