@@ -9,14 +9,16 @@ STAMP    := $(VENV)/.installed
 MUJOCO_GL ?= egl
 # Sleeping OpenMP waiters: spinning ones stall torch badly when another process holds a core.
 export OMP_WAIT_POLICY ?= PASSIVE
-# ISA=avx2 caps torch's, oneDNN's and MKL's kernels at AVX2 for every stage, as on the AVX2 machines that made
-# every run committed before 24 December 2026: on an AVX-512 machine that gives their bits (docs/reproducibility.md,
-# `make check-reproduced ISA=avx2`). Empty: each picks its own (a run records which, in its timings).
+# ISA=avx2 caps torch's (ATen, oneDNN, MKL) and numpy's kernels at AVX2 for every stage, as on the AVX2 machines
+# that made every run committed before 24 December 2026: on an AVX-512 machine that gives their bits
+# (docs/reproducibility.md, `make check-reproduced ISA=avx2`; the values: densepolicy.reproduced.AVX2_CAPS).
+# Empty: each picks its own (a run records torch's choice, in its timings).
 ISA ?=
 ifeq ($(ISA),avx2)
 export ATEN_CPU_CAPABILITY := avx2
 export ONEDNN_MAX_CPU_ISA := AVX2
 export MKL_ENABLE_INSTRUCTIONS := AVX2
+export NPY_DISABLE_CPU_FEATURES := X86_V4 AVX512_ICL AVX512_SPR
 else ifneq ($(ISA),)
 $(error ISA: expected avx2 or nothing, got '$(ISA)')
 endif

@@ -119,10 +119,12 @@ def test_an_unrecorded_run_whose_success_moved_beyond_the_spread_is_not_reproduc
     assert "no machine record: made before runs kept one" in out and "BEYOND THE SPREAD" in out
 
 
-def test_kernels_capped_at_avx2_count_only_when_all_three_caps_are_set():
+def test_kernels_capped_at_avx2_count_only_when_every_cap_is_set():
     assert reproduced.caps_in_part({}) == []
     assert reproduced.caps_in_part(reproduced.AVX2_CAPS) == []
-    assert reproduced.caps_in_part({"ATEN_CPU_CAPABILITY": "AVX2"}) == ["ONEDNN_MAX_CPU_ISA", "MKL_ENABLE_INSTRUCTIONS"]
+    assert reproduced.caps_in_part({"ATEN_CPU_CAPABILITY": "AVX2"}) == [
+        "ONEDNN_MAX_CPU_ISA", "MKL_ENABLE_INSTRUCTIONS", "NPY_DISABLE_CPU_FEATURES"
+    ]  # fmt: skip
 
 
 def test_an_avx2_run_on_an_avx512_machine_is_told_of_the_caps_and_partial_caps_void_the_expectation(
@@ -136,11 +138,11 @@ def test_an_avx2_run_on_an_avx512_machine_is_told_of_the_caps_and_partial_caps_v
     why = reproduced.expectation(run, 1, this_machine(cpu_capability="AVX2"))
     assert (
         why
-        == "kernels capped at AVX2 in part: ONEDNN_MAX_CPU_ISA, MKL_ENABLE_INSTRUCTIONS not set (ISA=avx2 sets all three)"
+        == "kernels capped at AVX2 in part: ONEDNN_MAX_CPU_ISA, MKL_ENABLE_INSTRUCTIONS, NPY_DISABLE_CPU_FEATURES not set (ISA=avx2 sets them all)"
     )
 
 
-def test_make_isa_avx2_exports_the_three_caps_to_every_command_and_refuses_another_value():
+def test_make_isa_avx2_exports_every_cap_to_every_command_and_refuses_another_value():
     repo = Path(__file__).resolve().parents[1]
     show = ["make", "-s", "-C", str(repo), "--eval", "show-caps:\n\t@env", "show-caps"]
     environ = {key: value for key, value in os.environ.items() if key not in reproduced.AVX2_CAPS}

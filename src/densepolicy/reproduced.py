@@ -10,14 +10,14 @@ bit for bit, and the exit status is 0; otherwise the changed results are listed 
 
 A run's bits hold on another machine only where torch picks the same kernels: the same instruction set
 (`torch.backends.cpu.get_cpu_capability()`), torch and thread count. An AVX-512 machine gives an AVX2 one's
-bits with its kernels capped at AVX2, as far as measured (`AVX2_CAPS`, which `make ... ISA=avx2` exports). Each run records the machine that
-trained and evaluated it (`runtime.machine`, in its timings). So, per run of the profile (`--params`,
-default params.yaml), it first says whether this machine can be expected to reproduce the run bit for bit
-(`--expect` says only that, before a rerun). A changed run that cannot be (no record, from before runs
-kept one, or another machine's kernels) is compared by its success instead: the rerun's top-5 against the
-committed one's, with the bootstrap interval over the evaluation's shared starts (`comparison`). Within the
-spread, it and the profile's tables drawn from it are not counted against the rerun, and the verdict says
-so: reproduced within the spread, not bit for bit.
+bits with its kernels capped at AVX2, as far as measured (`AVX2_CAPS`, which `make ... ISA=avx2` exports).
+Each run records the machine that trained and evaluated it (`runtime.machine`, in its timings). So, per run of
+the profile (`--params`, default params.yaml), it first says whether this machine can be expected to reproduce
+the run bit for bit (`--expect` says only that, before a rerun). A changed run that cannot be (no record, from
+before runs kept one, or another machine's kernels) is compared by its success instead: the rerun's top-5
+against the committed one's, with the bootstrap interval over the evaluation's shared starts (`comparison`).
+Within the spread, it and the profile's tables drawn from it are not counted against the rerun, and the
+verdict says so: reproduced within the spread, not bit for bit.
 """
 
 from __future__ import annotations
@@ -66,16 +66,22 @@ def verdict(files: list[str], stages: list[str]) -> tuple[list[str], list[str]]:
     return results, timings
 
 
-# torch's, oneDNN's and MKL's kernels capped at AVX2. On an AVX-512 AMD EPYC the first 3 epochs of the cpu
-# profile's 3D Dense on Hammer then equalled the log an AVX2 machine committed, where the kernels picked there
-# moved epoch 1's loss in the 8th digit (scripts/cross-cpu-check.py, docs/reproducibility.md). torch reports
-# AVX2 under ATen's cap alone, so the three go together.
-AVX2_CAPS = {"ATEN_CPU_CAPABILITY": "avx2", "ONEDNN_MAX_CPU_ISA": "AVX2", "MKL_ENABLE_INSTRUCTIONS": "AVX2"}
+# torch's (ATen, oneDNN, MKL) and numpy's kernels capped at AVX2. On an AVX-512 AMD EPYC the first 3 epochs of
+# the cpu profile's 3D Dense on Hammer then equalled the log an AVX2 machine committed, where the kernels picked
+# there moved epoch 1's loss in the 8th digit (scripts/cross-cpu-check.py); and numpy's cap alone made Door's
+# demo store (the planning expert's numpy) as the AVX2 machine did, where its AVX-512 paths gave other bytes
+# (docs/reproducibility.md). torch reports AVX2 under ATen's cap alone, so they count only together.
+AVX2_CAPS = {
+    "ATEN_CPU_CAPABILITY": "avx2",
+    "ONEDNN_MAX_CPU_ISA": "AVX2",
+    "MKL_ENABLE_INSTRUCTIONS": "AVX2",
+    "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",
+}
 
 
 def caps_in_part(environ=os.environ) -> list[str]:
     """The AVX2_CAPS variables not set to their cap where others are: ATen capped alone makes torch report
-    AVX2 while oneDNN and MKL still run AVX-512 kernels."""
+    AVX2 while oneDNN, MKL and numpy still run AVX-512 kernels."""
     capped = [key for key, value in AVX2_CAPS.items() if environ.get(key, "").lower() == value.lower()]
     return [key for key in AVX2_CAPS if key not in capped] if capped else []
 
@@ -99,7 +105,7 @@ def expectation(run: Run, threads: int, here: dict) -> str | None:
                    if record.get(key) != here[key]]  # fmt: skip
         differ += [f"{stage} on {record.get('threads')} threads"] if record.get("threads") != threads else []
     if missing := caps_in_part():
-        differ.append(f"kernels capped at AVX2 in part: {', '.join(missing)} not set (ISA=avx2 sets all three)")
+        differ.append(f"kernels capped at AVX2 in part: {', '.join(missing)} not set (ISA=avx2 sets them all)")
     elif here["cpu_capability"] == "AVX512" and any(r.get("cpu_capability") == "AVX2" for r in records):
         differ.append("ISA=avx2 caps this machine's kernels at AVX2, whose bits it then gives")
     return "; ".join(dict.fromkeys(differ)) or None
