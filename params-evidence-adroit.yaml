@@ -1,7 +1,7 @@
 # yaml-language-server: $schema=params.schema.json
-# The Adroit pilot (issue 43 item 4, `make repro PROFILE=evidence-adroit`): Door and Pen, 3D Dense against
-# DP3-small, seed 0, at the evidence budget and recipe. The 100-epoch cpu profile put both heads near 0 on Door;
-# this says whether either learns in 400 epochs before 3 seeds are spent on them.
+# Table 1's Adroit columns (issue 43 item 4, `make repro PROFILE=evidence-adroit`): Door and Pen, 3D Dense
+# against DP3-small, at the evidence budget and recipe. Seed 0 was the pilot: neither head learns Pen and 3D
+# Dense barely learns Door (docs/results.md), and seeds 1 and 2 give both cells the spread of every other.
 extends: params-evidence.yaml
 scale: evidence-adroit
 
@@ -14,6 +14,6 @@ adroit:
 
 train:
   tasks: [adroit-door, adroit-pen]
-  seeds: [0]
+  seeds: [0, 1, 2]
   extra_variants: []
   extra_tasks: []

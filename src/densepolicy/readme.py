@@ -326,7 +326,7 @@ TABLE1_ITEMS = (
      ),
     ("3. Bin Picking, Peg Insert Side, Reach, both 3-D heads", "params-evidence.yaml",
      lambda run: not run.extra and run.task in ("bin-picking-v3", "peg-insert-side-v3", "reach-v3")),
-    ("4. Adroit Door and Pen, both 3-D heads: the pilot, seed 0", "params-evidence-adroit.yaml", lambda run: True),
+    ("4. Adroit Door and Pen, both 3-D heads, 3 seeds (seed 0 the pilot)", "params-evidence-adroit.yaml", lambda run: True),
     ("5. the 2-D rows on Hammer, 2-D Dense and DP: the pilot, seed 0", "params-evidence-2d.yaml", lambda run: True),
     ("6. the ablation on Bin Picking, next-token and next-chunk", "params-evidence.yaml",
      lambda run: run.extra and run.task == "bin-picking-v3"),
@@ -356,7 +356,7 @@ def _table1_items() -> str:
 
 
 # Table 1 at the evidence scale, every column: each profile fills the cells of its own grid (the MetaWorld 3-D
-# columns, the Adroit pilot, the 2-D pilot on Hammer); their grids are disjoint.
+# columns, the Adroit columns, the 2-D pilot on Hammer); their grids are disjoint.
 TABLE1_PROFILES = ("params-evidence.yaml", "params-evidence-adroit.yaml", "params-evidence-2d.yaml")
 
 
@@ -498,7 +498,7 @@ PROFILE_PURPOSES = {
     "under `fast` kernels ([docs/dp3-comparison.md]("
     "docs/dp3-comparison.md#is-dp3-small-a-fair-stand-in-for-dp3-evidence-dp3-issue-43"
     "))",
-    "params-evidence-adroit.yaml": "the Adroit pilot: Door and Pen, both 3-D heads",
+    "params-evidence-adroit.yaml": "Table 1's Adroit columns: Door and Pen, both 3-D heads (seed 0 the pilot)",
     "params-evidence-2d.yaml": "the 2-D rows' pilot: 2D Dense and DP on Hammer",
     "params-cpu-pilot.yaml": "the budget pilot: both heads on Hammer, a long schedule tested often",
     "params-cpu.yaml": "the first CPU profile: two recipes (above)",
