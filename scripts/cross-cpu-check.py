@@ -32,7 +32,8 @@ from densepolicy.reproduced import AVX2_CAPS
 
 # Environment variables that choose the CPU kernels of torch's three back ends (ATen's vectorised ops,
 # oneDNN's convolutions and MKL's matrix products), each capped or changed alone, and all three capped at
-# AVX2 together: what an AVX-512 machine would need to compute as an AVX2 one does.
+# AVX2 together, with numpy's dispatch (reproduced.AVX2_CAPS): what an AVX-512 machine needs to compute as an
+# AVX2 one does.
 KERNEL_SETTINGS = {
     "as picked here": {},
     "all capped at AVX2": AVX2_CAPS,
