@@ -367,18 +367,16 @@ TABLE1_FIGURE = Path("docs/figures/table1-evidence.png")
 
 
 @cache
-def _table1_cells():
-    """Table 1 as `plots.sim_table` draws it, from the finished runs of every profile in TABLE1_PROFILES ("not
-    yet" where a grid's runs are to come): (its cells, a row per method that has a run or a number in the paper,
-    a column per task; each profile's "`scale` finished of planned runs"). Each Avg, and Dense's difference from
-    each baseline with its intervals (`comparison.average`, stratified by task), is over the cells that have the
-    table's most seeds, from whichever profile: a pilot's first seed enters neither."""
+def _table1():
+    """Table 1's finished cells from every profile in TABLE1_PROFILES: (table_sim's rows of them all, "not yet"
+    where a grid's runs are to come; Dense's difference from each baseline on the Avg with its intervals
+    (`comparison.average`, stratified by task), over the cells that have the table's most seeds, from whichever
+    profile, so a pilot's first seed enters no Avg; each profile's "`scale` finished of planned runs")."""
     import pandas as pd
 
-    from . import aggregate, comparison, paper
+    from . import aggregate, comparison
     from .layout import Layout, grid
     from .params.settings import load_settings
-    from .plots import sim_table
 
     frames, sources, done, contrasts = [], [], {}, {}
     for params in TABLE1_PROFILES:
@@ -400,11 +398,50 @@ def _table1_cells():
         })
         for kind, variant, reference in contrasts
     ]  # fmt: skip
-    cells = sim_table(table, pd.DataFrame(averages, columns=comparison.COLUMNS))
+    return table, pd.DataFrame(averages, columns=comparison.COLUMNS), sources
+
+
+def _table1_cells():
+    """Table 1 as `plots.sim_table` draws it from `_table1`: (its cells, a row per method that has a run or a
+    number in the paper, a column per task; each profile's "`scale` finished of planned runs")."""
+    from . import paper
+    from .plots import sim_table
+
+    table, averages, sources = _table1()
+    cells = sim_table(table, averages)
     ran = set(table["variant"])
     shown = [label for label, (method, variant) in zip(cells.index, paper.SIM_ROWS.items())
              if method in paper.TABLE_SIM or variant in ran]  # sim_table's rows, in SIM_ROWS' order  # fmt: skip
     return cells.loc[shown], sources
+
+
+def _headline_table1() -> str:
+    """The README's answer for Table 1 as a whole: each Dense head against its baseline on the Avg of `_table1`
+    (every reproducible column, of whichever profile, that both finished with the table's most seeds), by both
+    intervals, the paper's margin on the same columns beside it."""
+    import pandas as pd
+
+    from . import paper
+    from .comparison import claim
+    from .plots import NOT_REPRODUCIBLE, difference_text, interval_text
+
+    table, averages, _ = _table1()
+    names = dict(zip(table["variant"], table["name"]))
+    reproducible = len(paper.SIM_TASKS) - len(paper.SIM_BENCHMARKS[NOT_REPRODUCIBLE])
+    answers = []
+    for avg in averages[averages["difference"].notna()].itertuples():
+        t = f"t {interval_text(avg.t_low, avg.t_high)}" if pd.notna(avg.t_low) else f"the t interval {avg.t_reading}"
+        said = claim(avg).replace(avg.variant, names[avg.variant]).replace(avg.reference, names[avg.reference])
+        answers.append(
+            f"{names[avg.variant]} {avg.top5:.0f}% against {names[avg.reference]} {avg.reference_top5:.0f}% on the "
+            f"Avg of the {avg.tasks} of Table 1's {reproducible} reproducible columns that both finished with "
+            f"{avg.seeds} seeds, {difference_text(avg.difference, avg.low, avg.high)}, {t}: {said}; the "
+            f"paper has {avg.paper_top5 - avg.paper_reference_top5:+.0f} on the same columns "
+            f"({avg.paper_top5:.0f} against {avg.paper_reference_top5:.0f})"
+        )
+    if not answers:
+        return "**Table 1 as a whole so far:** no column has finished with every seed of both heads yet."
+    return "**Table 1 as a whole so far:** " + "; ".join(answers) + "."
 
 
 def _table1_whole() -> str:
@@ -566,6 +603,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "comparison-evidence": _comparison("params-evidence.yaml", "baseline"),
     "headline-evidence": _headline("params-evidence.yaml"),
     "headline-dp3": _headline_dp3,
+    "headline-table1": _headline_table1,
     "comparison-evidence-ablation": _comparison("params-evidence.yaml", "ablation"),
     "comparison-evidence-across": _against_evidence("across profiles"),
     "comparison-evidence-interaction": _against_evidence("interaction"),
@@ -574,6 +612,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "results-evidence-dp3": _of_profile("markdown", "params-evidence-dp3.yaml"),
     "curve-evidence-ourobs": _of_profile("curve_markdown", "params-evidence-ourobs.yaml"),
     "curve-evidence-adroit": _of_profile("curve_markdown", "params-evidence-adroit.yaml"),
+    "comparison-evidence-adroit": _comparison("params-evidence-adroit.yaml", "baseline"),
     "curve-evidence-2d": _of_profile("curve_markdown", "params-evidence-2d.yaml"),
     "comparison-evidence-ourobs": _comparison("params-evidence-ourobs.yaml", "baseline"),
     "comparison-evidence-scorings": _scorings("params-evidence.yaml"),
