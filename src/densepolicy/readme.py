@@ -217,18 +217,33 @@ def _scorings(params: str) -> Callable[[], str]:
     return block
 
 
+def _intervals_text(avg) -> str:
+    """An Avg row's difference with its bootstrap interval, then its t interval, or in words why it has none."""
+    import pandas as pd
+
+    from .plots import difference_text, interval_text
+
+    t = f"t {interval_text(avg.t_low, avg.t_high)}" if pd.notna(avg.t_low) else f"the t interval {avg.t_reading}"
+    return f"{difference_text(avg.difference, avg.low, avg.high)}, {t}"
+
+
+def _paper_margin(avg) -> str:
+    """The paper's difference on an Avg row's tasks, with both sides' Avg."""
+    return (
+        f"{avg.paper_top5 - avg.paper_reference_top5:+.0f} on the same tasks ({avg.paper_top5:.0f} against "
+        f"{avg.paper_reference_top5:.0f})"
+    )
+
+
 def _headline(params: str) -> Callable[[], str]:
     """The README's first answer: one profile's Dense-against-baseline Avg over the tasks both sides finished whole,
     its interval and reading by both intervals, the paper's Avg beside it, and how much of Table 1 it covers."""
 
     def block() -> str:
-        import pandas as pd
-
         from . import paper
         from .aggregate import names
         from .comparison import claim
         from .params.settings import load_settings
-        from .plots import difference_text, interval_text
 
         settings = load_settings(params)
         frame = _table(params)
@@ -246,15 +261,12 @@ def _headline(params: str) -> Callable[[], str]:
         )
         under_way = len(done) - avg.tasks
         more = f", {under_way} more under way" if under_way else ""
-        t = f"t {interval_text(avg.t_low, avg.t_high)}" if pd.notna(avg.t_low) else f"the t interval {avg.t_reading}"
         return (
             f"**The answer so far** (profile `{settings.scale}`, {avg.tasks} of its {len(tasks)} MetaWorld columns "
             f"finished with {seeds}{more}, {budget.epochs} of the paper's 3000 epochs): "
             f"{shown[avg.variant]} {avg.top5:.0f}% against {shown[avg.reference]} {avg.reference_top5:.0f}% on "
-            f"the Avg of those {avg.tasks} tasks, {difference_text(avg.difference, avg.low, avg.high)}, "
-            f"{t}: {claim(avg)}. The paper has "
-            f"{avg.paper_top5 - avg.paper_reference_top5:+.0f} on the same tasks ({avg.paper_top5:.0f} against "
-            f"{avg.paper_reference_top5:.0f})."
+            f"the Avg of those {avg.tasks} tasks, {_intervals_text(avg)}: {claim(avg)}. The paper has "
+            f"{_paper_margin(avg)}."
         )
 
     return block
@@ -419,25 +431,20 @@ def _headline_table1() -> str:
     """The README's answer for Table 1 as a whole: each Dense head against its baseline on the Avg of `_table1`
     (every reproducible column, of whichever profile, that both finished with the table's most seeds), by both
     intervals, the paper's margin on the same columns beside it."""
-    import pandas as pd
-
     from . import paper
     from .comparison import claim
-    from .plots import NOT_REPRODUCIBLE, difference_text, interval_text
+    from .plots import NOT_REPRODUCIBLE
 
     table, averages, _ = _table1()
     names = dict(zip(table["variant"], table["name"]))
     reproducible = len(paper.SIM_TASKS) - len(paper.SIM_BENCHMARKS[NOT_REPRODUCIBLE])
     answers = []
     for avg in averages[averages["difference"].notna()].itertuples():
-        t = f"t {interval_text(avg.t_low, avg.t_high)}" if pd.notna(avg.t_low) else f"the t interval {avg.t_reading}"
         said = claim(avg).replace(avg.variant, names[avg.variant]).replace(avg.reference, names[avg.reference])
         answers.append(
             f"{names[avg.variant]} {avg.top5:.0f}% against {names[avg.reference]} {avg.reference_top5:.0f}% on the "
             f"Avg of the {avg.tasks} of Table 1's {reproducible} reproducible columns that both finished with "
-            f"{avg.seeds} seeds, {difference_text(avg.difference, avg.low, avg.high)}, {t}: {said}; the "
-            f"paper has {avg.paper_top5 - avg.paper_reference_top5:+.0f} on the same columns "
-            f"({avg.paper_top5:.0f} against {avg.paper_reference_top5:.0f})"
+            f"{avg.seeds} seeds, {_intervals_text(avg)}: {said}; the paper has {_paper_margin(avg)}"
         )
     if not answers:
         return "**Table 1 as a whole so far:** no column has finished with every seed of both heads yet."
