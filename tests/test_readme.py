@@ -101,6 +101,18 @@ def test_a_quote_names_a_cell_by_row_start_and_header(monkeypatch):
     readme.made.cache_clear()
 
 
+def test_a_claim_in_prose_names_each_side_as_tables_do_even_where_one_id_holds_the_other():
+    from types import SimpleNamespace
+
+    row = SimpleNamespace(variant="evidence-ourobs/dense-pointcloud", reference="dense-pointcloud",
+                          reading="within the spread", t_reading="evidence-ourobs/dense-pointcloud ahead")  # fmt: skip
+    names = {"evidence-ourobs/dense-pointcloud": "3D Dense, our observations", "dense-pointcloud": "3D Dense"}
+    assert readme._named_claim(row, names) == "3D Dense, our observations ahead by the t interval only"
+    row.reading = row.t_reading = "dense-pointcloud ahead"
+    assert readme._named_claim(row, names) == "3D Dense ahead"
+    assert readme._named_claim(row, {}) == "dense-pointcloud ahead"  # a side without a name keeps its id
+
+
 def test_typed_numbers_are_those_of_prose_alone():
     page = (
         "Dense reaches 41% at epoch 400, +5 [-2, +11].\n<!-- a:begin -->\n| 7 |\n<!-- a:end -->\n"

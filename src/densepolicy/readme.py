@@ -160,7 +160,7 @@ def _headline_dp3() -> str:
     column = paper.TASK_COLUMNS[w.task]
 
     def said(r, variant: str, reference: str) -> str:
-        reading = claim(r).replace(r.variant, variant).replace(r.reference, reference)
+        reading = _named_claim(r, {r.variant: variant, r.reference: reference})
         if r.t_reading == NO_SEED_SPREAD:
             reading += " by the bootstrap over one seed's episodes (no t interval until 2 seeds a side)"
         return reading
@@ -227,6 +227,15 @@ def _intervals_text(avg) -> str:
     return f"{difference_text(avg.difference, avg.low, avg.high)}, {t}"
 
 
+def _named_claim(r, names: dict[str, str]) -> str:
+    """`comparison.claim` of a row with its two sides by their names in tables (`aggregate.names`), not their ids."""
+    from .comparison import claim
+
+    # One pass, the longer id first: one side's id may hold the other's ("evidence-ourobs/dense-pointcloud").
+    sides = sorted({r.variant, r.reference}, key=len, reverse=True)
+    return re.sub("|".join(map(re.escape, sides)), lambda side: names.get(side[0], side[0]), claim(r))
+
+
 def _paper_margin(avg) -> str:
     """The paper's difference on an Avg row's tasks, with both sides' Avg."""
     return (
@@ -242,7 +251,6 @@ def _headline(params: str) -> Callable[[], str]:
     def block() -> str:
         from . import paper
         from .aggregate import names
-        from .comparison import claim
         from .params.settings import load_settings
 
         settings = load_settings(params)
@@ -265,7 +273,7 @@ def _headline(params: str) -> Callable[[], str]:
             f"**The answer so far** (profile `{settings.scale}`, {avg.tasks} of its {len(tasks)} MetaWorld columns "
             f"finished with {seeds}{more}, {budget.epochs} of the paper's 3000 epochs): "
             f"{shown[avg.variant]} {avg.top5:.0f}% against {shown[avg.reference]} {avg.reference_top5:.0f}% on "
-            f"the Avg of those {avg.tasks} tasks, {_intervals_text(avg)}: {claim(avg)}. The paper has "
+            f"the Avg of those {avg.tasks} tasks, {_intervals_text(avg)}: {_named_claim(avg, shown)}. The paper has "
             f"{_paper_margin(avg)}."
         )
 
@@ -277,7 +285,7 @@ def _readings(params: str) -> Callable[[], str]:
     where a side is ahead (`comparison.claim`), where the last test point's difference has the other sign than
     DP3's top-5, and where the paper's margin lies against both intervals of DP3's scoring."""
 
-    def names(tasks) -> str:
+    def columns(tasks) -> str:
         from .paper import TASK_COLUMNS
 
         said = [TASK_COLUMNS.get(task, task) for task in tasks]
@@ -286,11 +294,13 @@ def _readings(params: str) -> Callable[[], str]:
     def block() -> str:
         import numpy as np
 
-        from .comparison import claim, rescored, scorings
+        from .aggregate import names
+        from .comparison import rescored, scorings
         from .layout import Layout
         from .params.settings import load_settings
 
         settings = load_settings(params)
+        shown = names(settings)
         budget = load_settings("params-cpu.yaml").train.epochs
         frame = rescored(settings, Layout.of(settings), budget)
         frame = frame[frame.reading != "not yet"]
@@ -300,13 +310,14 @@ def _readings(params: str) -> Callable[[], str]:
         lines = []
         for kind in kinds:
             rows = frame[frame.kind == kind]
-            leads = [f"{names([r.task])} ({claim(r)})" for r in rows.itertuples() if not claim(r).startswith("within")]
+            said = {r.task: _named_claim(r, shown) for r in rows.itertuples()}
+            leads = [f"{columns([task])} ({words})" for task, words in said.items() if not words.startswith("within")]
             lines.append(f"- Scored as *{kind}*: {'; '.join(leads) if leads else 'no side is ahead'}.")
         top5, last = (frame[frame.kind == kind].set_index("task").difference for kind in kinds[:2])
         flipped = [task for task in top5.index if np.sign(top5[task]) * np.sign(last[task]) < 0]
         lines.append(
             f"- The last test point's difference has the sign of DP3's top-5 on every task"
-            f"{f' but {names(flipped)}' if flipped else ''}."
+            f"{f' but {columns(flipped)}' if flipped else ''}."
         )
         dp3 = frame[frame.kind == kinds[0]]
         paper = dp3.paper_top5 - dp3.paper_reference_top5
@@ -322,7 +333,7 @@ def _readings(params: str) -> Callable[[], str]:
         }
         lines.append(
             "- The paper's margin lies "
-            + "; ".join(f"{place} on {names(tasks)}" for place, tasks in places.items() if len(tasks))
+            + "; ".join(f"{place} on {columns(tasks)}" for place, tasks in places.items() if len(tasks))
             + "."
         )
         return "\n".join(lines)
@@ -432,7 +443,6 @@ def _headline_table1() -> str:
     (every reproducible column, of whichever profile, that both finished with the table's most seeds), by both
     intervals, the paper's margin on the same columns beside it."""
     from . import paper
-    from .comparison import claim
     from .plots import NOT_REPRODUCIBLE
 
     table, averages, _ = _table1()
@@ -440,7 +450,7 @@ def _headline_table1() -> str:
     reproducible = len(paper.SIM_TASKS) - len(paper.SIM_BENCHMARKS[NOT_REPRODUCIBLE])
     answers = []
     for avg in averages[averages["difference"].notna()].itertuples():
-        said = claim(avg).replace(avg.variant, names[avg.variant]).replace(avg.reference, names[avg.reference])
+        said = _named_claim(avg, names)
         answers.append(
             f"{names[avg.variant]} {avg.top5:.0f}% against {names[avg.reference]} {avg.reference_top5:.0f}% on the "
             f"Avg of the {avg.tasks} of Table 1's {reproducible} reproducible columns that both finished with "
