@@ -546,7 +546,7 @@ RECIPE_PROFILES = (
 PROFILE_PURPOSES = {
     "params.yaml": "the default `make repro`: minutes on 2 cores, every stage kind runs",
     "params-evidence.yaml": "the headline comparison: both heads under one recipe, DP3's top-5 protocol, the "
-    "pilot's budget, on Table 1's MetaWorld columns, and the paper's ablation (runs coming in: the items table above)",
+    "pilot's budget, on Table 1's MetaWorld columns, and the paper's ablation on three of them",
     "params-evidence-recipe.yaml": "3D Dense on Hammer under the authors' real-robot recipe instead",
     "params-evidence-ourobs.yaml": "both heads on Hammer with our observations instead of DP3's",
     "params-evidence-dp3.yaml": "is DP3-small a fair DP3? On Hammer, DP3's own Simple DP3 and DP3 at full width, "
