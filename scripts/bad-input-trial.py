@@ -9,7 +9,8 @@ demo store or of a checkpoint (each restored after it), beside a process that ho
 its writes made to fail. A bad input is reported OK when the command exits non-zero without a
 traceback, its last line names what was wrong (the key, file or holder the case expects, where it
 expects one), and the md5 of every file under results/, data/, runs/ and of dvc.lock is unchanged. A
-case still running after 40 s has started compute and is killed: it counts as accepted. A good input
+case still running after 40 s (180 where the write that fails comes after the first epoch) has started
+compute and is killed: it counts as accepted. A good input
 (`works`) is OK when it exits 0 without a traceback. The cases are examples of classes (counts,
 types, names, sections, files, flags, environment, rules across sections, YAML, stores, checkpoints,
 concurrent writers, resources), not the ones tests/params/test_settings.py and tests/test_reliability.py
@@ -41,6 +42,10 @@ import yaml
 
 DELETE = object()
 TIMEOUT_S = 40
+# A write that fails where the training state is saved comes after the first epoch, not before compute, so those
+# cases may run longer before they count as accepted: on 2 cores beside two 2-D training runs and the test suite's
+# workers, the ENOSPC case was still running at 40 s (25 December 2026).
+FIRST_WRITE_TIMEOUT_S = 180
 # A process that holds a lock file (densepolicy.writer_lock, as a running stage does) until it is killed.
 HOLD = """\
 import sys, time
@@ -390,6 +395,8 @@ class Case:
     """The command run inside another (a namespace)."""
     file_size_limit: int | None = None
     """RLIMIT_FSIZE of the command, bytes: a write past it fails (EFBIG)."""
+    timeout_s: float = TIMEOUT_S
+    """How long the command may run before it counts as having started compute, and so as accepted."""
     works: bool = False
     """A good input: it must exit 0."""
     fast: bool = False
@@ -532,13 +539,13 @@ CASES = [
          setup=holder_of("{sweep_lock}"), expect="pid {holder}"),
     # Resources: writes that fail where the training state is saved (the first test point comes at once).
     Case("a full disk under .scratch (ENOSPC)", TRAIN, set_key("train.eval_every", 1), wrap=on_full_scratch,
-         expect="space", fast=True),
+         expect="space", timeout_s=FIRST_WRITE_TIMEOUT_S, fast=True),
     Case("the run's results folder is a file", TRAIN, setup=file_in_place_of("results/{scale}/runs/{run}"),
          expect="a file stands where a folder", fast=True),
     Case("a dangling symbolic link at the demo store", DEMOS, setup=dangling_link("{store}"), expect="symbolic link",
          fast=True),
     Case("a file-size limit (EFBIG, ulimit -f 16 kB)", TRAIN, set_key("train.eval_every", 1),
-         file_size_limit=16 * 1024, expect="large", fast=True),
+         file_size_limit=16 * 1024, expect="large", timeout_s=FIRST_WRITE_TIMEOUT_S, fast=True),
     # Good inputs, which must go on working.
     Case("evaluate --checkpoint beside the run's training (a reader)",
          evaluate("{checkpoint}", "{task}", "--episodes", "1"), setup=holder_of("{run_lock}"), works=True, fast=True),
@@ -600,12 +607,12 @@ def run_case(case: Case, clone: Clone) -> Outcome:
             try:
                 done = subprocess.run(
                     case.wrap(args) if case.wrap else args, cwd=clone.root, capture_output=True, text=True,
-                    timeout=TIMEOUT_S, env=_env(clone, case.env),
+                    timeout=case.timeout_s, env=_env(clone, case.env),
                     preexec_fn=(lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))) if limit else None,
                 )  # fmt: skip
                 code, output = done.returncode, (done.stderr.strip() or done.stdout.strip())
             except subprocess.TimeoutExpired:
-                code, output = None, f"still running after {TIMEOUT_S} s: compute started"
+                code, output = None, f"still running after {case.timeout_s:g} s: compute started"
             after = digest(clone.root)
     finally:
         params.write_text(original)
