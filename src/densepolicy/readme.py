@@ -310,8 +310,8 @@ def _readings(params: str) -> Callable[[], str]:
         lines = []
         for kind in kinds:
             rows = frame[frame.kind == kind]
-            said = {r.task: _named_claim(r, shown) for r in rows.itertuples()}
-            leads = [f"{columns([task])} ({words})" for task, words in said.items() if not words.startswith("within")]
+            said = [(r.task, _named_claim(r, shown)) for r in rows.itertuples()]  # a task may have several pairs
+            leads = [f"{columns([task])} ({words})" for task, words in said if not words.startswith("within")]
             lines.append(f"- Scored as *{kind}*: {'; '.join(leads) if leads else 'no side is ahead'}.")
         top5, last = (frame[frame.kind == kind].set_index("task").difference for kind in kinds[:2])
         flipped = [task for task in top5.index if np.sign(top5[task]) * np.sign(last[task]) < 0]
